@@ -1,0 +1,3 @@
+from itmcd_cli.cli import main
+
+main()

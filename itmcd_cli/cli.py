@@ -1,0 +1,168 @@
+"""The command line: parses options, calls the library, prints, maps errors to exit codes.
+
+Exit codes: 0 success, 2 bad input or usage (one line naming the file and field), 1 internal failure.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from itmcd_cli.errors import ItmcdError
+
+app = typer.Typer(
+    no_args_is_help=True,
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    help="ITMCD: correct a learned task model (an FSA of motion primitives) from a few corrective "
+    "demonstrations. Stages: ingest -> init -> correct -> select -> export.",
+)
+sim_app = typer.Typer(no_args_is_help=True, help="Simulated domains of the paper's experiments.")
+app.add_typer(sim_app, name="sim")
+
+# ---------------------------------------------------------------- shared option types
+
+Force = Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")]
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar on stderr.")]
+Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice.")]
+ModelOpt = Annotated[Path, typer.Option("--model", "-m", help="Model file (model.yaml).")]
+DemosOpt = Annotated[Path, typer.Option("--demos", "-d", help="Demo set folder.")]
+OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder (written atomically).")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")]
+
+
+class Criterion(str, Enum):
+    aic = "aic"
+    bic = "bic"
+
+
+def fail(message: str, code: int = 2) -> None:
+    typer.echo(f"itmcd: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def guarded(fn):
+    """Run a command body: ItmcdError -> one line and exit 2; anything else -> one line and exit 1."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except ItmcdError as exc:
+            fail(str(exc), 2)
+        except KeyboardInterrupt:
+            fail("interrupted", 130)
+        except typer.Exit:
+            raise
+        except Exception as exc:  # internal failure: say so, traceback only on request
+            if os.environ.get("ITMCD_DEBUG"):
+                raise
+            fail(f"internal error: {exc.__class__.__name__}: {exc} (set ITMCD_DEBUG=1 for a traceback)", 1)
+
+    return wrapper
+
+
+def echo_json(obj: object) -> None:
+    typer.echo(json.dumps(obj, indent=2, allow_nan=True))
+
+
+# ---------------------------------------------------------------- commands
+
+
+@app.command("score")
+@guarded
+def score_cmd(model: ModelOpt, demos: DemosOpt, json_out: JsonOpt = False) -> None:
+    """Log-likelihoods, Viterbi paths, k and AIC of a model on a demo set.
+
+    Example: itmcd score --model data/example/model.yaml --demos data/example/demos
+    """
+    from itmcd_cli import scoring
+    from itmcd_cli.formats import read_demoset
+    from itmcd_cli.model import read_model
+
+    m = read_model(model)
+    ds = read_demoset(demos)
+    result = scoring.score_model(m, ds, model_path=str(model), demos_path=str(demos))
+    if json_out:
+        echo_json(result.to_json())
+    else:
+        typer.echo(result.to_text())
+
+
+@app.command("export")
+@guarded
+def export_cmd(
+    model: ModelOpt,
+    out: OutOpt,
+    fmt: Annotated[str, typer.Option("--format", help="Comma-separated: yaml,dot,svg,png.")] = "yaml,dot,svg",
+    force: Force = False,
+) -> None:
+    """Write the FSA's structure as YAML and Graphviz dot (svg/png when Graphviz is installed).
+
+    Example: itmcd export --model data/example/model.yaml --out out/export --format yaml,dot,svg
+    """
+    from itmcd_cli import export
+    from itmcd_cli.model import read_model
+
+    formats = [f.strip() for f in fmt.split(",") if f.strip()]
+    m = read_model(model)
+    notes = export.export_model(m, out, formats, force=force)
+    for line in notes:
+        typer.echo(line, err=True)
+    typer.echo(f"wrote {out}")
+
+
+@app.command("inspect")
+@guarded
+def inspect_cmd(
+    src: Annotated[Path, typer.Argument(help="An .mcap file, a rosbag2 folder, or a .csv file.")],
+    json_out: JsonOpt = False,
+) -> None:
+    """Channels, schemas, counts, rates and numeric field paths of a recording (columns of a CSV).
+
+    Example: itmcd inspect data/sample/red_000.mcap
+    """
+    from itmcd_cli import ingest
+
+    info = ingest.inspect_source(src)
+    if json_out:
+        echo_json(info)
+    else:
+        typer.echo(ingest.format_inspect(info))
+
+
+@app.command("ingest")
+@guarded
+def ingest_cmd(
+    sources: Annotated[list[Path], typer.Argument(help="Recordings: .mcap files, rosbag2 folders, .csv files.")],
+    mapping: Annotated[Path, typer.Option("--mapping", help="Mapping YAML (schemas/mapping.schema.json).")],
+    out: OutOpt,
+    strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged recordings instead of salvaging.")] = False,
+    quiet: Quiet = False,
+    force: Force = False,
+) -> None:
+    """Turn recordings into a demo set, one demo per source, resampled onto the mapping's clock.
+
+    Example: itmcd ingest data/sample/red_000.mcap --mapping data/sample/mapping.yaml --out out/demos
+    """
+    from itmcd_cli import ingest
+
+    result = ingest.ingest(sources, mapping, out, strict=strict, quiet=quiet, force=force)
+    for line in result.warnings:
+        typer.echo(f"itmcd: warning: {line}", err=True)
+    typer.echo(f"wrote {out}: {len(result.demoset.demos)} demos")
+
+
+def main() -> None:
+    """Console entry point."""
+    try:
+        app()
+    except BrokenPipeError:  # e.g. `itmcd score ... | head`
+        sys.exit(0)

@@ -1,0 +1,121 @@
+"""Linear-Gaussian dynamics and policies, fitted by weighted least squares.
+
+Dynamics: s_{t+1} ~ N(A s_t + B a_t (+ c), Sigma). The fit regresses the increment s_{t+1} - s_t on
+the standardised regressors [s_t, a_t (, 1)] with a small ridge (so A is shrunk towards the identity),
+and Sigma is the weighted residual covariance constrained to Sigma >= diag(floor): the constrained
+maximum-likelihood estimate (eigenvalues of the floor-whitened covariance clipped at 1). The floor is
+a fraction of each state dimension's one-step-increment variance, so a change of units changes no
+decision and constant channels cannot make Sigma singular.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from itmcd_cli.model import Dynamics, Policy
+
+LOG_2PI = float(np.log(2 * np.pi))
+
+
+def increment_floor(steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], fraction: float) -> np.ndarray:
+    """``fraction`` × per-dimension variance of s_{t+1} - s_t over all steps; shape (n,).
+
+    A dimension that never changes falls back to its variance, then to 1 (any positive value is
+    equivalent there: all models see the same constant).
+    """
+    d = np.vstack([s1 - s for s, _, s1 in steps])
+    v = d.var(axis=0)
+    allv = np.vstack([s for s, _, _ in steps]).var(axis=0)
+    v = np.where(v > 0, v, np.where(allv > 0, allv, 1.0))
+    return fraction * v
+
+
+def floor_covariance(S: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """argmax of the Gaussian likelihood over Sigma >= diag(floor) given the empirical covariance S (n, n)."""
+    f = np.sqrt(floor)
+    Sw = S / np.outer(f, f)
+    lam, U = np.linalg.eigh((Sw + Sw.T) / 2)
+    X = (U * np.maximum(lam, 1.0)) @ U.T
+    out = X * np.outer(f, f)
+    return (out + out.T) / 2
+
+
+def _design(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
+    cols = [S, A] + ([np.ones((len(S), 1))] if offset else [])
+    return np.hstack(cols)
+
+
+def fit_dynamics(
+    S: np.ndarray, A: np.ndarray, S1: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
+    offset: bool, col_scale: np.ndarray | None = None,
+) -> Dynamics | None:
+    """Weighted least squares of ``S1 (N, n)`` on ``S (N, n)``, ``A (N, m)`` with weights ``w (N,)``.
+
+    ``col_scale`` standardises the regressors (default: their unweighted std); the ridge is
+    ``ridge × sum(w)`` on the standardised, non-offset coefficients. Returns None when the weights
+    carry less than one effective sample per regressor (the caller keeps the old dynamics).
+    """
+    n, m = S.shape[1], A.shape[1]
+    X = _design(S, A, offset)
+    p = X.shape[1]
+    W = float(w.sum())
+    if W < p + 1:
+        return None
+    if col_scale is None:
+        col_scale = regressor_scale(S, A, offset)
+    Xs = X / col_scale
+    Y = S1 - S
+    G = (Xs * w[:, None]).T @ Xs
+    reg = np.full(p, ridge * W)
+    if offset:
+        reg[-1] = 0.0
+    G[np.diag_indices(p)] += reg
+    coef = np.linalg.solve(G, (Xs * w[:, None]).T @ Y) / col_scale[:, None]  # (p, n)
+    Amat = np.eye(n) + coef[:n].T
+    Bmat = coef[n:n + m].T
+    c = coef[-1] if offset else None
+    R = Y - X @ coef
+    Sig = (R * w[:, None]).T @ R / W
+    return Dynamics(Amat, Bmat, floor_covariance(Sig, floor), c)
+
+
+def regressor_scale(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
+    X = _design(S, A, offset)
+    sc = X.std(axis=0)
+    return np.where(sc > 0, sc, 1.0)
+
+
+def log_emission(dyns: list[Dynamics], S: np.ndarray, A: np.ndarray, S1: np.ndarray) -> np.ndarray:
+    """log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i) for every step and node: (N, kappa)."""
+    N, n = S.shape
+    out = np.empty((N, len(dyns)))
+    for i, dyn in enumerate(dyns):
+        L = np.linalg.cholesky(dyn.Sigma)
+        R = S1 - dyn.mean(S, A)
+        Z = np.linalg.solve(L, R.T)
+        out[:, i] = -0.5 * (np.sum(Z * Z, axis=0) + n * LOG_2PI) - np.sum(np.log(np.diag(L)))
+    return out
+
+
+def fit_policy(S: np.ndarray, A: np.ndarray, w: np.ndarray, *, ridge: float = 1e-3) -> Policy | None:
+    """Linear-Gaussian policy a = K s + k + noise by weighted ridge regression (standardised s).
+
+    S : (N, n), A : (N, m), w : (N,). None when there is too little weight.
+    """
+    n, m = S.shape[1], A.shape[1]
+    W = float(w.sum())
+    if W < 2 or m == 0:
+        return None
+    mu = (w @ S) / W
+    sc = np.sqrt((w @ (S - mu) ** 2) / W)
+    sc = np.where(sc > 0, sc, 1.0)
+    X = np.hstack([(S - mu) / sc, np.ones((len(S), 1))])
+    G = (X * w[:, None]).T @ X
+    G[np.arange(n), np.arange(n)] += ridge * W
+    coef = np.linalg.solve(G, (X * w[:, None]).T @ A)  # (n+1, m)
+    K = (coef[:n] / sc[:, None]).T
+    k = coef[n] - K @ mu
+    R = A - S @ K.T - k
+    Sig = (R * w[:, None]).T @ R / W
+    Sig = (Sig + Sig.T) / 2 + 1e-9 * np.eye(m) * max(1e-12, float(np.trace(Sig)) / m)
+    return Policy(K, k, Sig)

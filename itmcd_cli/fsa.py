@@ -1,0 +1,83 @@
+"""The FSA graph: nodes (primitive ids), directed edges, and a virtual START whose children start.
+
+Pure functions over ids; :func:`graph` gives the networkx view.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import networkx as nx
+import numpy as np
+
+START = "START"
+
+
+def graph(node_ids: Iterable[int], edges: Iterable[tuple[int, int]], start: Iterable[int]) -> nx.DiGraph:
+    """A DiGraph over the node ids plus ``START`` with an edge to every start node."""
+    g = nx.DiGraph()
+    g.add_node(START)
+    g.add_nodes_from(int(i) for i in node_ids)
+    g.add_edges_from((int(a), int(b)) for a, b in edges if a != b)
+    g.add_edges_from((START, int(s)) for s in start)
+    return g
+
+
+def parents(g: nx.DiGraph, i: int) -> list:
+    """Parents of node ``i`` (``START`` included for a start node)."""
+    return sorted(g.predecessors(i), key=str)
+
+
+def children(g: nx.DiGraph, i) -> list[int]:
+    """Children of node ``i`` (or of ``START``), self excluded."""
+    return sorted(j for j in g.successors(i) if j != i)
+
+
+def eta(g: nx.DiGraph, i: int) -> int:
+    """eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START counted as a parent of start nodes."""
+    return len(parents(g, i)) + int(len(children(g, i)) >= 1)
+
+
+def allowed_fsa(node_ids: Sequence[int], edges, start) -> np.ndarray:
+    """T(i) = {i} ∪ children(i) as a mask ``(kappa + 1, kappa)``; the last row is START's children."""
+    index = {int(n): k for k, n in enumerate(node_ids)}
+    kappa = len(index)
+    mask = np.zeros((kappa + 1, kappa), dtype=bool)
+    mask[np.arange(kappa), np.arange(kappa)] = True
+    for a, b in edges:
+        mask[index[int(a)], index[int(b)]] = True
+    for s in start:
+        mask[kappa, index[int(s)]] = True
+    return mask
+
+
+def collapse(seq: Iterable[int]) -> list[int]:
+    """Remove repeats: ``1,2,2,2,3,3 -> 1,2,3``."""
+    out: list[int] = []
+    for x in seq:
+        x = int(x)
+        if not out or out[-1] != x:
+            out.append(x)
+    return out
+
+
+def merge(
+    node_ids: Sequence[int], edges, start, sequences: Iterable[Sequence[int]]
+) -> tuple[list[int], list[tuple[int, int]], list[int]]:
+    """Merge phase sequences into an FSA (paper §IV-C, after Konidaris et al.).
+
+    Each sequence is collapsed; its first element becomes a child of START, each consecutive pair an
+    edge, and indices not yet in the FSA become nodes (``2,7,4`` with 7 new: node 7 with parent 2 and
+    child 4). Returns sorted ``(node_ids, edges, start)``.
+    """
+    nodes = {int(n) for n in node_ids}
+    new_edges = {(int(a), int(b)) for a, b in edges}
+    new_start = {int(s) for s in start}
+    for seq in sequences:
+        c = collapse(seq)
+        if not c:
+            continue
+        nodes.update(c)
+        new_start.add(c[0])
+        new_edges.update(zip(c[:-1], c[1:], strict=False))
+    return sorted(nodes), sorted(new_edges), sorted(new_start)

@@ -1,0 +1,268 @@
+"""The task model: an FSA of motion primitives, as frozen data, and its YAML file format.
+
+A node (primitive) i has initiation and termination logistic classifiers over the feature map
+phi(s) = [1, (s - mean) / scale] (d = n + 1), linear-Gaussian dynamics
+s_{t+1} ~ N(A_i s_t + B_i a_t (+ c_i), Sigma_i) and optionally a linear-Gaussian policy
+a_t ~ N(K_i s_t + k_i, Sigma^pi_i).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.formats import dump_yaml, read_validated
+
+
+@dataclass(frozen=True)
+class Features:
+    """Standardisation of the state: ``mean (n,)``, ``scale (n,)`` (> 0)."""
+
+    mean: np.ndarray
+    scale: np.ndarray
+
+    def phi(self, states: np.ndarray) -> np.ndarray:
+        """``states (T, n)`` -> ``(T, d)`` with a leading bias column."""
+        z = (np.asarray(states, float) - self.mean) / self.scale
+        return np.hstack([np.ones((z.shape[0], 1)), z])
+
+    @staticmethod
+    def fit(states: np.ndarray) -> Features:
+        """Mean and standard deviation of ``states (T, n)``; constant columns get scale 1."""
+        mean = states.mean(axis=0)
+        scale = states.std(axis=0)
+        scale = np.where(scale > 1e-12 * np.maximum(1.0, np.abs(mean)), scale, 1.0)
+        return Features(mean, scale)
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """``s' ~ N(A s + B a + c, Sigma)``: ``A (n, n)``, ``B (n, m)``, ``Sigma (n, n)``, ``c (n,)`` or None."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Sigma: np.ndarray
+    c: np.ndarray | None = None
+
+    def mean(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Predicted next states ``(N, n)`` from ``states (N, n)``, ``actions (N, m)``."""
+        out = states @ self.A.T + actions @ self.B.T
+        return out + self.c if self.c is not None else out
+
+    @property
+    def n_params(self) -> int:
+        n, m = self.B.shape
+        return n * n + n * m + n * (n + 1) // 2 + (n if self.c is not None else 0)
+
+
+@dataclass(frozen=True)
+class Policy:
+    """``a ~ N(K s + k, Sigma)``: ``K (m, n)``, ``k (m,)``, ``Sigma (m, m)``. Not counted in AIC."""
+
+    K: np.ndarray
+    k: np.ndarray
+    Sigma: np.ndarray
+
+
+@dataclass(frozen=True)
+class Node:
+    id: int
+    name: str
+    init: np.ndarray  # (d,) initiation weights, bias first
+    term: np.ndarray  # (d,) termination weights, bias first
+    dynamics: Dynamics
+    policy: Policy | None = None
+
+
+@dataclass(frozen=True)
+class GMM:
+    """Mixture over standardised (s, a): ``weights (C,)``, ``means (C, n+m)``, ``covariances (C, n+m, n+m)``."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+
+
+@dataclass(frozen=True)
+class Model:
+    """A task model. ``edges`` and ``start`` refer to node ids; node order is the phase order."""
+
+    name: str
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    features: Features
+    nodes: tuple[Node, ...]
+    edges: tuple[tuple[int, int], ...]
+    start: tuple[int, ...]
+    gmm: GMM | None = None
+    trained_on: tuple[dict, ...] = ()
+    hyper: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def m(self) -> int:
+        return len(self.action_names)
+
+    @property
+    def kappa(self) -> int:
+        return len(self.nodes)
+
+    def index(self) -> dict[int, int]:
+        """Node id -> phase index."""
+        return {node.id: i for i, node in enumerate(self.nodes)}
+
+    def with_(self, **changes) -> Model:
+        return replace(self, **changes)
+
+
+# ---------------------------------------------------------------- dict <-> model
+
+
+def _arr(x) -> list:
+    return np.asarray(x, dtype=float).tolist()
+
+
+def model_to_dict(model: Model) -> dict:
+    """Plain data in the order of the file format (``itmcd.model/1``)."""
+    nodes = []
+    for nd in model.nodes:
+        dyn = {"A": _arr(nd.dynamics.A), "B": _arr(nd.dynamics.B), "Sigma": _arr(nd.dynamics.Sigma)}
+        if nd.dynamics.c is not None:
+            dyn["c"] = _arr(nd.dynamics.c)
+        entry = {"id": int(nd.id), "name": nd.name, "init": _arr(nd.init), "term": _arr(nd.term), "dynamics": dyn}
+        if nd.policy is not None:
+            entry["policy"] = {"K": _arr(nd.policy.K), "k": _arr(nd.policy.k), "Sigma": _arr(nd.policy.Sigma)}
+        nodes.append(entry)
+    doc = {
+        "format": "itmcd.model/1",
+        "name": model.name,
+        "state_names": list(model.state_names),
+        "action_names": list(model.action_names),
+        "features": {"mean": _arr(model.features.mean), "scale": _arr(model.features.scale)},
+        "nodes": nodes,
+        "edges": [[int(a), int(b)] for a, b in model.edges],
+        "start": [int(s) for s in model.start],
+    }
+    if model.gmm is not None:
+        doc["gmm"] = {"weights": _arr(model.gmm.weights), "means": _arr(model.gmm.means),
+                      "covariances": _arr(model.gmm.covariances)}
+    doc["trained_on"] = [dict(t) for t in model.trained_on]
+    doc["hyper"] = dict(model.hyper)
+    doc["provenance"] = dict(model.provenance)
+    return doc
+
+
+def _matrix(doc: dict, key: str, shape: tuple[int, ...], where: str, fld: str) -> np.ndarray:
+    value = doc[key]
+    try:
+        arr = np.asarray(value, dtype=float)
+    except ValueError:
+        raise ItmcdError(f"expected a {'x'.join(map(str, shape))} array (ragged rows)", where=where,
+                         field=f"{fld}.{key}") from None
+    if arr.shape != shape:
+        what = f"{shape[0]} numbers" if len(shape) == 1 else f"a {'x'.join(map(str, shape))} matrix"
+        raise ItmcdError(f"expected {what}, got shape {arr.shape}", where=where, field=f"{fld}.{key}")
+    return arr
+
+
+def _covariance(doc: dict, key: str, size: int, where: str, fld: str) -> np.ndarray:
+    S = _matrix(doc, key, (size, size), where, fld)
+    if not np.allclose(S, S.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(S).max(initial=0.0))):
+        raise ItmcdError("not symmetric", where=where, field=f"{fld}.{key}")
+    try:
+        np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        raise ItmcdError("not positive definite", where=where, field=f"{fld}.{key}") from None
+    return S
+
+
+def model_from_dict(doc: dict, where: str = "<model>") -> Model:
+    """Validate (schema, then shapes, ids and covariances) and build a :class:`Model`."""
+    from itmcd_cli.formats import validate
+
+    validate(doc, "model", where)
+    n, m = len(doc["state_names"]), len(doc["action_names"])
+    d = n + 1
+    mean = _matrix(doc["features"], "mean", (n,), where, "$.features")
+    scale = _matrix(doc["features"], "scale", (n,), where, "$.features")
+    nodes = []
+    ids: set[int] = set()
+    for i, nd in enumerate(doc["nodes"]):
+        fld = f"$.nodes[{i}]"
+        if nd["id"] in ids:
+            raise ItmcdError(f"duplicate node id {nd['id']}", where=where, field=f"{fld}.id")
+        ids.add(nd["id"])
+        init = _matrix(nd, "init", (d,), where, fld)
+        term = _matrix(nd, "term", (d,), where, fld)
+        dd, dfld = nd["dynamics"], f"{fld}.dynamics"
+        dyn = Dynamics(
+            A=_matrix(dd, "A", (n, n), where, dfld),
+            B=_matrix(dd, "B", (n, m), where, dfld),
+            Sigma=_covariance(dd, "Sigma", n, where, dfld),
+            c=_matrix(dd, "c", (n,), where, dfld) if "c" in dd else None,
+        )
+        pol = None
+        if "policy" in nd:
+            pd, pfld = nd["policy"], f"{fld}.policy"
+            pol = Policy(_matrix(pd, "K", (m, n), where, pfld), _matrix(pd, "k", (m,), where, pfld),
+                         _covariance(pd, "Sigma", m, where, pfld) if m else np.zeros((0, 0)))
+        nodes.append(Node(int(nd["id"]), nd["name"], init, term, dyn, pol))
+    for j, (a, b) in enumerate(doc["edges"]):
+        for x in (a, b):
+            if x not in ids:
+                raise ItmcdError(f"edge refers to unknown node id {x}", where=where, field=f"$.edges[{j}]")
+    for j, s in enumerate(doc["start"]):
+        if s not in ids:
+            raise ItmcdError(f"unknown node id {s}", where=where, field=f"$.start[{j}]")
+    gmm = None
+    if "gmm" in doc:
+        g = doc["gmm"]
+        C = len(g["weights"])
+        gmm = GMM(_matrix(g, "weights", (C,), where, "$.gmm"), _matrix(g, "means", (C, n + m), where, "$.gmm"),
+                  _matrix(g, "covariances", (C, n + m, n + m), where, "$.gmm"))
+    return Model(
+        name=doc["name"],
+        state_names=tuple(doc["state_names"]),
+        action_names=tuple(doc["action_names"]),
+        features=Features(mean, scale),
+        nodes=tuple(nodes),
+        edges=tuple((int(a), int(b)) for a, b in doc["edges"]),
+        start=tuple(int(s) for s in doc["start"]),
+        gmm=gmm,
+        trained_on=tuple(dict(t) for t in doc.get("trained_on", [])),
+        hyper=dict(doc.get("hyper") or {}),
+        provenance=dict(doc.get("provenance") or {}),
+    )
+
+
+def read_model(path: Path) -> Model:
+    """Read and validate a model file; errors name the file and the field."""
+    path = Path(path)
+    if path.is_dir() and (path / "model.yaml").exists():
+        path = path / "model.yaml"
+    return model_from_dict(read_validated(path, "model"), str(path))
+
+
+def model_yaml(model: Model) -> str:
+    return dump_yaml(model_to_dict(model))
+
+
+def write_model(path: Path, model: Model) -> None:
+    Path(path).write_text(model_yaml(model))
+
+
+def check_names(model: Model, state_names, action_names, where: str) -> None:
+    """A demo set must use the model's state and action names, in order."""
+    if tuple(state_names) != model.state_names:
+        raise ItmcdError(f"state names {list(state_names)} differ from the model's {list(model.state_names)}",
+                         where=where, field="$.state_names")
+    if tuple(action_names) != model.action_names:
+        raise ItmcdError(f"action names {list(action_names)} differ from the model's {list(model.action_names)}",
+                         where=where, field="$.action_names")
