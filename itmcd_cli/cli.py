@@ -160,6 +160,85 @@ def ingest_cmd(
     typer.echo(f"wrote {out}: {len(result.demoset.demos)} demos")
 
 
+@app.command("correct")
+@guarded
+def correct_cmd(
+    model: ModelOpt,
+    prior: Annotated[Path, typer.Option("--prior", help="Demo set the model was trained on.")],
+    corrective: Annotated[Path, typer.Option("--corrective", help="Demo set of corrective demonstrations.")],
+    max_new: Annotated[int, typer.Option("--max-new", "-K", help="Largest number of new nodes K (4K+3 candidates).")],
+    out: OutOpt,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Candidates fitted in parallel processes.")] = 1,
+    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler ADDRESS, or 'local'.")] = None,
+    seed: Seed = 0,
+    quiet: Quiet = False,
+    force: Force = False,
+) -> None:
+    """Fit every candidate correction (node modification, K new nodes, edge addition) with EM.
+
+    Example: itmcd correct --model M/model.yaml --prior prior --corrective corr --max-new 2 --out cands -j 2
+    """
+    from itmcd_cli import corrections
+    from itmcd_cli.formats import output_dir, provenance, read_demoset, sha256_file
+    from itmcd_cli.model import read_model
+    from itmcd_cli.progress import Progress
+
+    if jobs < 1:
+        raise ItmcdError(f"must be >= 1, got {jobs}", where="--jobs")
+    cands = corrections.candidates(max_new)
+    m = read_model(model)
+    p, c = read_demoset(prior), read_demoset(corrective)
+    corrections.check_inputs(m, p, c)
+    if out.exists() and not force:
+        raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
+    mpath = model / "model.yaml" if model.is_dir() else model
+    prog = Progress(len(cands), quiet=quiet)
+    results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=prog)
+    prov = provenance([mpath, prior, corrective], seed=seed)
+    with output_dir(out, force=force) as tmp:
+        corrections.write_candidates(tmp, m, {"path": str(mpath), "sha256": sha256_file(mpath)}, p, c, results,
+                                     max_new=max_new, seed=seed, prov=prov)
+    for _, entry in results:
+        typer.echo(f"{entry['name']:<16} nodes {len(entry['nodes']):>2}  edges {len(entry['edges']):>2}  "
+                   f"EM {entry['em']['iterations']:>3} it  loglik {entry['em']['loglik']:.2f}")
+    typer.echo(f"wrote {out}: {len(results)} candidates + no-update")
+
+
+@app.command("select")
+@guarded
+def select_cmd(
+    demos: DemosOpt,
+    out: OutOpt,
+    candidates: Annotated[Path | None, typer.Option("--candidates", "-c", help="Output folder of `correct`.")] = None,
+    models: Annotated[list[Path] | None, typer.Option("--model", "-m", help="Model file(s) to compare.")] = None,
+    criterion: Annotated[Criterion, typer.Option("--criterion", help="aic or bic.")] = Criterion.aic,
+    force: Force = False,
+) -> None:
+    """Score models with Viterbi under their FSA and pick the lowest AIC (or BIC).
+
+    Example: itmcd select --candidates cands --demos corr --out sel
+    """
+    from itmcd_cli import selection
+    from itmcd_cli.formats import output_dir, read_demoset
+    from itmcd_cli.model import read_model
+
+    all_models = selection.load_candidates(candidates) if candidates else []
+    all_models += [read_model(p) for p in (models or [])]
+    if not all_models:
+        raise ItmcdError("give --candidates DIR and/or --model FILE", where="select")
+    ds = read_demoset(demos)
+    if not ds.demos:
+        raise ItmcdError("no demos", where=f"{demos}/manifest.yaml", field="$.demos")
+    table = selection.score_table(all_models, ds, f"{demos}/manifest.yaml")
+    if out.exists() and not force:
+        raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
+    with output_dir(out, force=force) as tmp:
+        selection.write_selection(tmp, table, all_models, criterion.value)
+    typer.echo(selection.markdown(table, criterion.value), nl=False)
+    for line in selection.decision_lines(table, criterion.value):
+        typer.echo(line)
+
+
 def main() -> None:
     """Console entry point."""
     try:

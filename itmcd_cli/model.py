@@ -79,11 +79,17 @@ class Node:
 
 @dataclass(frozen=True)
 class GMM:
-    """Mixture over standardised (s, a): ``weights (C,)``, ``means (C, n+m)``, ``covariances (C, n+m, n+m)``."""
+    """Mixture over standardised (s, a): ``weights (C,)``, ``means (C, n+m)``, ``covariances (C, n+m, n+m)``.
+
+    ``center``/``scale`` (n+m,) standardise x = [s, a] as (x - center) / scale (a file without them
+    gets the model's state features and unscaled actions).
+    """
 
     weights: np.ndarray
     means: np.ndarray
     covariances: np.ndarray
+    center: np.ndarray
+    scale: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -151,8 +157,10 @@ def model_to_dict(model: Model) -> dict:
         "start": [int(s) for s in model.start],
     }
     if model.gmm is not None:
-        doc["gmm"] = {"weights": _arr(model.gmm.weights), "means": _arr(model.gmm.means),
-                      "covariances": _arr(model.gmm.covariances)}
+        g = model.gmm
+        doc["gmm"] = {"weights": _arr(g.weights), "means": _arr(g.means), "covariances": _arr(g.covariances)}
+        doc["gmm"]["center"] = _arr(g.center)
+        doc["gmm"]["scale"] = _arr(g.scale)
     doc["trained_on"] = [dict(t) for t in model.trained_on]
     doc["hyper"] = dict(model.hyper)
     doc["provenance"] = dict(model.provenance)
@@ -172,15 +180,18 @@ def _matrix(doc: dict, key: str, shape: tuple[int, ...], where: str, fld: str) -
     return arr
 
 
-def _covariance(doc: dict, key: str, size: int, where: str, fld: str) -> np.ndarray:
-    S = _matrix(doc, key, (size, size), where, fld)
+def _check_pd(S: np.ndarray, where: str, fld: str) -> np.ndarray:
     if not np.allclose(S, S.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(S).max(initial=0.0))):
-        raise ItmcdError("not symmetric", where=where, field=f"{fld}.{key}")
+        raise ItmcdError("not symmetric", where=where, field=fld)
     try:
         np.linalg.cholesky(S)
     except np.linalg.LinAlgError:
-        raise ItmcdError("not positive definite", where=where, field=f"{fld}.{key}") from None
+        raise ItmcdError("not positive definite", where=where, field=fld) from None
     return S
+
+
+def _covariance(doc: dict, key: str, size: int, where: str, fld: str) -> np.ndarray:
+    return _check_pd(_matrix(doc, key, (size, size), where, fld), where, f"{fld}.{key}")
 
 
 def model_from_dict(doc: dict, where: str = "<model>") -> Model:
@@ -225,8 +236,16 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
     if "gmm" in doc:
         g = doc["gmm"]
         C = len(g["weights"])
+        if "center" in g and "scale" in g:
+            center = _matrix(g, "center", (n + m,), where, "$.gmm")
+            gscale = _matrix(g, "scale", (n + m,), where, "$.gmm")
+        else:  # written without its standardisation: the state features and unscaled actions
+            center, gscale = np.r_[mean, np.zeros(m)], np.r_[scale, np.ones(m)]
+        covs = _matrix(g, "covariances", (C, n + m, n + m), where, "$.gmm")
+        for c in range(C):
+            _check_pd(covs[c], where, f"$.gmm.covariances[{c}]")
         gmm = GMM(_matrix(g, "weights", (C,), where, "$.gmm"), _matrix(g, "means", (C, n + m), where, "$.gmm"),
-                  _matrix(g, "covariances", (C, n + m, n + m), where, "$.gmm"))
+                  covs, center, gscale)
     return Model(
         name=doc["name"],
         state_names=tuple(doc["state_names"]),
