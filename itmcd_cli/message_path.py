@@ -318,6 +318,11 @@ def _walk(value: object, path: str, out: list, max_el: int) -> None:
             for i in range(n):
                 out.append((f"{path}[{i}]", ek))
             return
+        key = _element_key(value)
+        if key is not None and n <= max_el:
+            for el in value:
+                _walk(el, f'{path}[{key}=="{get_field(el, key)}"]', out, max_el)
+            return
         for i in range(min(n, 3)):
             _walk(value[i], f"{path}[{i}]", out, max_el)
         if n > 3:
@@ -339,10 +344,25 @@ def _walk(value: object, path: str, out: list, max_el: int) -> None:
         _walk(sub, f"{path}.{name}", out, max_el)
 
 
+def _element_key(arr: object) -> str | None:
+    """A ``*name*`` string field whose values tell the elements of an array of messages apart."""
+    first = arr[0]
+    if leaf_kind(first) is not None or is_sequence(first):
+        return None
+    for key in sorted((n for n in fields_of(first) if "name" in n.lower()), key=lambda n: n != "name"):
+        try:
+            vals = [get_field(el, key) for el in arr]
+        except KeyError:
+            continue
+        if all(isinstance(v, str) and v for v in vals) and len(set(vals)) == len(vals):
+            return key
+    return None
+
+
 def _name_arrays(msg: object, names: list[str]) -> dict[str, list[str]]:
-    """Sibling arrays of unique strings (``name`` first) that can key parallel arrays."""
+    """Sibling arrays of unique strings called ``*name*`` (``name`` first) that key parallel arrays."""
     found = {}
-    for name in sorted(names, key=lambda n: n != "name"):
+    for name in sorted((n for n in names if "name" in n.lower()), key=lambda n: n != "name"):
         try:
             arr = get_field(msg, name)
         except KeyError:
