@@ -29,7 +29,7 @@ DEFAULT_HYPER = {
     "ridge": 1e-6,      # ridge on standardised dynamics coefficients, relative to the node's weight
     "cov_floor": 0.01,  # Sigma_i >= cov_floor * diag(var of one-step increments)
     "offset": False,    # dynamics offset c_i (eq. 6 has none); counted in k when used
-    "tol": 1e-5,        # EM stops when the objective's relative change is below tol
+    "tol": 1e-5,        # EM stops when the objective changes by less than tol nats per step
     "max_iter": 50,
 }
 
@@ -180,10 +180,12 @@ def fit_em(
 ) -> EMResult:
     """EM for the free nodes of ``structure``. Monitors loglik - penalty; a final E-step is included.
 
-    Stops when the objective's relative change is below ``hyper['tol']`` or after ``max_iter``
-    M-steps; warns if the objective drops by more than the optimiser's tolerance.
+    Stops when the objective changes by less than ``hyper['tol']`` per step (nats per step: unlike a
+    change relative to the objective, this does not depend on the units of the states) or after
+    ``max_iter`` M-steps; warns if the objective drops by more than the optimiser's tolerance.
     """
     scales = Scales.of(steps, hyper)
+    n_steps = max(1, sum(st.N for st in steps))
     nodes = tuple(nodes)
     posts = e_step(nodes, structure, steps)
     ll = float(sum(p.loglik for p in posts))
@@ -209,6 +211,6 @@ def fit_em(
         ll_hist.append(cll)
         if callback is not None:
             callback(it, cll)
-        converged = abs(cobj - obj) <= hyper["tol"] * max(1.0, abs(cobj))
+        converged = abs(cobj - obj) <= hyper["tol"] * n_steps
         obj = cobj
     return EMResult(nodes, ll, history, ll_hist, it, bool(converged), posts)

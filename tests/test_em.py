@@ -1,0 +1,260 @@
+"""EM on data sampled from a known 3-node STARHMM, and the classifier fits it relies on."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.special import expit
+
+from itmcd_cli import classifiers, starhmm
+from itmcd_cli.formats import Demo
+from itmcd_cli.sample import example_chain, sample_demo
+
+
+def sampled(seed: int = 0, n_demos: int = 6):
+    model = example_chain()
+    structure = starhmm.fsa_structure(model)
+    rng = np.random.default_rng(seed)
+    demos, phases = [], []
+    for i in range(n_demos):
+        s, a, ph = sample_demo(model, structure, rng.normal(0.0, 0.02, size=2), 400, rng, stop_at=2)
+        demos.append(Demo(f"d{i}", np.arange(len(s)) / 10.0, s, a))
+        phases.append(ph)
+    return model, structure, demos, phases
+
+
+def perturbed(nodes, seed: int = 1):
+    """B + N(0, 0.3^2) noise, classifier weights x 0.3, Sigma x 10."""
+    rng = np.random.default_rng(seed)
+    return tuple(replace(nd, init=0.3 * nd.init, term=0.3 * nd.term,
+                         dynamics=replace(nd.dynamics, B=nd.dynamics.B + rng.normal(0.0, 0.3, nd.dynamics.B.shape),
+                                          Sigma=10.0 * nd.dynamics.Sigma))
+                 for nd in nodes)
+
+
+@pytest.fixture(scope="module")
+def em_run():
+    model, structure, demos, phases = sampled()
+    steps = starhmm.prepare(model, demos)
+    start = perturbed(model.nodes)
+    free = replace(structure, free=np.ones(model.kappa, bool))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a likelihood drop warning fails the test
+        res = starhmm.fit_em(start, free, steps, starhmm.hyper_of(model))
+    return model, structure, steps, phases, start, res
+
+
+def test_sampled_data_visits_every_phase_in_order(em_run):
+    _, _, _, phases, _, _ = em_run
+    for ph in phases:
+        # the chain 0 -> 1 -> 2, each phase used, never going back
+        assert list(dict.fromkeys(ph.tolist())) == [0, 1, 2]
+        assert np.all(np.diff(ph) >= 0)
+
+
+def test_em_never_lowers_objective(em_run):
+    *_, res = em_run
+    h = np.array(res.history)
+    assert len(h) >= 3
+    assert np.all(np.isfinite(h))
+    drops = h[:-1] - h[1:]
+    assert np.all(drops <= 1e-6 * np.abs(h[:-1])), drops
+    # EM did work: the perturbed start is far worse than the end
+    assert h[-1] > h[0] + 10.0
+    assert len(res.loglik_history) == len(h)
+    assert res.loglik == pytest.approx(res.loglik_history[-1])
+
+
+def test_em_final_loglik_matches_fresh_e_step(em_run):
+    model, structure, steps, _, _, res = em_run
+    free = replace(structure, free=np.ones(model.kappa, bool))
+    lls = starhmm.log_likelihoods(res.nodes, free, steps)
+    assert float(lls.sum()) == pytest.approx(res.loglik, rel=1e-9)
+
+
+def test_em_recovers_dynamics(em_run):
+    model, _, _, _, start, res = em_run
+    for fit, truth, st in zip(res.nodes, model.nodes, start, strict=True):
+        assert np.abs(st.dynamics.B - truth.dynamics.B).max() > 0.1  # the start really was off
+        assert np.abs(fit.dynamics.B - truth.dynamics.B).max() < 0.1
+        assert np.abs(fit.dynamics.A - truth.dynamics.A).max() < 0.1
+        # noise variance back near 0.005^2 from 10x that
+        assert np.all(np.diag(fit.dynamics.Sigma) < 3 * np.diag(truth.dynamics.Sigma))
+
+
+def test_em_recovers_segmentation(em_run):
+    _, structure, steps, phases, start, res = em_run
+    vit = starhmm.viterbi(res.nodes, structure, steps)
+    correct = np.concatenate([path == ph for (path, _), ph in zip(vit, phases, strict=True)])
+    assert correct.size == sum(st.N for st in steps)
+    assert correct.mean() >= 0.95
+
+
+def test_fixed_nodes_stay_bit_identical():
+    model, structure, demos, _ = sampled(seed=2, n_demos=4)
+    steps = starhmm.prepare(model, demos)
+    start = perturbed(model.nodes, seed=3)
+    free_mask = np.array([True, False, True])
+    res = starhmm.fit_em(start, replace(structure, free=free_mask), steps, starhmm.hyper_of(model))
+    assert res.n_iter >= 1
+    fixed, moved = res.nodes[1], res.nodes[0]
+    for a, b in ((fixed.init, start[1].init), (fixed.term, start[1].term), (fixed.dynamics.A, start[1].dynamics.A),
+                 (fixed.dynamics.B, start[1].dynamics.B), (fixed.dynamics.Sigma, start[1].dynamics.Sigma)):
+        assert a.tobytes() == b.tobytes()
+    assert fixed.dynamics.c is None and fixed.policy is start[1].policy
+    # the free ones did move
+    assert not np.array_equal(moved.dynamics.B, start[0].dynamics.B)
+    assert not np.array_equal(moved.init, start[0].init)
+
+
+def test_nothing_free_means_no_iterations():
+    model, structure, demos, _ = sampled(seed=4, n_demos=2)
+    steps = starhmm.prepare(model, demos)
+    res = starhmm.fit_em(model.nodes, structure, steps, starhmm.hyper_of(model))
+    assert res.n_iter == 0 and res.converged
+    assert res.nodes == tuple(model.nodes)
+
+
+# ---------------------------------------------------------------- initiation objective
+
+
+def init_problem(seed: int = 0):
+    rng = np.random.default_rng(seed)
+    N, kappa, d = 40, 3, 3
+    Phi = np.hstack([np.ones((N, 1)), rng.normal(size=(N, d - 1))])
+    Wt = rng.normal(size=(kappa, d))
+    allowed = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1], [1, 1, 0]], dtype=bool)
+    prior = rng.uniform(0.5, 2.0, size=allowed.shape)
+    W = allowed * prior
+    # expected initiations from i (rows) and entries into j consistent with them
+    rows = rng.uniform(0.0, 1.0, size=(N, kappa + 1)) * (rng.random((N, kappa + 1)) < 0.6)
+    enter = np.zeros((N, kappa))
+    for t in range(N):
+        for i in range(kappa + 1):
+            if rows[t, i] > 0:
+                split = rng.dirichlet(np.ones(kappa)) * W[i]
+                enter[t] += rows[t, i] * split / split.sum()
+    return Wt, Phi, enter, rows, W
+
+
+def brute_objective(Wt, Phi, enter, rows, W, l2, free):
+    """J written out term by term with plain loops."""
+    J = 0.0
+    N, kappa = enter.shape
+    for t in range(N):
+        s = [1.0 / (1.0 + np.exp(-Wt[j] @ Phi[t])) for j in range(kappa)]
+        for j in range(kappa):
+            J += enter[t, j] * np.log(s[j])
+        for i in range(kappa + 1):
+            if rows[t, i] > 0:
+                J -= rows[t, i] * np.log(sum(W[i, k] * s[k] for k in range(kappa)))
+    for j in range(kappa):
+        if free[j]:
+            J -= 0.5 * l2 * float(Wt[j, 1:] @ Wt[j, 1:])
+    return J
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_initiation_objective_value_and_gradient(seed):
+    Wt, Phi, enter, rows, W = init_problem(seed)
+    free = np.array([True, False, True])
+    l2 = 0.7
+    J, grad = classifiers.initiation_objective(Wt, Phi, enter, rows, W, l2, free)
+    assert J == pytest.approx(brute_objective(Wt, Phi, enter, rows, W, l2, free), rel=1e-10)
+    assert grad.shape == Wt.shape
+    assert np.all(grad[1] == 0.0)
+    h = 1e-6
+    for j in np.flatnonzero(free):
+        for c in range(Wt.shape[1]):
+            Wp, Wm = Wt.copy(), Wt.copy()
+            Wp[j, c] += h
+            Wm[j, c] -= h
+            fd = (classifiers.initiation_objective(Wp, Phi, enter, rows, W, l2, free)[0]
+                  - classifiers.initiation_objective(Wm, Phi, enter, rows, W, l2, free)[0]) / (2 * h)
+            assert grad[j, c] == pytest.approx(fd, rel=1e-5, abs=1e-6)
+
+
+def test_initiation_gradient_with_large_logits():
+    # saturated sigmoids (|logit| ~ 40) must not break the value or the gradient
+    Wt, Phi, enter, rows, W = init_problem(5)
+    Wt = Wt * 15.0
+    free = np.ones(3, bool)
+    J, grad = classifiers.initiation_objective(Wt, Phi, enter, rows, W, 0.1, free)
+    assert np.isfinite(J) and np.all(np.isfinite(grad))
+    h = 1e-5
+    Wp, Wm = Wt.copy(), Wt.copy()
+    Wp[0, 1] += h
+    Wm[0, 1] -= h
+    fd = (classifiers.initiation_objective(Wp, Phi, enter, rows, W, 0.1, free)[0]
+          - classifiers.initiation_objective(Wm, Phi, enter, rows, W, 0.1, free)[0]) / (2 * h)
+    assert grad[0, 1] == pytest.approx(fd, rel=1e-4, abs=1e-5)
+
+
+def test_fit_initiation_improves_and_keeps_fixed_rows():
+    Wt, Phi, enter, rows, W = init_problem(3)
+    free = np.array([False, True, True])
+    out = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=0.5, free=free)
+    J0 = classifiers.initiation_objective(Wt, Phi, enter, rows, W, 0.5, free)[0]
+    J1, g1 = classifiers.initiation_objective(out, Phi, enter, rows, W, 0.5, free)
+    assert J1 > J0
+    assert out[0].tobytes() == Wt[0].tobytes()
+    assert np.abs(g1[free]).max() < 1e-3  # a stationary point in the free rows
+
+
+# ---------------------------------------------------------------- logistic regression
+
+
+def test_fit_logistic_beats_perturbations():
+    rng = np.random.default_rng(0)
+    N = 300
+    X = np.hstack([np.ones((N, 1)), rng.normal(size=(N, 3))])
+    p = expit(X @ np.array([0.3, 2.0, -1.0, 0.5]))
+    pos = p * rng.uniform(0.5, 1.5, N)
+    neg = (1 - p) * rng.uniform(0.5, 1.5, N)
+    l2 = 0.5
+    w = classifiers.fit_logistic(X, pos, neg, l2=l2)
+    best = classifiers.logistic_objective(X, pos, neg, w, l2)
+    for scale in (1e-3, 1e-2, 1e-1, 1.0):
+        for _ in range(25):
+            other = w + rng.normal(0.0, scale, w.shape)
+            assert classifiers.logistic_objective(X, pos, neg, other, l2) <= best + 1e-9
+    # the gradient (written out independently) vanishes at the optimum
+    s = expit(X @ w)
+    grad = X.T @ (pos * (1 - s) - neg * s) - l2 * np.r_[0.0, w[1:]]
+    assert np.abs(grad).max() < 1e-4
+
+
+def test_fit_logistic_bias_unpenalised():
+    # only positives -> the bias should run far positive (no penalty holds it back), slope stays ~0
+    rng = np.random.default_rng(1)
+    X = np.hstack([np.ones((50, 1)), rng.normal(size=(50, 1))])
+    w = classifiers.fit_logistic(X, np.ones(50), np.zeros(50), l2=1.0)
+    assert w[0] > 5.0
+    assert abs(w[1]) < 0.5
+
+
+def test_pu_learning_beats_unlabeled_as_negative():
+    rng = np.random.default_rng(0)
+
+    def draw(n):
+        x = rng.uniform(-1.0, 1.0, size=(n, 2))
+        y = rng.random(n) < expit(12.0 * (x[:, 0] + 0.3 * x[:, 1] - 0.1))  # a known positive region
+        return np.hstack([np.ones((n, 1)), x]), y
+
+    X, y = draw(2000)
+    labelled = y & (rng.random(len(y)) < 0.3)  # SCAR: 30% of the positives are labelled
+    X_pos, X_unl = X[labelled], X[~labelled]
+    w_pu = classifiers.fit_pu(X_pos, X_unl, l2=0.1, rng=np.random.default_rng(1))
+    lab = labelled.astype(float)
+    w_plain = classifiers.fit_logistic(X, lab, 1 - lab, l2=0.1)
+
+    X_test, y_test = draw(4000)
+    acc_pu = np.mean((X_test @ w_pu > 0) == y_test)
+    acc_plain = np.mean((X_test @ w_plain > 0) == y_test)
+    assert acc_pu >= 0.9
+    assert acc_pu > acc_plain + 0.2
+    # and the PU model's probabilities are calibrated-ish: mean predicted positive rate near the truth
+    assert abs(expit(X_test @ w_pu).mean() - y_test.mean()) < 0.1
