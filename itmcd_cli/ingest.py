@@ -347,7 +347,8 @@ def _read_mcap(src: Path, mapping: Mapping, strict: bool, progress: Progress) ->
             raise mapping.error(
                 e,
                 f"no topic for {e.path} in {src}"
-                + (f"; nearest topics: {', '.join(near)}" if near else "; the recording has no topics"),
+                + (f"; nearest topics: {', '.join(near)}" if near else "; the recording has no topics")
+                + "".join(f" (damaged: {s.damage.detail})" for s in scans if s.damage is not None),
             )
         if assigned[e.path] not in topics:
             topic = assigned[e.path]

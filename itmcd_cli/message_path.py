@@ -143,9 +143,9 @@ def get_field(obj: object, name: str) -> object:
 
 
 def _is_message(obj: object) -> bool:
-    if isinstance(obj, dict) or hasattr(obj, "DESCRIPTOR"):
-        return True
-    return bool(getattr(type(obj), "__slots__", None)) and not isinstance(obj, (str, bytes))
+    if isinstance(obj, (str, bytes, bytearray, int, float, bool)):
+        return False
+    return isinstance(obj, dict) or hasattr(obj, "DESCRIPTOR") or not is_sequence(obj)
 
 
 def is_sequence(obj: object) -> bool:

@@ -78,9 +78,11 @@ def write_ros2(path: Path, messages: list[tuple[str, str, dict, int]], **writer_
     return path
 
 
-def write_mapping(path: Path, state: list, action: list | None = None, labels: str | None = None,
-                  **clock) -> Path:
+def write_mapping(
+    path: Path, state: list, action: list | None = None, labels: str | None = None, **clock
+) -> Path:
     """A mapping file; state/action entries are ``(name, path)`` or ``(name, path, interpolate)``."""
+
     def entries(xs):
         out = []
         for x in xs:

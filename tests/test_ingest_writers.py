@@ -28,15 +28,34 @@ def _ros2_recording(path, label_times=((0.3, "reach"), (1.05, "grasp"), (2.0, "l
         ts = i * 0.01
         vals = {"j1": float(j1(ts)), "j2": 2 * ts + 1, "j3": -1.0}
         names = [["j1", "j2"], ["j2", "j1"], ["j3", "j2", "j1"]][i % 3]
-        msgs.append(("/joint_states", "sensor_msgs/msg/JointState",
-                     {"header": header(t), "name": names, "position": [vals[n] for n in names],
-                      "velocity": [], "effort": []}, t))
+        msgs.append(
+            (
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                {
+                    "header": header(t),
+                    "name": names,
+                    "position": [vals[n] for n in names],
+                    "velocity": [],
+                    "effort": [],
+                },
+                t,
+            )
+        )
     for i in range(150):  # PoseStamped at 50 Hz, x = t^2
         t = T0 + i * 20 * MS
         ts = i * 0.02
-        msgs.append(("/gripper/pose", "geometry_msgs/msg/PoseStamped",
-                     {"header": header(t), "pose": {"position": {"x": ts * ts, "y": 0.5, "z": 0.0},
-                                                    "orientation": {"w": 1.0}}}, t))
+        msgs.append(
+            (
+                "/gripper/pose",
+                "geometry_msgs/msg/PoseStamped",
+                {
+                    "header": header(t),
+                    "pose": {"position": {"x": ts * ts, "y": 0.5, "z": 0.0}, "orientation": {"w": 1.0}},
+                },
+                t,
+            )
+        )
     for i in range(15):  # Float64 at 5 Hz, alternating 0/1
         t = T0 + i * 200 * MS
         msgs.append(("/gripper/cmd", "std_msgs/msg/Float64", {"data": float(i % 2)}, t))
@@ -51,8 +70,11 @@ def test_ros2_writer_round_trip(tmp_path, rate):
     rec = _ros2_recording(tmp_path / "demo_a.mcap")
     mapping = write_mapping(
         tmp_path / "m.yaml",
-        state=[("q1", '/joint_states.position[name=="j1"]'), ("q2", '/joint_states.position[name=="j2"]'),
-               ("x", "/gripper/pose.pose.position.x")],
+        state=[
+            ("q1", '/joint_states.position[name=="j1"]'),
+            ("q2", '/joint_states.position[name=="j2"]'),
+            ("x", "/gripper/pose.pose.position.x"),
+        ],
         action=[("k", "/gripper/cmd.data", "hold")],
         labels="/task/step.data",
         rate_hz=rate,
@@ -86,12 +108,19 @@ def test_ros2_writer_round_trip(tmp_path, rate):
 def test_hold_never_looks_ahead(tmp_path):
     # a command that jumps 1 ms before a grid point must not show at that grid point
     msgs = [("/a", "std_msgs/msg/Float64", {"data": float(i)}, T0 + i * 10 * MS) for i in range(101)]
-    msgs += [("/cmd", "std_msgs/msg/Float64", {"data": 0.0}, T0),
-             ("/cmd", "std_msgs/msg/Float64", {"data": 5.0}, T0 + 501 * MS),
-             ("/cmd", "std_msgs/msg/Float64", {"data": 7.0}, T0 + 1000 * MS)]
+    msgs += [
+        ("/cmd", "std_msgs/msg/Float64", {"data": 0.0}, T0),
+        ("/cmd", "std_msgs/msg/Float64", {"data": 5.0}, T0 + 501 * MS),
+        ("/cmd", "std_msgs/msg/Float64", {"data": 7.0}, T0 + 1000 * MS),
+    ]
     rec = write_ros2(tmp_path / "r.mcap", sorted(msgs, key=lambda m: m[3]))
-    m = write_mapping(tmp_path / "m.yaml", state=[("a", "/a.data"), ("c", "/cmd.data", "hold")],
-                      action=[("cl", "/cmd.data")], rate_hz=10.0, max_gap_s=0.6)
+    m = write_mapping(
+        tmp_path / "m.yaml",
+        state=[("a", "/a.data"), ("c", "/cmd.data", "hold")],
+        action=[("cl", "/cmd.data")],
+        rate_hz=10.0,
+        max_gap_s=0.6,
+    )
     ingest([rec], m, tmp_path / "set", quiet=True)
     d = read_demoset(tmp_path / "set").demos[0]
     assert np.array_equal(d.states[:, 1], [0, 0, 0, 0, 0, 0, 5, 5, 5, 5, 7])  # 0.5 s still 0: jump at 0.501
@@ -105,12 +134,22 @@ def test_header_time_vs_log_time(tmp_path):
     for i in range(100):
         th = T0 + i * 10 * MS
         for topic, delay in (("/early", 0), ("/late", 200 * MS)):
-            msgs.append((topic, "geometry_msgs/msg/PoseStamped",
-                         {"header": {"stamp": stamp(th), "frame_id": ""},
-                          "pose": {"position": {"x": 3 * i * 0.01}}}, th + delay))
+            msgs.append(
+                (
+                    topic,
+                    "geometry_msgs/msg/PoseStamped",
+                    {
+                        "header": {"stamp": stamp(th), "frame_id": ""},
+                        "pose": {"position": {"x": 3 * i * 0.01}},
+                    },
+                    th + delay,
+                )
+            )
     msgs.append(("/step", "std_msgs/msg/String", {"data": "go"}, T0))
     rec = write_ros2(tmp_path / "r.mcap", sorted(msgs, key=lambda m: m[3]))
-    common = dict(state=[("a", "/early.pose.position.x"), ("b", "/late.pose.position.x")], labels="/step.data")
+    common = dict(
+        state=[("a", "/early.pose.position.x"), ("b", "/late.pose.position.x")], labels="/step.data"
+    )
     write_mapping(tmp_path / "h.yaml", **common, time="header")
     write_mapping(tmp_path / "l.yaml", **common, time="log")
     ingest([rec], tmp_path / "h.yaml", tmp_path / "h", quiet=True)
@@ -123,8 +162,9 @@ def test_header_time_vs_log_time(tmp_path):
     assert h.source["topics"]["/early"]["time_source"] == "header"
     assert h.source["topics"]["/step"]["time_source"] == "log (no header)"
     # a mapped state topic without a header under time: header is an error naming the entry
-    write_mapping(tmp_path / "bad.yaml", state=[("a", "/early.pose.position.x"), ("s", "/step.data")],
-                  time="header")
+    write_mapping(
+        tmp_path / "bad.yaml", state=[("a", "/early.pose.position.x"), ("s", "/step.data")], time="header"
+    )
     with pytest.raises(ItmcdError, match=r"state\[1\]"):
         ingest([rec], tmp_path / "bad.yaml", tmp_path / "bad", quiet=True)
     assert not (tmp_path / "bad").exists()
@@ -138,7 +178,10 @@ def _json_recording(path, with_schema: bool):
         w.start(profile="", library="test-json")
         sid = 0
         if with_schema:
-            schema = {"type": "object", "properties": {"timestamp": {"type": "object"}, "x": {"type": "number"}}}
+            schema = {
+                "type": "object",
+                "properties": {"timestamp": {"type": "object"}, "x": {"type": "number"}},
+            }
             sid = w.register_schema("Point", "jsonschema", json.dumps(schema).encode())
         pc = w.register_channel("/point", "json", sid)
         jc = w.register_channel("/joints", "json", 0)
@@ -149,8 +192,12 @@ def _json_recording(path, with_schema: bool):
             w.add_message(pc, log_time=t + 5 * MS, publish_time=t, data=json.dumps(msg).encode())
             names = ["j1", "j2"] if i % 2 else ["j2", "j1"]
             val = {"j1": ts, "j2": -ts}
-            w.add_message(jc, log_time=t, publish_time=t,
-                          data=json.dumps({"name": names, "position": [val[n] for n in names]}).encode())
+            w.add_message(
+                jc,
+                log_time=t,
+                publish_time=t,
+                data=json.dumps({"name": names, "position": [val[n] for n in names]}).encode(),
+            )
         w.finish()
     return path
 
@@ -158,8 +205,11 @@ def _json_recording(path, with_schema: bool):
 @pytest.mark.parametrize("with_schema", [True, False])
 def test_mcap_json_writer(tmp_path, with_schema):
     rec = _json_recording(tmp_path / "j.mcap", with_schema)
-    m = write_mapping(tmp_path / "m.yaml", state=[("x", "/point.x"), ("q1", '/joints.position[name=="j1"]')],
-                      action=[("q2", '/joints.position[name=="j2"]')])
+    m = write_mapping(
+        tmp_path / "m.yaml",
+        state=[("x", "/point.x"), ("q1", '/joints.position[name=="j1"]')],
+        action=[("q2", '/joints.position[name=="j2"]')],
+    )
     ingest([rec], m, tmp_path / "set", quiet=True)
     d = read_demoset(tmp_path / "set").demos[0]
     t_abs = (d.source["range"]["start_ns"] - T0) / 1e9 + d.t
@@ -192,14 +242,18 @@ def test_protobuf_foxglove_schemas(tmp_path):
             w.write_message("/pose", p, log_time=t + 3 * MS, publish_time=t)
             js = JointStates()
             js.timestamp.seconds, js.timestamp.nanos = t // 10**9, t % 10**9
-            for name in (["a", "b"] if i % 2 else ["b", "a"]):
+            for name in ["a", "b"] if i % 2 else ["b", "a"]:
                 j = js.joints.add()
                 j.name, j.position = name, (i if name == "a" else -i)
             w.write_message("/joints", js, log_time=t, publish_time=t)
         w.finish()
-    m = write_mapping(tmp_path / "m.yaml",
-                      state=[("x", "/pose.pose.position.x"), ("a", '/joints.joints[name=="a"].position')],
-                      action=[("b", '/joints.joints[:]{name=="b"}.position')], time="header", rate_hz=40.0)
+    m = write_mapping(
+        tmp_path / "m.yaml",
+        state=[("x", "/pose.pose.position.x"), ("a", '/joints.joints[name=="a"].position')],
+        action=[("b", '/joints.joints[:]{name=="b"}.position')],
+        time="header",
+        rate_hz=40.0,
+    )
     ingest([rec], m, tmp_path / "set", quiet=True)
     d = read_demoset(tmp_path / "set").demos[0]
     i = d.t / 0.025
@@ -225,9 +279,13 @@ def _rosbags_bag(path):
             t = T0 + i * 12_500_000
             names = ["elbow", "shoulder"] if i % 2 else ["shoulder", "elbow"]
             val = {"shoulder": 0.01 * i, "elbow": 1.0 - 0.02 * i}
-            msg = JointState(header=Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id=""),
-                             name=names, position=np.array([val[n] for n in names]),
-                             velocity=np.array([]), effort=np.array([]))
+            msg = JointState(
+                header=Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id=""),
+                name=names,
+                position=np.array([val[n] for n in names]),
+                velocity=np.array([]),
+                effort=np.array([]),
+            )
             w.write(cj, t, ts.serialize_cdr(msg, JointState.__msgtype__))
             w.write(cf, t, ts.serialize_cdr(Float64(data=float(i * i)), Float64.__msgtype__))
     return path
@@ -235,10 +293,15 @@ def _rosbags_bag(path):
 
 def test_rosbags_rosbag2_writer(tmp_path):
     bag = _rosbags_bag(tmp_path / "bag_one")
-    m = write_mapping(tmp_path / "m.yaml",
-                      state=[("sh", '/joint_states.position[name=="shoulder"]'),
-                             ("el", '/joint_states.position[name=="elbow"]')],
-                      action=[("f", "/effort.data")], rate_hz=10.0)
+    m = write_mapping(
+        tmp_path / "m.yaml",
+        state=[
+            ("sh", '/joint_states.position[name=="shoulder"]'),
+            ("el", '/joint_states.position[name=="elbow"]'),
+        ],
+        action=[("f", "/effort.data")],
+        rate_hz=10.0,
+    )
     ingest([bag], m, tmp_path / "set", quiet=True)
     d = read_demoset(tmp_path / "set").demos[0]
     i = d.t / 0.0125
@@ -282,7 +345,11 @@ def test_duplicate_and_unsorted_stamps(tmp_path):
 
 
 def test_gap_is_an_error_naming_topic_and_time(tmp_path):
-    msgs = [("/x", "std_msgs/msg/Float64", {"data": 0.0}, T0 + i * 10 * MS) for i in range(100) if not 40 <= i < 95]
+    msgs = [
+        ("/x", "std_msgs/msg/Float64", {"data": 0.0}, T0 + i * 10 * MS)
+        for i in range(100)
+        if not 40 <= i < 95
+    ]
     rec = write_ros2(tmp_path / "r.mcap", msgs)
     m = write_mapping(tmp_path / "m.yaml", state=[("x", "/x.data")])
     with pytest.raises(ItmcdError, match=r"/x: gap of 0\.560 s at t=0\.390 s") as e:
@@ -295,8 +362,11 @@ def test_gap_is_an_error_naming_topic_and_time(tmp_path):
 def test_bad_paths_name_the_entry_and_nearest(tmp_path):
     rec = _ros2_recording(tmp_path / "r.mcap")
     cases = [
-        ("/gripper/pose.pose.positon.x", r"\$\.state\[0\]\.path: .*no field 'positon'.*nearest: /gripper/pose\.pose\."
-                                         r"position\.x"),
+        (
+            "/gripper/pose.pose.positon.x",
+            r"\$\.state\[0\]\.path: .*no field 'positon'.*nearest: /gripper/pose\.pose\."
+            r"position\.x",
+        ),
         ("/gripper/pos.pose.position.x", r"no topic .*nearest topics: /gripper/pose"),
         ("/gripper/pose.pose.position", r"is a message"),
         ("/joint_states.position", r"is an array of"),
@@ -313,8 +383,11 @@ def test_bad_paths_name_the_entry_and_nearest(tmp_path):
 
 def test_names_and_ids(tmp_path):
     rec = _ros2_recording(tmp_path / "r.mcap")
-    m = write_mapping(tmp_path / "m.yaml", state=[("x", "/gripper/pose.pose.position.x")],
-                      action=[("x", "/gripper/cmd.data")])
+    m = write_mapping(
+        tmp_path / "m.yaml",
+        state=[("x", "/gripper/pose.pose.position.x")],
+        action=[("x", "/gripper/cmd.data")],
+    )
     with pytest.raises(ItmcdError, match=r"\$\.action\[0\]\.name: name 'x' already used"):
         ingest([rec], m, tmp_path / "set", quiet=True)
     (tmp_path / "b").mkdir()
