@@ -2,11 +2,20 @@
 
 One source is one demo (id = the file stem, or the folder name of a bag). Every mapped signal is
 resampled onto ``clock.rate_hz`` over the time range all mapped state/action signals share (see
-:mod:`itmcd_cli.resample`); labels are held until the next label message.
+:mod:`itmcd_cli.resample`: ``linear`` by default, ``hold`` never looks ahead, a gap longer than
+``clock.max_gap_s`` (default 0.5 s) inside that range is an error naming the topic and the time).
+Demo times ``t`` are seconds from the start of that range; its absolute start is in the demo's
+``source.range.start_ns``.
+
+Labels: the label topic's strings are held until the next label message; ``labels`` index
+``label_names``, -1 before the first label message. ``label_names`` lists every label string in
+the order first seen (time order within a source, sources in command-line order).
 
 ``clock.time: header`` takes each message's ``header.stamp`` (or a top-level ``timestamp``, as in
 Foxglove schemas); a mapped state/action topic without one is an error, a label topic without one
-(std_msgs/String) uses log time.
+(std_msgs/String) uses log time. Only mapped topics are decoded; raw samples are kept as compact
+arrays (8 bytes per value and stamp) until resampling, so memory grows with the mapped samples,
+not with the file.
 """
 
 from __future__ import annotations

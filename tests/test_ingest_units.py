@@ -95,3 +95,17 @@ def test_ranges_and_gaps():
     g = find_gap(t, 0, int(t[-1]), 0.5)
     assert g.start_ns == 100_000_000 and g.length_s == pytest.approx(0.8)
     assert find_gap(t, 950_000_000, int(t[-1]), 0.5) is None  # outside the shared range
+
+
+def test_progress_line_only_when_enabled(capsys):
+    from itmcd_cli.ingest import Progress
+
+    p = Progress("big.mcap", 10_000_000, enabled=True)
+    p.update(5_000_000)
+    p.close()
+    err = capsys.readouterr().err
+    assert "\ritmcd: reading big.mcap  50.0%" in err
+    q = Progress("big.mcap", 10_000_000, enabled=False)
+    q.update(5_000_000)
+    q.close()
+    assert capsys.readouterr().err == ""
