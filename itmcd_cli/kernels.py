@@ -1,0 +1,714 @@
+"""Numba kernels for the STARHMM (state-dependent-transition autoregressive HMM).
+
+All functions are pure: they read arrays and return new ones.  Arrays are 0-indexed; ``K`` is the
+number of phases (nodes) and row ``K`` of ``allowed`` / ``prior`` is the virtual START.
+
+Model, for a demo of ``N`` steps::
+
+    sigma_j(t) = sigmoid(init_logit[t, j])        initiation classifier of node j
+    beta_i(t)  = sigmoid(term_logit[t, i])        termination classifier of node i
+    W          = allowed * prior                  (only ratios within a row matter)
+    Init_ij(t) = W_ij sigma_j(t) / sum_k W_ik sigma_k(t)           (0 where W_ij = 0)
+    M_t[i, j]  = (1 - beta_i(t)) [i = j] + beta_i(t) Init_ij(t)     (t >= 1, epsilon marginalised)
+    P(rho, data) = Init_{START, rho_0}(0) prod_t exp(log_emit[t, rho_t]) prod_{t>=1} M_t[rho_{t-1}, rho_t]
+
+Implementation notes
+--------------------
+* Nothing of size ``N x K x K`` is built.  Per step the transition is applied in factorised form:
+  with ``log(beta_i Init_ij) = lq_i + log W_ij + log sigma_j`` (``lq_i = log beta_i - log Z_i``) the
+  forward pass needs the row-vector product ``exp(la + lq - max) @ W`` and the backward pass
+  ``W @ exp(y - max)``; ``Z_i = sum_k W_ik sigma_k`` is itself a product with shifted sigmoids.
+* Forward-backward keeps the filtered / backward quantities in the log domain (normalised per step by
+  their maximum) but does all O(K^2) work as shifted probability-space products, so the per-step cost
+  is O(K^2) flops plus O(K) exp/log.  A plain scaled recursion (one scale per step) is not enough:
+  with emission gaps of thousands of nats (tight Gaussians, a demo that skips a phase) states whose
+  filtered probability falls below 1e-308 of the best are lost for good and the log-likelihood comes
+  out wrong.  Here a column (forward) or row (backward) whose shifted sum is tiny is recomputed
+  exactly in log space over its graph neighbours, and a state far below the step's best is combined
+  with an exact ``logaddexp``, so no state is ever dropped by underflow.  Posteriors are absolute
+  probabilities; terms below ~1e-300 of them may underflow to 0.
+* Rows whose ``Z_i`` would underflow (initiation logits below ~-575 relative to the step's best) get
+  an exact log-sum-exp; logits may be +-inf.
+* Forbidden moves (``W_ij = 0``) are exactly impossible: they get exact zeros / ``-inf``, never an
+  epsilon.  Viterbi is a log-space max-product with the same factorisation.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+__all__ = ["Posterior", "forward_backward", "log_likelihood", "viterbi"]
+
+# Below this Z_i (row normaliser with shifted sigmoids) the row is recomputed exactly in log space.
+_Z_RESCUE = 1e-250
+# Below this shifted inflow sum a column (forward) / row (backward) is recomputed in log space.
+_U_SAFE = 1e-200
+# Below this shifted predicted probability a state's forward update is redone with an exact logaddexp.
+_P_SAFE = 1e-280
+# Floor for predicted probabilities when forming alpha_t / p_t (guards against 1/subnormal).
+_P_FLOOR = 1e-300
+# If every initiation logit of a step exceeds this, sigmoids are evaluated directly (one exp each).
+_FAST_LOGIT = -700.0
+
+
+class Posterior(NamedTuple):
+    """Result of :func:`forward_backward`.
+
+    Attributes
+    ----------
+    loglik : float
+        ``log sum_rho P(rho, data)``; ``-inf`` when no path is possible (then all arrays are NaN).
+    gamma : ndarray, shape (N, K)
+        ``P(rho_t = i | data)``.
+    term_post : ndarray, shape (N, K)
+        Row ``t >= 1``: ``P(rho_{t-1} = i, eps_{t-1} = 1 | data)``; row 0 is zeros.
+    enter_post : ndarray, shape (N, K)
+        Row ``t >= 1``: ``P(eps_{t-1} = 1, rho_t = j | data)``; row 0 is ``gamma[0]`` (entered from START).
+    trans_counts : ndarray, shape (K + 1, K)
+        ``sum_{t>=1} P(rho_{t-1} = i, eps_{t-1} = 1, rho_t = j | data)`` (includes ``j = i``,
+        "terminated and re-initiated itself"); row ``K`` is ``gamma[0]``.
+    """
+
+    loglik: float
+    gamma: np.ndarray
+    term_post: np.ndarray
+    enter_post: np.ndarray
+    trans_counts: np.ndarray
+
+
+# ----------------------------------------------------------------------------------------------
+# scalar helpers
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _log_sigmoid(x):
+    if x >= 0.0:
+        return -math.log1p(math.exp(-x))
+    return x - math.log1p(math.exp(x))
+
+
+@numba.njit(cache=True)
+def _log_sigmoid_pair(x):
+    """Return ``(log sigmoid(x), log sigmoid(-x))`` with one exp and one log1p."""
+    el = math.log1p(math.exp(-abs(x)))
+    if x >= 0.0:
+        return -el, -x - el
+    return x - el, -el
+
+
+@numba.njit(cache=True)
+def _sigmoid_pair(x):
+    """Return ``(sigmoid(x), sigmoid(-x))`` without cancellation."""
+    z = math.exp(-abs(x))
+    d = 1.0 / (1.0 + z)
+    if x >= 0.0:
+        return d, z * d
+    return z * d, d
+
+
+@numba.njit(cache=True)
+def _logaddexp(a, b):
+    if a > b:
+        d = b - a
+        if d < -50.0:  # also covers b = -inf; exp(-50) is below double precision
+            return a
+        return a + math.log1p(math.exp(d))
+    if b == -np.inf:  # both -inf
+        return b
+    d = a - b
+    if d < -50.0:
+        return b
+    return b + math.log1p(math.exp(d))
+
+
+@numba.njit(cache=True)
+def _fill_logsig(init_logit, t, logsig):
+    for j in range(logsig.shape[0]):
+        logsig[j] = _log_sigmoid(init_logit[t, j])
+
+
+@numba.njit(cache=True)
+def _row_logz(logW, i, logsig):
+    """Exact ``log sum_k W_ik sigma_k`` (``-inf`` if the sum is zero)."""
+    k = logsig.shape[0]
+    m = -np.inf
+    for kk in range(k):
+        v = logW[i, kk] + logsig[kk]
+        if v > m:
+            m = v
+    if m == -np.inf:
+        return -np.inf
+    s = 0.0
+    for kk in range(k):
+        s += math.exp(logW[i, kk] + logsig[kk] - m)
+    return m + math.log(s)
+
+
+# ----------------------------------------------------------------------------------------------
+# forward-backward: log-domain state, shifted probability-space products
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
+    """Per-step log pieces for ``t >= 1`` (row 0 unused).
+
+    ``logsig[t] = log sigma(t)``, ``l1b[t] = log(1 - beta(t))`` and
+    ``lq[t, i] = log beta_i(t) - log Z_i(t)`` with ``Z_i = sum_k W_ik sigma_k`` (``-inf`` if Z_i = 0),
+    so that ``log(beta_i Init_ij) = lq_i + log W_ij + log sigma_j``; ``lmax[t] = max_j logsig[t, j]``
+    and ``sig[t] = exp(logsig[t] - lmax[t])``.
+    """
+    n, k = init_logit.shape
+    lmax[0] = 0.0
+    for j in range(k):
+        sig[0, j] = 0.0
+        logsig[0, j] = 0.0
+        lq[0, j] = -np.inf
+        l1b[0, j] = 0.0
+    for t in range(1, n):
+        st = sig[t]
+        xmin = np.inf
+        for j in range(k):
+            if init_logit[t, j] < xmin:
+                xmin = init_logit[t, j]
+        if xmin > _FAST_LOGIT:
+            # sigmoids are normal numbers: one exp and one log each
+            smax = 0.0
+            for j in range(k):
+                s = _sigmoid_pair(init_logit[t, j])[0]
+                st[j] = s
+                if s > smax:
+                    smax = s
+            lm = math.log(smax)
+            inv = 1.0 / smax
+            for j in range(k):
+                logsig[t, j] = math.log(st[j])
+                st[j] *= inv
+        else:
+            lm = -np.inf
+            for j in range(k):
+                v = _log_sigmoid(init_logit[t, j])
+                logsig[t, j] = v
+                if v > lm:
+                    lm = v
+            for j in range(k):
+                st[j] = 0.0 if lm == -np.inf else math.exp(logsig[t, j] - lm)
+        lmax[t] = lm
+        for i in range(k):
+            zt = 0.0
+            for kk in range(k):
+                zt += W[i, kk] * st[kk]
+            b, ob = _sigmoid_pair(term_logit[t, i])
+            if zt >= _Z_RESCUE and b > _P_FLOOR and ob > _P_FLOOR:
+                lq[t, i] = math.log(b / zt) - lm
+                l1b[t, i] = math.log(ob)
+                continue
+            if zt >= _Z_RESCUE:
+                lz = lm + math.log(zt)
+            else:
+                lz = _row_logz(logW, i, logsig[t])
+            lb, lob = _log_sigmoid_pair(term_logit[t, i])
+            l1b[t, i] = lob
+            lq[t, i] = -np.inf if lz == -np.inf else lb - lz
+
+
+@numba.njit(cache=True)
+def _forward(log_emit, init_logit, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr, pred_idx, la):
+    """Forward pass.  ``la[t] = log alpha_t - max_j log alpha_t`` (filtered, max-normalised).
+
+    Inflow ``u_j = sum_i exp(la_i + lq_i - m) W_ij`` is a shifted probability-space product; a column
+    whose ``u_j`` is tiny (all its predecessors far below the best source) is redone exactly in log
+    space over its predecessors.  Returns the log-likelihood (``-inf`` if impossible).
+    """
+    n, k = log_emit.shape
+    src = np.empty(k)
+    u = np.empty(k)
+    xs = np.empty(k)
+    ys = np.empty(k)
+    ex = np.empty(k, dtype=np.bool_)
+    ls0 = np.empty(k)
+    _fill_logsig(init_logit, 0, ls0)
+    logz = _row_logz(logW, k, ls0)
+    if logz == -np.inf:
+        return -np.inf
+    m = -np.inf
+    for j in range(k):
+        v = logW[k, j] + ls0[j] - logz + log_emit[0, j]
+        la[0, j] = v
+        if v > m:
+            m = v
+    if m == -np.inf:
+        return -np.inf
+    for j in range(k):
+        la[0, j] -= m
+    ll = m
+    for t in range(1, n):
+        mq = -np.inf
+        for i in range(k):
+            s = la[t - 1, i] + lq[t, i]
+            src[i] = s
+            if s > mq:
+                mq = s
+        for j in range(k):
+            u[j] = 0.0
+        if mq > -np.inf:
+            for i in range(k):
+                a = math.exp(src[i] - mq)
+                if a != 0.0:
+                    for j in range(k):
+                        u[j] += a * W[i, j]
+        # stay branch xs_j = la_j + log(1 - beta_j); initiation branch ys_j (exact log for tiny u_j,
+        # else the upper bound log sigma_j + mq of log(sigma_j u_j) + mq, since u_j <= K)
+        sh = -np.inf
+        for j in range(k):
+            x = la[t - 1, j] + l1b[t, j]
+            xs[j] = x
+            if x > sh:
+                sh = x
+            if u[j] >= _U_SAFE:
+                ex[j] = False
+                y = logsig[t, j] + mq
+            else:
+                ex[j] = True
+                cm = -np.inf
+                for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                    i = pred_idx[pp]
+                    c = src[i] + logW[i, j]
+                    if c > cm:
+                        cm = c
+                if cm == -np.inf:
+                    y = -np.inf
+                else:
+                    s = 0.0
+                    for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                        i = pred_idx[pp]
+                        s += math.exp(src[i] + logW[i, j] - cm)
+                    y = logsig[t, j] + cm + math.log(s)
+            ys[j] = y
+            if y > sh:
+                sh = y
+        if sh == -np.inf:
+            return -np.inf
+        f = math.exp(mq + lmax[t] - sh) if mq > -np.inf else 0.0
+        m = -np.inf
+        for j in range(k):
+            if ex[j]:
+                yj = math.exp(ys[j] - sh)
+            elif f < 1e300:
+                yj = sig[t, j] * u[j] * f
+            else:
+                yj = math.exp(ys[j] - sh) * u[j]
+            pj = math.exp(xs[j] - sh) + yj
+            if pj >= _P_SAFE:
+                v = math.log(pj) + sh + log_emit[t, j]
+            else:
+                # far below the step's best: combine exactly in log space
+                yl = ys[j] if ex[j] else (ys[j] + math.log(u[j]) if u[j] > 0.0 else -np.inf)
+                v = _logaddexp(xs[j], yl) + log_emit[t, j]
+            la[t, j] = v
+            if v > m:
+                m = v
+        if m == -np.inf:
+            return -np.inf
+        for j in range(k):
+            la[t, j] -= m
+        ll += m
+    s = 0.0
+    for j in range(k):
+        s += math.exp(la[n - 1, j])
+    return ll + math.log(s)
+
+
+@numba.njit(cache=True)
+def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_post, enter_post, acc,
+              direct):
+    """Backward pass and posteriors.  Overwrites ``la`` with ``gamma`` in place.
+
+    With ``y_j = log sigma_j + log e_t(j) + log b_t(j)`` and ``g = exp(y - max y)``, ``v = W @ g``:
+    the two branches of ``alpha_{t-1}(i) b_{t-1}(i)`` are ``exp(la_i + log(1-beta_i) + log e_t(i) +
+    log b_t(i))`` (stay) and ``exp(la_i + lq_i + max y) v_i`` (terminate), both shifted by a common
+    maximum; ``xi_ij = c_i W_ij g_j`` with ``c_i = exp(la_i + lq_i + max y - L_t)`` so the factorised
+    transition counts are ``W * acc``.  Rows with tiny ``v_i`` are done exactly (``direct``).  Then
+    ``log b_{t-1} = log gamma_{t-1} - la_{t-1}``.  Returns False on numerical breakdown.
+    """
+    n, k = la.shape
+    lbt = np.zeros(k)
+    yv = np.empty(k)
+    g = np.empty(k)
+    v = np.empty(k)
+    z1 = np.empty(k)
+    z2 = np.empty(k)
+    e2 = np.empty(k)
+    exact = np.empty(k, dtype=np.bool_)
+    for i in range(k):
+        for j in range(k):
+            acc[i, j] = 0.0
+            direct[i, j] = 0.0
+    s = 0.0
+    for j in range(k):
+        e = math.exp(la[n - 1, j])
+        g[j] = e
+        s += e
+    for j in range(k):
+        gj = g[j] / s
+        lbt[j] = math.log(gj) - la[n - 1, j] if gj > 0.0 else -np.inf
+        la[n - 1, j] = gj
+    for t in range(n - 1, 0, -1):
+        my = -np.inf
+        for j in range(k):
+            y = logsig[t, j] + log_emit[t, j] + lbt[j]
+            yv[j] = y
+            if y > my:
+                my = y
+        for j in range(k):
+            g[j] = 0.0 if my == -np.inf else math.exp(yv[j] - my)
+        sh = -np.inf
+        for i in range(k):
+            ai = la[t - 1, i]
+            x = ai + l1b[t, i] + log_emit[t, i] + lbt[i]
+            z1[i] = x
+            if x > sh:
+                sh = x
+            sv = 0.0
+            for j in range(k):
+                sv += W[i, j] * g[j]
+            v[i] = sv
+            w = ai + lq[t, i]
+            if sv >= _U_SAFE:
+                exact[i] = False
+                w += my
+            else:
+                exact[i] = True
+                cm = -np.inf
+                for pp in range(succ_ptr[i], succ_ptr[i + 1]):
+                    j = succ_idx[pp]
+                    x = logW[i, j] + yv[j]
+                    if x > cm:
+                        cm = x
+                if cm == -np.inf or w == -np.inf:
+                    w = -np.inf
+                else:
+                    sv = 0.0
+                    for pp in range(succ_ptr[i], succ_ptr[i + 1]):
+                        j = succ_idx[pp]
+                        sv += math.exp(logW[i, j] + yv[j] - cm)
+                    w += cm + math.log(sv)
+            z2[i] = w
+            if w > sh:
+                sh = w
+        if not (sh > -np.inf and sh < np.inf):
+            return False
+        S = 0.0
+        for i in range(k):
+            e1 = math.exp(z1[i] - sh)
+            e = math.exp(z2[i] - sh)
+            if exact[i]:
+                t2 = e
+            else:
+                t2 = e * v[i]
+            e2[i] = e
+            z1[i] = e1
+            z2[i] = t2
+            S += e1 + t2
+        if not (S > 0.0 and S < np.inf):
+            return False
+        inv = 1.0 / S
+        L = sh + math.log(S)
+        for j in range(k):
+            enter_post[t, j] = 0.0
+        for i in range(k):
+            term_post[t, i] = z2[i] * inv
+            if exact[i]:
+                a = la[t - 1, i] + lq[t, i]
+                if a > -np.inf:
+                    for pp in range(succ_ptr[i], succ_ptr[i + 1]):
+                        j = succ_idx[pp]
+                        x = math.exp(a + logW[i, j] + yv[j] - L)
+                        direct[i, j] += x
+                        enter_post[t, j] += x
+            else:
+                ci = e2[i] * inv
+                if ci != 0.0:
+                    for j in range(k):
+                        x = ci * g[j]
+                        acc[i, j] += x
+                        enter_post[t, j] += x * W[i, j]
+        for i in range(k):
+            gi = (z1[i] + z2[i]) * inv
+            ai = la[t - 1, i]
+            lbt[i] = math.log(gi) - ai if gi > 0.0 else -np.inf
+            la[t - 1, i] = gi
+    for j in range(k):
+        term_post[0, j] = 0.0
+        enter_post[0, j] = la[0, j]
+    return True
+
+
+# ----------------------------------------------------------------------------------------------
+# Viterbi (log space)
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
+    n, k = log_emit.shape
+    delta = np.empty(k)
+    new = np.empty(k)
+    logsig = np.empty(k)
+    st = np.empty(k)
+    h = np.empty(k)
+    diag = np.empty(k)
+    bp = np.empty((n, k), dtype=np.int32)
+    _fill_logsig(init_logit, 0, logsig)
+    logz = _row_logz(logW, k, logsig)
+    if logz == -np.inf:
+        return -np.inf
+    best = -np.inf
+    for j in range(k):
+        d = logW[k, j] + logsig[j] - logz + log_emit[0, j]
+        delta[j] = d
+        if d > best:
+            best = d
+    if best == -np.inf:
+        return -np.inf
+    for t in range(1, n):
+        xmin = np.inf
+        for j in range(k):
+            if init_logit[t, j] < xmin:
+                xmin = init_logit[t, j]
+        if xmin > _FAST_LOGIT:
+            # sigmoids are normal numbers: one exp and one log each
+            smax = 0.0
+            for j in range(k):
+                s = _sigmoid_pair(init_logit[t, j])[0]
+                st[j] = s
+                if s > smax:
+                    smax = s
+            lm = math.log(smax)
+            inv = 1.0 / smax
+            for j in range(k):
+                logsig[j] = math.log(st[j])
+                st[j] *= inv
+        else:
+            _fill_logsig(init_logit, t, logsig)
+            lm = -np.inf
+            for j in range(k):
+                if logsig[j] > lm:
+                    lm = logsig[j]
+            for j in range(k):
+                st[j] = 0.0 if lm == -np.inf else math.exp(logsig[j] - lm)
+        for i in range(k):
+            zt = 0.0
+            for kk in range(k):
+                zt += W[i, kk] * st[kk]
+            b, ob = _sigmoid_pair(term_logit[t, i])
+            done = False
+            if zt >= _Z_RESCUE:
+                r = b / zt
+                x = ob + b * (W[i, i] * st[i] / zt)
+                if r > _P_FLOOR and x > _P_FLOOR:
+                    h[i] = delta[i] + (math.log(r) - lm)
+                    diag[i] = math.log(x)
+                    done = True
+                lz = lm + math.log(zt)
+            else:
+                lz = _row_logz(logW, i, logsig)
+            if not done:
+                lb, l1b = _log_sigmoid_pair(term_logit[t, i])
+                if lz == -np.inf:
+                    h[i] = -np.inf
+                    diag[i] = l1b
+                else:
+                    h[i] = delta[i] + lb - lz
+                    diag[i] = _logaddexp(l1b, lb + logW[i, i] + logsig[i] - lz)
+        best = -np.inf
+        for j in range(k):
+            # staying (no termination, or terminated and re-initiated itself)
+            val = delta[j] + diag[j]
+            arg = j
+            off = -np.inf
+            oarg = j
+            for i in range(k):
+                c = h[i] + logW[i, j]
+                if c > off:
+                    off = c
+                    oarg = i
+            off += logsig[j]
+            if off > val:
+                val = off
+                arg = oarg
+            val += log_emit[t, j]
+            new[j] = val
+            bp[t, j] = arg
+            if val > best:
+                best = val
+        if best == -np.inf:
+            return -np.inf
+        for j in range(k):
+            delta[j] = new[j]
+    best = -np.inf
+    arg = 0
+    for j in range(k):
+        if delta[j] > best:
+            best = delta[j]
+            arg = j
+    path[n - 1] = arg
+    for t in range(n - 1, 0, -1):
+        arg = bp[t, arg]
+        path[t - 1] = arg
+    return best
+
+
+# ----------------------------------------------------------------------------------------------
+# Python wrappers
+# ----------------------------------------------------------------------------------------------
+
+
+def _as_float_2d(name, x, shape=None):
+    try:
+        a = np.ascontiguousarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a float array: {exc}") from None
+    if a.ndim != 2:
+        raise ValueError(f"{name} must be 2-D, got shape {a.shape}")
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    if np.isnan(a).any():
+        raise ValueError(f"{name} must not contain NaN")
+    return a
+
+
+def _validate(log_emit, init_logit, term_logit, allowed, prior):
+    """Check shapes/values; return contiguous float64 inputs and row-normalised ``W``, ``log W``."""
+    le = _as_float_2d("log_emit", log_emit)
+    n, k = le.shape
+    if n < 1 or k < 1:
+        raise ValueError(f"log_emit must have shape (N, K) with N >= 1 and K >= 1, got {le.shape}")
+    if np.isposinf(le).any():
+        raise ValueError("log_emit must not contain +inf")
+    il = _as_float_2d("init_logit", init_logit, (n, k))
+    tl = _as_float_2d("term_logit", term_logit, (n, k))
+    al = np.asarray(allowed)
+    if al.shape != (k + 1, k):
+        raise ValueError(f"allowed must have shape (K + 1, K) = {(k + 1, k)}, got {al.shape}")
+    if al.dtype != np.bool_:
+        if al.dtype.kind not in "biuf" or not np.isin(al, (0, 1)).all():
+            raise ValueError("allowed must be a boolean array (or 0/1 values)")
+        al = al.astype(bool)
+    pr = np.asarray(prior, dtype=np.float64)
+    if pr.shape != (k + 1, k):
+        raise ValueError(f"prior must have shape (K + 1, K) = {(k + 1, k)}, got {pr.shape}")
+    if not np.isfinite(pr).all() or (pr < 0).any():
+        raise ValueError("prior must be finite and >= 0")
+    W = np.where(al, pr, 0.0)
+    rmax = W.max(axis=1)
+    W = np.ascontiguousarray(W / np.where(rmax > 0, rmax, 1.0)[:, None])
+    with np.errstate(divide="ignore"):
+        logW = np.log(W)
+    return le, il, tl, W, logW
+
+
+def _csr(mask):
+    """Row-wise nonzero pattern of a boolean matrix as (ptr, idx) int64 arrays."""
+    ptr = np.zeros(mask.shape[0] + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum(mask.sum(1))
+    return ptr, np.ascontiguousarray(np.nonzero(mask)[1], dtype=np.int64)
+
+
+def _run_forward(le, il, tl, W, logW):
+    n, k = le.shape
+    logsig = np.empty((n, k))
+    lq = np.empty((n, k))
+    l1b = np.empty((n, k))
+    sig = np.empty((n, k))
+    lmax = np.empty(n)
+    _prep(il, tl, W, logW, logsig, lq, l1b, sig, lmax)
+    pred_ptr, pred_idx = _csr((W[:k] > 0).T)
+    la = np.empty((n, k))
+    ll = _forward(le, il, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr, pred_idx, la)
+    return float(ll), (logsig, lq, l1b, la)
+
+
+def forward_backward(log_emit, init_logit, term_logit, allowed, prior) -> Posterior:
+    """Posterior marginals of the STARHMM for one demo (forward-backward, see module notes).
+
+    Parameters
+    ----------
+    log_emit : array_like, shape (N, K)
+        ``log p(x_t | rho_t = i)``.
+    init_logit : array_like, shape (N, K)
+        Logit of node j's initiation classifier at the state that starts step t.
+    term_logit : array_like, shape (N, K)
+        Logit of node i's termination classifier at the same state (row 0 unused).
+    allowed : array_like of bool, shape (K + 1, K)
+        ``allowed[i, j]``: j is a successor of i; row K = START's allowed first phases.
+    prior : array_like, shape (K + 1, K)
+        Non-negative weights ``pi_ij``; ``W = allowed * prior``.
+
+    Returns
+    -------
+    Posterior
+        ``loglik`` and the posterior arrays (see :class:`Posterior`).  If no path has positive
+        probability, ``loglik = -inf`` and every posterior array is filled with NaN.
+
+    Notes
+    -----
+    ``P(eps_{t-1} = 1, rho_{t-1} = i, rho_t = j | data) = alpha_{t-1}(i) beta_i(t) Init_ij(t)
+    e_t(j) b_t(j) / L``, computed without an ``N x K x K`` array.  Time ``O(N K^2)``, memory
+    ``O(N K)``.  Raises ``FloatingPointError`` if a backward normaliser is not finite (should not
+    happen when ``loglik`` is finite).
+    """
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, prior)
+    n, k = le.shape
+    ll, (logsig, lq, l1b, la) = _run_forward(le, il, tl, W, logW)
+    if ll == -np.inf:
+        nan = np.full((n, k), np.nan)
+        return Posterior(-np.inf, nan, nan.copy(), nan.copy(), np.full((k + 1, k), np.nan))
+    term_post = np.empty((n, k))
+    enter_post = np.empty((n, k))
+    acc = np.empty((k, k))
+    direct = np.empty((k, k))
+    succ_ptr, succ_idx = _csr(W[:k] > 0)
+    ok = _backward(le, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_post, enter_post, acc, direct)
+    if not ok:
+        raise FloatingPointError("forward_backward: backward recursion broke down numerically")
+    gamma = la
+    trans = np.empty((k + 1, k))
+    trans[:k] = W[:k] * acc + direct
+    trans[k] = gamma[0]
+    return Posterior(ll, gamma, term_post, enter_post, trans)
+
+
+def log_likelihood(log_emit, init_logit, term_logit, allowed, prior) -> float:
+    """Marginal log-likelihood ``log sum_rho P(rho, data)`` (forward pass only).
+
+    Same parameters as :func:`forward_backward`; returns ``-inf`` if no path is possible.
+    """
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, prior)
+    return _run_forward(le, il, tl, W, logW)[0]
+
+
+def viterbi(log_emit, init_logit, term_logit, allowed, prior) -> tuple[np.ndarray, float]:
+    """Most probable phase path under ``M_t`` (termination marginalised), in log space.
+
+    Same parameters as :func:`forward_backward`.
+
+    Returns
+    -------
+    path : ndarray of int64, shape (N,)
+        ``argmax_rho P(rho, data)``; ``np.full(N, -1)`` if no path has positive probability.
+    logp : float
+        ``log P(path, data)``; ``-inf`` if no path is possible.
+    """
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, prior)
+    n = le.shape[0]
+    path = np.empty(n, dtype=np.int64)
+    logp = float(_viterbi(le, il, tl, W, logW, path))
+    if logp == -np.inf:
+        return np.full(n, -1, dtype=np.int64), -np.inf
+    return path, logp
