@@ -1,0 +1,117 @@
+"""`init --method gmm` (paper §IV-E-2): a GMM over (s, a) segments demos sampled from a known STARHMM.
+
+The known chain is :func:`itmcd_cli.sample.example_chain` (right -> up -> left on a 2-D point); its
+demos end when `left` terminates. Expectations come from that model, never from a run.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from itmcd_cli import starhmm
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.formats import Demo, DemoSet, output_dir, write_demoset
+from itmcd_cli.init_gmm import init_gmm, parse_components, per_step_nodes, smooth_labels
+from itmcd_cli.model import read_model
+from itmcd_cli.sample import example_chain, sample_demo
+
+CHAIN = example_chain()
+
+
+@pytest.fixture(scope="module")
+def chain_demos():
+    st = starhmm.fsa_structure(CHAIN)
+    rng = np.random.default_rng(7)
+    demos, truth = [], []
+    for i in range(5):
+        s, a, ph = sample_demo(CHAIN, st, np.array([0.0, 0.0]), 300, rng, stop_at=2)
+        demos.append(Demo(f"d{i}", np.arange(len(s)) * 0.05, s, a))
+        truth.append(ph)
+    return DemoSet(CHAIN.state_names, CHAIN.action_names, 20.0, tuple(demos)), truth
+
+
+def _check_recovery(model, ds, truth):
+    # structure: exactly the chain p0 -> p1 -> p2 from START
+    assert model.kappa == 3
+    assert set(model.edges) == {(0, 1), (1, 2)}
+    assert model.start == (0,)
+    paths = per_step_nodes(model, ds.demos)
+    acc = np.mean(np.concatenate([p == t for p, t in zip(paths, truth, strict=True)]))
+    assert acc >= 0.95, f"segmentation accuracy {acc:.3f}"
+    assert model.gmm is not None
+
+
+@pytest.mark.parametrize("components", [3, "auto"])
+def test_recovers_known_chain(chain_demos, components):
+    ds, truth = chain_demos
+    model, _, summary = init_gmm(ds, "g", rng=np.random.default_rng(0), components=components)
+    _check_recovery(model, ds, truth)
+    assert summary["nodes"] == 3
+
+
+def test_seeded(chain_demos):
+    ds, _ = chain_demos
+    a, _, _ = init_gmm(ds, "g", rng=np.random.default_rng(3), components=3)
+    b, _, _ = init_gmm(ds, "g", rng=np.random.default_rng(3), components=3)
+    for x, y in zip(a.nodes, b.nodes, strict=True):
+        assert np.array_equal(x.dynamics.A, y.dynamics.A) and np.array_equal(x.init, y.init)
+    assert np.array_equal(a.gmm.means, b.gmm.means)
+
+
+def test_over_segmenting_gmm_still_gives_a_loop_free_fsa(chain_demos):
+    """6 components for 3 phases: the demos never revisit a phase, so the merged FSA has no loop."""
+    ds, _ = chain_demos
+    model, _, _ = init_gmm(ds, "g", rng=np.random.default_rng(0), components=6)
+    import networkx as nx
+
+    from itmcd_cli.fsa import graph
+
+    g = graph([nd.id for nd in model.nodes], model.edges, model.start)
+    assert nx.is_directed_acyclic_graph(g)
+
+
+def test_smooth_labels_absorbs_short_runs():
+    lab = np.array([0] * 10 + [1] * 2 + [0] * 3 + [2] * 10)
+    logp = np.zeros((len(lab), 3))
+    logp[10:12, 2] = 1.0  # the short run of 1 fits component 2 better than 0 ...
+    logp[10:12, 0] = 0.5
+    out = smooth_labels(lab, logp, min_steps=3)
+    # the run of 1 (length 2) goes first: neighbours are 0 and 0 -> 0; then 0-run of 15 is long enough
+    assert out.tolist() == [0] * 15 + [2] * 10
+    # a short run between 0 and 2 joins the neighbour whose component explains it better
+    lab2 = np.array([0] * 10 + [1] * 2 + [2] * 10)
+    out2 = smooth_labels(lab2, logp[: len(lab2)], min_steps=3)
+    assert out2.tolist() == [0] * 10 + [2] * 12
+    # min_steps 1 leaves everything alone
+    assert smooth_labels(lab, logp, 1).tolist() == lab.tolist()
+
+
+def test_parse_components():
+    assert parse_components("auto") == "auto"
+    assert parse_components("4") == 4
+    for bad in ("0", "x", "-2"):
+        with pytest.raises(ItmcdError):
+            parse_components(bad)
+
+
+def test_cli_init_gmm(chain_demos, tmp_path):
+    ds, truth = chain_demos
+    with output_dir(tmp_path / "demos") as tmp:
+        write_demoset(tmp, ds)
+    out = tmp_path / "model"
+    cmd = [sys.executable, "-m", "itmcd_cli", "init", "--method", "gmm", "--demos", str(tmp_path / "demos"),
+           "--components", "3", "--name", "G", "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    model = read_model(out / "model.yaml")
+    assert model.name == "G" and model.gmm is not None
+    _check_recovery(model, ds, truth)
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 2 and "already exists" in r.stderr
+    bad = cmd[:-4] + ["--components", "zero", "--name", "G", "--out", str(tmp_path / "m2"), "--force"]
+    r = subprocess.run(bad, capture_output=True, text=True)
+    assert r.returncode == 2 and "--components" in r.stderr
