@@ -176,11 +176,11 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
     if any(p.size and p[0] < 0 for p in paths):
         raise ItmcdError("a demo has zero likelihood under the fitted STARHMM", where=where)
     model = fsa_from_paths(base, res.nodes, steps, paths)
+    seqs = model_sequences(paths)
     summary = {"components": int(len(gmm.weights)), "segments_nodes": K, "min_steps": min_steps,
                "nodes": model.kappa, "iterations": res.n_iter, "converged": res.converged,
                "loglik_trace": res.loglik_history,
-               "sequences": {d.id: [int(x) for x in seq] for d, seq in zip(demos, model_sequences(model, paths,
-                                                                                                res.nodes), strict=True)}}
+               "sequences": {d.id: seq for d, seq in zip(demos, seqs, strict=True)}}
     return model, notes, summary
 
 
@@ -215,7 +215,7 @@ def fsa_from_paths(base: Model, nodes, steps, paths) -> Model:
     return base.with_(nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
 
 
-def model_sequences(model: Model, paths, nodes) -> list[list[int]]:
+def model_sequences(paths) -> list[list[int]]:
     """The collapsed node-id sequence of each path (same numbering as :func:`fsa_from_paths`)."""
     new_id = {q: i for i, q in enumerate(_order_of_use(paths))}
     return [[new_id[int(q)] for q in fsa.collapse(p)] for p in paths]
