@@ -69,6 +69,22 @@ def guarded(fn):
     return wrapper
 
 
+def parse_hyper(text: str) -> dict:
+    """``--hyper`` JSON: keys of the model's hyper-parameters (starhmm.DEFAULT_HYPER)."""
+    from itmcd_cli.starhmm import DEFAULT_HYPER
+
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ItmcdError(f"not valid JSON ({exc.msg})", where="--hyper") from None
+    if not isinstance(doc, dict):
+        raise ItmcdError("expected a JSON object", where="--hyper")
+    unknown = sorted(set(doc) - set(DEFAULT_HYPER))
+    if unknown:
+        raise ItmcdError(f"unknown key {unknown[0]!r}; known: {', '.join(DEFAULT_HYPER)}", where="--hyper")
+    return doc
+
+
 def echo_json(obj: object) -> None:
     typer.echo(json.dumps(obj, indent=2, allow_nan=True))
 
@@ -237,6 +253,129 @@ def select_cmd(
     typer.echo(selection.markdown(table, criterion.value), nl=False)
     for line in selection.decision_lines(table, criterion.value):
         typer.echo(line)
+
+
+class Method(str, Enum):
+    user = "user"
+    gmm = "gmm"
+
+
+@app.command("init")
+@guarded
+def init_cmd(
+    demos: DemosOpt,
+    name: Annotated[str, typer.Option("--name", help="Model name (shown in AIC tables).")],
+    out: OutOpt,
+    method: Annotated[Method, typer.Option("--method", help="user: one node per task-spec step; gmm: automated "
+                                           "(an (s, a) GMM segments the demos).")] = Method.user,
+    task: Annotated[Path | None, typer.Option("--task", help="Task spec YAML (schemas/task.schema.json).")] = None,
+    components: Annotated[str, typer.Option("--components", help="gmm: number of GMM components, or 'auto' "
+                                            "(BIC over 2..12).")] = "auto",
+    min_duration: Annotated[float | None, typer.Option("--min-duration", help="gmm: shortest segment in seconds "
+                                                      "(default 0.3).")] = None,
+    no_refine: Annotated[bool, typer.Option("--no-refine", help="Skip the EM fine-tuning.")] = False,
+    hyper: Annotated[str, typer.Option("--hyper", help='JSON of hyper-parameters, e.g. \'{"ridge": 0.01}\'.')] = "{}",
+    seed: Seed = 0,
+    force: Force = False,
+) -> None:
+    """Build an initial model from demonstrations (writes OUT/model.yaml).
+
+    Example: itmcd init --method user --demos demos --task task.yaml --name R --out models/R
+
+    Example: itmcd init --method gmm --demos demos --components auto --name G --out models/G
+    """
+    import numpy as np
+
+    from itmcd_cli.formats import output_dir, provenance, read_demoset
+    from itmcd_cli.model import write_model
+
+    if method == Method.gmm:
+        from itmcd_cli.init_gmm import parse_components, run_init
+
+        run_init(demos, name, out, parse_components(components), min_duration, seed=seed, force=force, echo=typer.echo)
+        return
+    if task is None:
+        raise ItmcdError("--method user needs --task SPEC", where="--task")
+    from itmcd_cli.init_user import init_user, read_task
+
+    spec = read_task(task)
+    ds = read_demoset(demos)
+    if out.exists() and not force:
+        raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
+    model, notes, summary = init_user(ds, spec, name, rng=np.random.default_rng(seed), refine=not no_refine,
+                                      hyper=parse_hyper(hyper), where=f"{demos}/manifest.yaml")
+    model = model.with_(provenance=provenance([demos, task], seed=seed, method=method.value,
+                                              refine=summary or None))
+    for line in notes:
+        typer.echo(f"itmcd: warning: {line}", err=True)
+    with output_dir(out, force=force) as tmp:
+        write_model(tmp / "model.yaml", model)
+    typer.echo(f"wrote {out}/model.yaml: {model.kappa} nodes, {len(model.edges)} edges"
+               + (f", EM {summary['iterations']} iterations" if summary else ""))
+
+
+class SimFormat(str, Enum):
+    mcap = "mcap"
+    csv = "csv"
+
+
+def _write_sim(episodes, domain: str, out: Path, fmt: SimFormat, force: bool) -> None:
+    from itmcd_cli.formats import output_dir
+    from itmcd_cli.sim import write_dataset
+
+    with output_dir(out, force=force) as tmp:
+        write_dataset(tmp, episodes, domain=domain, fmt=fmt.value)
+    typer.echo(f"wrote {out}: {len(episodes)} {domain} recordings ({fmt.value}) and mapping.yaml")
+
+
+SimN = Annotated[int, typer.Option("--n", "-n", min=1, help="Number of demonstrations.")]
+SimFmt = Annotated[SimFormat, typer.Option("--format", help="mcap (ROS 2) or csv.")]
+
+
+@sim_app.command("blocksort")
+@guarded
+def sim_blocksort_cmd(
+    scenario: Annotated[str, typer.Option("--scenario", help="<colour>[-left|-right][-held], e.g. red, red-left.")],
+    out: OutOpt,
+    n: SimN = 1,
+    seed: Seed = 0,
+    fmt: SimFmt = SimFormat.mcap,
+    force: Force = False,
+) -> None:
+    """Block sorting (paper §V-A): a scripted mouse demonstrator sorts blocks into bins.
+
+    Example: itmcd sim blocksort --scenario red --n 4 --seed 0 --out rec/red
+    """
+    from itmcd_cli.sim import blocksort
+
+    try:
+        episodes = blocksort.generate(scenario, n, seed)
+    except ValueError as exc:
+        raise ItmcdError(str(exc), where="--scenario") from None
+    _write_sim(episodes, "blocksort", out, fmt, force)
+
+
+@sim_app.command("pour")
+@guarded
+def sim_pour_cmd(
+    lid: Annotated[str, typer.Option("--lid", help="open or closed.")],
+    out: OutOpt,
+    n: SimN = 1,
+    seed: Seed = 0,
+    fmt: SimFmt = SimFormat.mcap,
+    force: Force = False,
+) -> None:
+    """Pouring (paper §V-B): a kinesthetic demonstrator (removes the lid, then) pours into a mug.
+
+    Example: itmcd sim pour --lid closed --n 5 --seed 0 --out rec/closed
+    """
+    from itmcd_cli.sim import pour
+
+    try:
+        episodes = pour.generate(lid, n, seed)
+    except ValueError as exc:
+        raise ItmcdError(str(exc), where="--lid") from None
+    _write_sim(episodes, "pour", out, fmt, force)
 
 
 def main() -> None:

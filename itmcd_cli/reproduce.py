@@ -1,0 +1,269 @@
+"""The paper's model-selection experiments (§V-A, Fig. 5 and 6) through the real pipeline.
+
+Every stage is the ``itmcd`` command a user would run (invoked in-process): ``sim blocksort`` writes
+ROS 2 MCAP recordings, ``ingest`` makes demo sets, ``init --method user`` builds the models, ``correct``
+and ``select`` do the rest, ``export`` draws the FSAs. Everything is derived from one seed; one
+configuration (``--hyper``, the same for every experiment and seed) is passed to every ``init``.
+
+Run: ``python -m itmcd_cli.reproduce --seed 0 --out results`` (``make reproduce-selection``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from itmcd_cli.formats import dump_yaml
+
+COLOURS = ("red", "green", "blue")
+POOL = 4          # demos per scenario in a training pool
+MAX_NEW = 2       # K of `correct`
+
+
+def run(*args: str) -> None:
+    """Run one ``itmcd`` command in-process; raise if it fails."""
+    from itmcd_cli.cli import app
+
+    try:
+        app([str(a) for a in args], standalone_mode=False)
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            raise RuntimeError(f"itmcd {' '.join(map(str, args))} exited {exc.code}") from None
+    except Exception as exc:  # click raises Exit for typer.Exit in non-standalone mode
+        code = getattr(exc, "exit_code", 1)
+        if code != 0:
+            raise RuntimeError(f"itmcd {' '.join(map(str, args))} exited {code}") from None
+
+
+def task_spec(sorts: list[str], held: tuple[str, ...] = ()) -> dict:
+    """grasp -> sort_<c> -> return for each colour in ``sorts``; START -> sort_<c> -> return for ``held``."""
+    steps = [{"name": "grasp", "labels": ["grasp"]}]
+    steps += [{"name": f"sort_{c}", "labels": [f"sort_{c}"]} for c in [*sorts, *held]]
+    steps.append({"name": "return", "labels": ["return"]})
+    edges = [["grasp", f"sort_{c}"] for c in sorts] + [[f"sort_{c}", "return"] for c in [*sorts, *held]]
+    return {"format": "itmcd.task/1", "steps": steps, "edges": edges, "start": ["grasp", *[f"sort_{c}" for c in held]]}
+
+
+class Runner:
+    """Paths and seeds of one run; recordings and intermediate files go under ``work``."""
+
+    def __init__(self, seed: int, out: Path, work: Path, hyper: dict, criterion: str, refine: bool):
+        self.seed, self.out, self.work = seed, out, work
+        self.hyper, self.criterion, self.refine = hyper, criterion, refine
+        self.counter = 0
+
+    def sim(self, scenario: str, n: int) -> Path:
+        """Record ``n`` demos of ``scenario`` with their own seed; returns the recordings folder."""
+        self.counter += 1
+        folder = self.work / "rec" / f"{scenario}_{self.counter:02d}"
+        run("sim", "blocksort", "--scenario", scenario, "--n", n, "--seed", self.seed * 1000 + self.counter,
+            "--out", folder, "--force")
+        return folder
+
+    def ingest(self, folders: list[Path], name: str) -> Path:
+        out = self.work / "demos" / name
+        sources = sorted(p for f in folders for p in f.glob("*.mcap"))
+        run("ingest", *sources, "--mapping", folders[0] / "mapping.yaml", "--out", out, "--quiet", "--force")
+        return out
+
+    def init(self, demos: Path, spec: dict, name: str) -> Path:
+        task = self.work / "tasks" / f"{name}.yaml"
+        task.parent.mkdir(parents=True, exist_ok=True)
+        task.write_text(dump_yaml(spec))
+        out = self.work / "models" / name
+        args = ["init", "--method", "user", "--demos", demos, "--task", task, "--name", name, "--out", out,
+                "--seed", self.seed, "--hyper", json.dumps(self.hyper), "--force"]
+        run(*args, *([] if self.refine else ["--no-refine"]))
+        return out / "model.yaml"
+
+    def select(self, demos: Path, out: Path, *, models=(), candidates: Path | None = None) -> dict:
+        args = ["select", "--demos", demos, "--out", out, "--criterion", self.criterion, "--force"]
+        for m in models:
+            args += ["--model", m]
+        if candidates:
+            args += ["--candidates", candidates]
+        run(*args)
+        return json.loads((out / "report.json").read_text())
+
+    def correct(self, model: Path, prior: Path, corrective: Path, name: str, jobs: int) -> Path:
+        out = self.work / "candidates" / name
+        run("correct", "--model", model, "--prior", prior, "--corrective", corrective, "--max-new", MAX_NEW,
+            "--out", out, "--jobs", jobs, "--seed", self.seed, "--quiet", "--force")
+        return out
+
+
+def _base_and_selected(sel_dir: Path, base_model: Path) -> tuple[dict, dict]:
+    """Structure views of the base model and of the selected one (with ``changed``: parameters moved)."""
+    from itmcd_cli.model import model_to_dict, read_model
+
+    base = read_model(base_model)
+    chosen = read_model(sel_dir / "selected" / "model.yaml")
+    changed = model_to_dict(base)["nodes"] != model_to_dict(chosen)["nodes"]
+    return _structure(base), {**_structure(chosen), "changed": changed}
+
+
+def _structure(model) -> dict:
+    name = {nd.id: nd.name for nd in model.nodes}
+    return {"nodes": sorted(name.values()), "edges": sorted(f"{name[a]}->{name[b]}" for a, b in model.edges),
+            "start": sorted(name[s] for s in model.start)}
+
+
+def _added(base: dict, chosen: dict) -> tuple[set, set]:
+    starts = {f"START->{s}" for s in set(chosen["start"]) - set(base["start"])}
+    return set(chosen["nodes"]) - set(base["nodes"]), (set(chosen["edges"]) - set(base["edges"])) | starts
+
+
+def classify_modification(base: dict, chosen: dict, base_label: str) -> str:
+    """From the selected FSA, not its name: ``L/R`` a node was added; ``LR`` the existing nodes were
+    modified (widened) without a new node; the base label (``L`` or ``R``) nothing changed."""
+    new_nodes, _ = _added(base, chosen)
+    if new_nodes:
+        return "L/R"
+    return "LR" if chosen["changed"] or _added(base, chosen)[1] else base_label
+
+
+def classify_edge(base: dict, chosen: dict) -> str:
+    """From the selected FSA: ``R/B`` a node was added; ``RB`` the edge grasp -> sort_blue was added
+    (no node); ``RB*`` no structural update; ``other`` any other structural change."""
+    new_nodes, new_edges = _added(base, chosen)
+    if new_nodes:
+        return "R/B"
+    if "grasp->sort_blue" in new_edges:
+        return "RB"
+    return "RB*" if not new_edges else "other"
+
+
+def node_addition(r: Runner) -> tuple[dict, list]:
+    pool = r.ingest([r.sim(c, POOL) for c in COLOURS], "pool_rgb")
+    models = {}
+    for name, cols in (("R", ["red"]), ("RG", ["red", "green"]), ("RGB", ["red", "green", "blue"])):
+        models[name] = r.init(pool, task_spec(cols), name)
+    decisions, rows = {}, []
+    for c in COLOURS:
+        demos = r.ingest([r.sim(c, 1)], f"test_{c}")
+        out = r.out / "node_addition" / c
+        rep = r.select(demos, out, models=list(models.values()))
+        decisions[c] = rep["selected"]
+        rows.append({"key": c, "report": rep, "dir": out, "demos": demos})
+    return decisions, rows
+
+
+def node_modification(r: Runner, jobs: int) -> tuple[dict, list]:
+    decisions, rows = {}, []
+    for side, other, key, label in (("left", "right", "left_model_right_demo", "L"),
+                                    ("right", "left", "right_model_left_demo", "R")):
+        pool = r.ingest([r.sim(f"red-{side}", POOL)], f"pool_{side}")
+        model = r.init(pool, task_spec(["red"]), label)
+        corr = r.ingest([r.sim(f"red-{other}", 1)], f"corr_{other}")
+        cands = r.correct(model, pool, corr, f"{label}_{other}", jobs)
+        out = r.out / "node_modification" / key
+        rep = r.select(corr, out, candidates=cands)
+        base, chosen = _base_and_selected(out, model)
+        decisions[key] = classify_modification(base, chosen, label)
+        rows.append({"key": key, "report": rep, "dir": out, "demos": corr, "base": base, "chosen": chosen})
+    return decisions, rows
+
+
+def edge_addition(r: Runner, jobs: int) -> tuple[dict, list]:
+    pool = r.ingest([r.sim("red", POOL), r.sim("blue-held", POOL)], "pool_red_blueheld")
+    spec = task_spec(["red"], held=("blue",))
+    model = r.init(pool, spec, "RB_held")
+    corr = r.ingest([r.sim("blue", 1)], "corr_blue")
+    cands = r.correct(model, pool, corr, "RB_held_blue", jobs)
+    out = r.out / "edge_addition" / "blue_from_table"
+    rep = r.select(corr, out, candidates=cands)
+    base, chosen = _base_and_selected(out, model)
+    row = {"key": "blue_from_table", "report": rep, "dir": out, "demos": corr, "base": base, "chosen": chosen}
+    return {"blue_from_table": classify_edge(base, chosen)}, [row]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=Path("results"))
+    ap.add_argument("--work", type=Path, default=None, help="intermediate files (default OUT/work/seedS)")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--criterion", default="aic", choices=["aic", "bic"])
+    ap.add_argument("--hyper", default="{}", help="JSON of model hyper-parameters, the same for every init")
+    ap.add_argument("--refine", action="store_true", help="EM fine-tuning after user init (default: off)")
+    ap.add_argument("--no-pictures", action="store_true")
+    a = ap.parse_args(argv)
+    work = a.work or a.out / "work" / f"seed{a.seed}"
+    for sub in ("node_addition", "node_modification", "edge_addition"):
+        shutil.rmtree(a.out / sub, ignore_errors=True)
+    r = Runner(a.seed, a.out, work, json.loads(a.hyper), a.criterion, a.refine)
+    t0 = time.perf_counter()
+    na, na_rows = node_addition(r)
+    nm, nm_rows = node_modification(r, a.jobs)
+    ea, ea_rows = edge_addition(r, a.jobs)
+    fig6 = {"node_addition": na, "node_modification": nm, "edge_addition": ea}
+    seconds = time.perf_counter() - t0
+    summary = {"seed": a.seed, "criterion": a.criterion, "hyper": json.loads(a.hyper), "refine": a.refine,
+               "seconds": round(seconds, 1), "fig6": fig6, "margins": _margins(na_rows, nm_rows, ea_rows)}
+    (a.out / "fig6.json").write_text(json.dumps(fig6, indent=2) + "\n")
+    (a.out / f"summary_seed{a.seed}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    _write_tables(a.out, na_rows, nm_rows, ea_rows)
+    if not a.no_pictures:
+        from itmcd_cli import plots
+
+        plots.experiment_pictures(na_rows + nm_rows + ea_rows)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _margins(na_rows, nm_rows, ea_rows) -> dict:
+    """Per decision: the selected model and the gaps (AIC and BIC) to the runner-up."""
+    from itmcd_cli.selection import CRITERIA
+
+    out = {}
+    for rows in (na_rows, nm_rows, ea_rows):
+        for row in rows:
+            key = row["key"]
+            table = _table_from_csv(row["dir"] / "scores.csv")
+            out[key] = {}
+            for crit in CRITERIA:
+                ranked = sorted(table, key=lambda m: (table[m][crit], table[m]["k"], m))
+                gap = table[ranked[1]][crit] - table[ranked[0]][crit] if len(ranked) > 1 else None
+                out[key][crit] = {"selected": ranked[0], "runner_up": ranked[1] if len(ranked) > 1 else None,
+                                  "margin": None if gap is None or gap != gap else round(gap, 2)}
+    return out
+
+
+def _table_from_csv(path: Path) -> dict:
+    """model -> summed loglik, k, and AIC/BIC over the demos of a scores.csv."""
+    import csv
+    import math
+
+    rows = list(csv.DictReader(path.open()))
+    out: dict = {}
+    for row in rows:
+        m = out.setdefault(row["model"], {"loglik": 0.0, "k": int(row["k"]), "steps": 0})
+        m["loglik"] += float(row["loglik"])
+        m["steps"] += int(row["steps"])
+    for m in out.values():
+        ll = m["loglik"]
+        m["aic"] = 2 * m["k"] - 2 * ll if math.isfinite(ll) else math.inf
+        m["bic"] = m["k"] * math.log(m["steps"]) - 2 * ll if math.isfinite(ll) else math.inf
+    return out
+
+
+def _write_tables(out: Path, na_rows, nm_rows, ea_rows) -> None:
+    """scores.md per experiment: demos as rows and models as columns, as in Fig. 6."""
+    for name, rows in (("node_addition", na_rows), ("node_modification", nm_rows), ("edge_addition", ea_rows)):
+        parts = [f"# {name.replace('_', ' ')}\n"]
+        for row in rows:
+            parts.append(f"## {row['key']}\n\n" + (row["dir"] / "scores.md").read_text())
+            if "base" in row:
+                parts.append(f"base FSA: {yaml.safe_dump(row['base'], default_flow_style=True).strip()}\n\n"
+                             f"selected FSA: {yaml.safe_dump(row['chosen'], default_flow_style=True).strip()}\n")
+        (out / name / "scores.md").write_text("\n".join(parts))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
