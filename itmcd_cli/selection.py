@@ -1,7 +1,8 @@
 """Model selection (paper §IV-D): Viterbi under T(i) = {i} ∪ children(i), k by eqs. 12-13, AIC or BIC.
 
 For each model, L is the product over the evaluated demos of the Viterbi path probabilities;
-AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L); the lowest wins, ties going to the smaller k.
+AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L); the lowest wins, ties going to the smaller k, then
+to ``no-update``.
 A model that cannot explain a demo (ln L = -inf) scores +inf, printed ``inf``.
 """
 
@@ -22,6 +23,7 @@ from itmcd_cli.formats import read_validated, sha256_file
 from itmcd_cli.model import Model, check_names, read_model
 
 CRITERIA = ("aic", "bic")
+NO_UPDATE = "no-update"  # as corrections.NO_UPDATE
 
 
 @dataclass(frozen=True)
@@ -45,8 +47,11 @@ class Table:
         return scoring.bic(ll, self.k[model], n)
 
     def ranking(self, criterion: str) -> list[str]:
-        """Models from best to worst: lowest score, then smallest k, then name."""
-        return sorted(self.models, key=lambda m: (self.score(m, criterion), self.k[m], m))
+        """Models from best to worst: lowest score, then smallest k, then ``no-update``, then name.
+
+        (An edit that changed nothing ties exactly with ``no-update``; the unchanged model wins.)
+        """
+        return sorted(self.models, key=lambda m: (self.score(m, criterion), self.k[m], m != NO_UPDATE, m))
 
     def decision(self, criterion: str) -> tuple[str, float, str | None]:
         """(selected, margin to the runner-up, runner-up)."""

@@ -1,0 +1,266 @@
+"""`select`: hand-computed AIC / BIC on one-node models, `inf` handling, report.json keys, ties,
+and bad input (a candidates folder from another model, an existing --out).
+
+A one-node model with no edges has a trivial Viterbi path (the node throughout) and M_t = 1, Init = 1,
+so its log-likelihood is exactly the sum of the Gaussian log-densities of its dynamics (computed
+here with scipy), and k = eta (|w_init| + |w_term|) + |A| + |B| + |Sigma| with eta = 1 (START only).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy.stats import multivariate_normal
+
+from itmcd_cli import selection
+from itmcd_cli.formats import Demo, DemoSet, output_dir, write_demoset
+from itmcd_cli.model import Dynamics, Features, Model, Node, Policy, write_model
+from itmcd_cli.sample import example_chain, sample_demo
+from itmcd_cli.starhmm import fsa_structure
+
+N, M = 2, 2
+K_ONE_NODE = 1 * (3 + 3) + N * N + N * M + N * (N + 1) // 2  # eta = 1; d = 3: 6 + 4 + 4 + 3 = 17
+
+
+def one_node(name: str, B: np.ndarray, Sigma: np.ndarray) -> Model:
+    nd = Node(0, "only", np.array([0.3, -0.2, 0.1]), np.array([-1.0, 0.5, 0.0]),
+              Dynamics(np.eye(N), B, Sigma), Policy(np.zeros((M, N)), np.zeros(M), np.eye(M)))
+    return Model(name, ("x", "y"), ("vx", "vy"), Features(np.array([0.1, -0.1]), np.array([2.0, 3.0])), (nd,),
+                 (), (0,))
+
+
+def hand_loglik(states: np.ndarray, actions: np.ndarray, B: np.ndarray, Sigma: np.ndarray) -> float:
+    mean = states[:-1] + actions[:-1] @ B.T
+    return float(sum(multivariate_normal(mean=mu, cov=Sigma).logpdf(s1) for mu, s1 in zip(mean, states[1:],
+                                                                                          strict=True)))
+
+
+def make_demos(rng, lengths=(30, 45)) -> DemoSet:
+    """Random walks s' = s + a + noise (sd 0.02) with a ~ N(0, 0.1^2)."""
+    demos = []
+    for i, T in enumerate(lengths):
+        a = rng.normal(0, 0.1, (T, M))
+        s = np.zeros((T, N))
+        for t in range(T - 1):
+            s[t + 1] = s[t] + a[t] + rng.normal(0, 0.02, N)
+        demos.append(Demo(f"d{i}", np.arange(T) * 0.1, s, a))
+    return DemoSet(("x", "y"), ("vx", "vy"), 10.0, tuple(demos))
+
+
+def itmcd(*args, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "itmcd_cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=600)
+
+
+def write_set(folder: Path, ds: DemoSet) -> Path:
+    with output_dir(folder) as tmp:
+        write_demoset(tmp, ds)
+    return folder
+
+
+pytestmark = pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+
+B_GOOD, S_GOOD = np.eye(2), 0.02**2 * np.eye(2)
+B_HALF, S_WIDE = 0.5 * np.eye(2), np.array([[0.05**2, 0.0005], [0.0005, 0.04**2]])
+B_WRONG, S_RIGID = 1e8 * np.eye(2), 1e-300 * np.eye(2)  # deterministic and wrong: L underflows to exactly 0
+
+
+@pytest.fixture(scope="module")
+def hand(tmp_path_factory):
+    root = tmp_path_factory.mktemp("select")
+    ds = make_demos(np.random.default_rng(3))
+    demos = write_set(root / "demos", ds)
+    specs = {"good": (B_GOOD, S_GOOD), "half": (B_HALF, S_WIDE), "rigid": (B_WRONG, S_RIGID)}
+    paths = {}
+    for name, (B, S) in specs.items():
+        paths[name] = root / f"{name}.yaml"
+        write_model(paths[name], one_node(name, B, S))
+    ll = {name: {d.id: hand_loglik(d.states, d.actions, B, S) for d in ds.demos} for name, (B, S) in specs.items()}
+    steps = sum(d.steps - 1 for d in ds.demos)
+    return {"root": root, "demos": demos, "ds": ds, "paths": paths, "ll": ll, "steps": steps}
+
+
+def _select(hand, out: Path, *extra):
+    p = hand["paths"]
+    return itmcd("select", "--model", p["good"], "--model", p["half"], "--model", p["rigid"], "--demos",
+                 hand["demos"], "--out", out, *extra, cwd=hand["root"])
+
+
+def test_rigid_model_cannot_explain_the_demos(hand):
+    # the independent computation agrees that L = 0 for `rigid` and is finite for the others
+    assert all(v == -math.inf for v in hand["ll"]["rigid"].values())
+    assert all(math.isfinite(v) for name in ("good", "half") for v in hand["ll"][name].values())
+
+
+@pytest.mark.parametrize("criterion", ["aic", "bic"])
+def test_select_reproduces_hand_computed_scores(hand, criterion):
+    out = hand["root"] / f"sel-{criterion}"
+    r = _select(hand, out, "--criterion", criterion)
+    assert r.returncode == 0, r.stderr
+
+    def crit(ll: float, steps: int) -> float:
+        if ll == -math.inf:
+            return math.inf
+        pen = 2 * K_ONE_NODE if criterion == "aic" else K_ONE_NODE * math.log(steps)
+        return pen - 2 * ll
+
+    report = json.loads((out / "report.json").read_text())
+    assert set(report) == {"criterion", "selected", "models"}
+    assert report["criterion"] == criterion
+    assert [m["name"] for m in report["models"]] == ["good", "half", "rigid"]
+    for m in report["models"]:
+        assert set(m) == {"name", "k", "loglik", "score"}
+        assert m["k"] == K_ONE_NODE
+        total = sum(hand["ll"][m["name"]].values())
+        if math.isfinite(total):
+            assert m["loglik"] == pytest.approx(total, rel=1e-9, abs=1e-6)
+            assert m["score"] == pytest.approx(crit(total, hand["steps"]), rel=1e-9, abs=1e-6)
+        else:
+            assert m["loglik"] == -math.inf and m["score"] == math.inf
+    want = min(("good", "half"), key=lambda n: crit(sum(hand["ll"][n].values()), hand["steps"]))
+    assert want == "good"  # the generating dynamics, with 17 parameters each: it must win
+    assert report["selected"] == want
+
+    rows = list(csv.DictReader((out / "scores.csv").open()))
+    assert len(rows) == 3 * 2
+    for row in rows:
+        ll = hand["ll"][row["model"]][row["demo"]]
+        steps = next(d.steps - 1 for d in hand["ds"].demos if d.id == row["demo"])
+        assert int(row["k"]) == K_ONE_NODE
+        if math.isfinite(ll):
+            assert float(row["loglik"]) == pytest.approx(ll, rel=1e-9, abs=1e-6)
+            assert float(row["score"]) == pytest.approx(crit(ll, steps), rel=1e-9, abs=1e-6)
+        else:
+            assert float(row["loglik"]) == -math.inf and row["score"] == "inf"
+
+    # the printed decision carries the margin to the runner-up
+    gap = crit(sum(hand["ll"]["half"].values()), hand["steps"]) - crit(sum(hand["ll"]["good"].values()),
+                                                                       hand["steps"])
+    assert f"selected: good ({criterion.upper()} margin {gap:.2f} over half)" in r.stdout
+
+
+def test_scores_md_shows_inf_and_never_bolds_it(hand):
+    out = hand["root"] / "sel-md"
+    r = _select(hand, out)
+    assert r.returncode == 0, r.stderr
+    md = (out / "scores.md").read_text()
+    table = md.split("\n\n")[0].splitlines()  # the AIC table comes first
+    header = [c.strip() for c in table[0].strip("|").split("|")]
+    assert header == ["AIC", "good", "half", "rigid"]
+    body = {row.strip("|").split("|")[0].strip(): [c.strip() for c in row.strip("|").split("|")[1:]]
+            for row in table[2:]}
+    assert set(body) == {"k", "d0", "d1", "all demos"}
+    for demo in ("d0", "d1", "all demos"):
+        good, half, rigid = body[demo]
+        assert rigid == "inf"
+        assert good.startswith("**") and not half.startswith("**")
+    assert r.stdout.startswith(table[0])
+    assert json.loads((out / "report.json").read_text())["selected"] != "rigid"
+    sel = yaml.safe_load((out / "selected" / "model.yaml").read_text())
+    assert sel["name"] == "good"
+
+
+def test_all_but_one_model_infinite_still_selects_the_finite_one():
+    ds = make_demos(np.random.default_rng(5), lengths=(20,))
+    models = [one_node("a-rigid", B_WRONG, S_RIGID), one_node("z-good", B_GOOD, S_GOOD)]
+    table = selection.score_table(models, ds, "demos")
+    assert table.score("a-rigid", "aic") == math.inf
+    assert table.decision("aic")[0] == "z-good"
+    assert selection.report(table, "aic")["selected"] == "z-good"
+
+
+def test_exact_tie_goes_to_no_update():
+    # an edge-only candidate whose merged FSA and parameters equal the base is the same model:
+    # equal score and k must not select it over `no-update` by the alphabet
+    ds = make_demos(np.random.default_rng(6), lengths=(25,))
+    base = one_node("x", B_GOOD, S_GOOD)
+    table = selection.score_table([base.with_(name="no-update"), base.with_(name="edge")], ds, "demos")
+    assert table.score("edge", "aic") == table.score("no-update", "aic")
+    assert table.decision("aic")[0] == "no-update"
+
+
+# ---------------------------------------------------------------- bad input
+
+
+def _one_error_line(r: subprocess.CompletedProcess, *needles: str) -> None:
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr and lines[0].startswith("itmcd: error: ")
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+
+
+@pytest.fixture(scope="module")
+def cands(tmp_path_factory):
+    """A real `correct` output (K = 0) on data sampled from a two-node chain."""
+    root = tmp_path_factory.mktemp("cands")
+    full = example_chain()
+    two = full.with_(name="two", nodes=full.nodes[:2], edges=((0, 1),), start=(0,))
+    rng = np.random.default_rng(1)
+
+    def sample(count, prefix):
+        demos = []
+        for i in range(count):
+            s, a, _ = sample_demo(two, fsa_structure(two), np.zeros(2), 300, rng, stop_at=1)
+            demos.append(Demo(f"{prefix}{i}", np.arange(len(s)) * 0.05, s, a))
+        return DemoSet(two.state_names, two.action_names, 20.0, tuple(demos))
+
+    write_model(root / "model.yaml", two)
+    prior, corr = write_set(root / "prior", sample(2, "p")), write_set(root / "corr", sample(1, "c"))
+    r = itmcd("correct", "--model", root / "model.yaml", "--prior", prior, "--corrective", corr, "--max-new", 0,
+              "--quiet", "--out", root / "cands", cwd=root)
+    assert r.returncode == 0, r.stderr
+    return {"root": root, "cands": root / "cands", "corr": corr}
+
+
+def _listing(root: Path) -> set:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+def test_candidates_from_another_model(cands, tmp_path):
+    import shutil
+
+    folder = tmp_path / "cands"
+    shutil.copytree(cands["cands"], folder)
+    r = itmcd("select", "--candidates", folder, "--demos", cands["corr"], "--out", tmp_path / "ok")
+    assert r.returncode == 0, r.stderr  # untampered: fine
+    target = folder / "mod" / "model.yaml"
+    doc = yaml.safe_load(target.read_text())
+    doc["provenance"]["base_model"]["sha256"] = "0" * 64
+    target.write_text(yaml.safe_dump(doc, sort_keys=False))
+    before = _listing(tmp_path)
+    r = itmcd("select", "--candidates", folder, "--demos", cands["corr"], "--out", tmp_path / "sel")
+    _one_error_line(r, str(target), "$.provenance.base_model")
+    assert _listing(tmp_path) == before
+
+
+def test_select_existing_out_without_force(cands, tmp_path):
+    out = tmp_path / "sel"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    before = _listing(tmp_path)
+    r = itmcd("select", "--candidates", cands["cands"], "--demos", cands["corr"], "--out", out)
+    _one_error_line(r, str(out), "--force")
+    assert _listing(tmp_path) == before and (out / "keep.txt").read_text() == "mine"
+    r = itmcd("select", "--candidates", cands["cands"], "--demos", cands["corr"], "--out", out, "--force")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "keep.txt").exists() and (out / "report.json").exists()
+
+
+def test_select_demos_with_other_names(cands, tmp_path):
+    ds = DemoSet(("x", "z"), ("vx", "vy"), 20.0, (Demo("c0", np.arange(5) * 0.05, np.zeros((5, 2)),
+                                                       np.zeros((5, 2))),))
+    demos = write_set(tmp_path / "renamed", ds)
+    before = _listing(tmp_path)
+    r = itmcd("select", "--candidates", cands["cands"], "--demos", demos, "--out", tmp_path / "sel")
+    _one_error_line(r, str(demos / "manifest.yaml"), "$.state_names")
+    assert _listing(tmp_path) == before
