@@ -1,0 +1,360 @@
+"""The pouring protocol of the paper (§V-B), on the simulated pouring domain (DESIGN §7).
+
+1. Five closed-lid demos (:func:`itmcd_cli.sim.pour.generate`); each trimmed to start at
+   ``reach_pitcher`` (:func:`~itmcd_cli.sim.pour.trim_to_open`) gives the five *initial* (open-lid)
+   demos. Both sets are written as ROS 2 MCAP recordings with their mapping and read back through
+   the real ``ingest``.
+2. 25 datasets = every choice of 4 of the 5 initial x 4 of the 5 corrective demos; dataset ``iA-cB``
+   leaves out initial demo A and corrective demo B.
+3. Per dataset: ``init --method gmm`` on the 4 initial demos; ``correct`` with the 4 corrective demos
+   (4K+3 candidates); ``select`` scored on the corrective demos.
+4. Each result is classified automatically (:func:`classify`), as the paper does:
+
+   - **correct**: the original FSA is kept (its nodes, the edges among them and its start nodes are
+     unchanged: nothing was added between old nodes) and the new nodes form one chain without loops
+     from START into it: START -> n1 -> ... -> nk -> o, every new node with exactly one parent and one
+     child, o an original node, no edge from an original node to a new one;
+   - **partial**: not correct, but merging all corrective sequences except one into the original FSA
+     (:func:`itmcd_cli.fsa.merge`, new nodes no sequence uses dropped) gives a correct FSA;
+   - **incorrect**: otherwise (loops from primitive confusion or repetition, or no new node at all).
+
+   The sequences are the selected candidate's collapsed corrective Viterbi sequences (under the
+   candidate's T), the ones its FSA update merged.
+
+Nothing depends on which dataset is which: every dataset runs the same code with the same options.
+Options that change the method are ``hyper`` keys (:data:`itmcd_cli.starhmm.DEFAULT_HYPER`) and the
+keyword arguments of :func:`run_dataset`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from itmcd_cli import corrections, fsa, selection
+from itmcd_cli.formats import DemoSet
+from itmcd_cli.model import Model
+
+CORRECT, PARTIAL, INCORRECT = "correct", "partial", "incorrect"
+CLASSES = (CORRECT, PARTIAL, INCORRECT)
+
+
+# ---------------------------------------------------------------- classifying a result (pure functions)
+
+
+@dataclass(frozen=True)
+class Graph:
+    """An FSA's structure: node ids, edges (a, b), start node ids."""
+
+    nodes: tuple[int, ...]
+    edges: tuple[tuple[int, int], ...]
+    start: tuple[int, ...]
+
+    @staticmethod
+    def of(model: Model) -> Graph:
+        return Graph(tuple(nd.id for nd in model.nodes), tuple(map(tuple, model.edges)), tuple(model.start))
+
+    @staticmethod
+    def make(nodes, edges, start) -> Graph:
+        return Graph(tuple(sorted(int(n) for n in nodes)), tuple(sorted((int(a), int(b)) for a, b in edges if a != b)),
+                     tuple(sorted(int(s) for s in start)))
+
+
+def is_correct(original: Graph, updated: Graph) -> bool:
+    """The original FSA kept, and one loop-free chain of new nodes leading from START into it."""
+    old = set(original.nodes)
+    if not old <= set(updated.nodes):
+        return False
+    new = set(updated.nodes) - old
+    if not new:
+        return False
+    edges = {(a, b) for a, b in updated.edges if a != b}
+    if {(a, b) for a, b in edges if a in old and b in old} != {(a, b) for a, b in original.edges if a != b}:
+        return False
+    if {s for s in updated.start if s in old} != set(original.start):
+        return False
+    if any(a in old and b in new for a, b in edges):
+        return False
+    new_starts = [s for s in updated.start if s in new]
+    if len(new_starts) != 1:
+        return False
+    succ: dict[int, list[int]] = {}
+    pred: dict[int, list[int]] = {}
+    for a, b in edges:
+        succ.setdefault(a, []).append(b)
+        pred.setdefault(b, []).append(a)
+    # walk the chain from START
+    node, seen = new_starts[0], set()
+    while node in new:
+        if node in seen:
+            return False
+        seen.add(node)
+        parents = pred.get(node, [])
+        if (node == new_starts[0] and parents) or (node != new_starts[0] and len(parents) != 1):
+            return False
+        nxt = succ.get(node, [])
+        if len(nxt) != 1:
+            return False
+        node = nxt[0]
+    return seen == new and node in old
+
+
+def merged(original: Graph, sequences) -> Graph:
+    """The original FSA with ``sequences`` (collapsed node-id sequences) merged in (paper §IV-C)."""
+    nodes, edges, start = fsa.merge(original.nodes, original.edges, original.start, sequences)
+    return Graph.make(nodes, edges, start)
+
+
+def classify(original: Graph, updated: Graph, sequences) -> tuple[str, int | None]:
+    """(class, index of the sequence whose removal makes it correct, for a partial result)."""
+    if is_correct(original, updated):
+        return CORRECT, None
+    seqs = [list(s) for s in sequences]
+    if len(seqs) > 1:
+        for k in range(len(seqs)):
+            if is_correct(original, merged(original, seqs[:k] + seqs[k + 1:])):
+                return PARTIAL, k
+    return INCORRECT, None
+
+
+# ---------------------------------------------------------------- demos
+
+
+def make_demo_sets(work: Path, *, n: int = 5, seed: int = 0, max_samples: int | None = None) -> tuple[DemoSet,
+                                                                                                    DemoSet]:
+    """Simulate ``n`` closed-lid demos, trim them, write MCAP recordings and ingest both sets.
+
+    ``max_samples`` (tests only) keeps the last ``max_samples`` samples of each closed-lid demo's
+    open-lid part (the trimmed demo) and as many lid-removal samples before it: shorter demos.
+    Returns (initial, corrective) demo sets read from ``work/demos/``.
+    """
+    from itmcd_cli.formats import read_demoset
+    from itmcd_cli.ingest import ingest
+    from itmcd_cli.sim import pour
+    from itmcd_cli.sim.recording import write_dataset
+
+    work = Path(work)
+    closed = pour.generate("closed", n, seed)
+    if max_samples is not None:
+        closed = [_shorten(ep, max_samples) for ep in closed]
+    trimmed = [pour.trim_to_open(ep) for ep in closed]
+    out = {}
+    for kind, eps in (("corrective", closed), ("initial", trimmed)):
+        rec = work / "recordings" / kind
+        if not (rec / "episodes.yaml").exists():
+            write_dataset(rec, eps, domain="pour", fmt="mcap")
+        dest = work / "demos" / kind
+        if not (dest / "manifest.yaml").exists():
+            ingest(sorted(rec.glob("*.mcap")), rec / "mapping.yaml", dest, quiet=True, force=True)
+        out[kind] = read_demoset(dest)
+    return out["initial"], out["corrective"]
+
+
+def _shorten(ep, max_samples: int):
+    """The closed-lid episode with at most ``max_samples`` samples on each side of ``reach_pitcher``."""
+    r = int(ep.meta["reach_pitcher_index"])
+    a = max(0, r - max_samples)
+    b = min(len(ep), r + max_samples)
+    starts = {k: v - a for k, v in ep.meta["step_starts"].items() if a <= v < b}
+    return ep.segment(a, b, reach_pitcher_index=r - a, pour_index=max(0, int(ep.meta["pour_index"]) - a),
+                      step_starts=starts)
+
+
+def subset(ds: DemoSet, keep: list[int]) -> DemoSet:
+    return DemoSet(ds.state_names, ds.action_names, ds.rate_hz, tuple(ds.demos[i] for i in keep), ds.label_names,
+                   ds.provenance, ds.path, ds.sha256)
+
+
+def datasets(n: int = 5, size: int = 4) -> list[tuple[str, list[int], list[int]]]:
+    """(name, initial indices, corrective indices) of every size-of-n x size-of-n choice (25 for 4 of 5)."""
+    combos = list(itertools.combinations(range(n), size))
+    out = []
+    for ini in combos:
+        for cor in combos:
+            li = "".join(str(i) for i in range(n) if i not in ini) or "none"
+            lc = "".join(str(i) for i in range(n) if i not in cor) or "none"
+            out.append((f"i{li}-c{lc}", list(ini), list(cor)))
+    return out
+
+
+# ---------------------------------------------------------------- one dataset
+
+
+@dataclass
+class Options:
+    """Everything that defines the method of a run (the same for every dataset)."""
+
+    max_new: int = 3
+    components: int | str = "auto"
+    min_duration: float | None = None
+    criterion: str = "aic"
+    seed: int = 0
+    hyper: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return {"max_new": self.max_new, "components": self.components, "min_duration": self.min_duration,
+                "criterion": self.criterion, "seed": self.seed, "hyper": dict(self.hyper)}
+
+
+def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options) -> dict:
+    """GMM init, correct, select and classify one dataset. Returns the per-dataset record (with models)."""
+    from threadpoolctl import threadpool_limits
+
+    from itmcd_cli.init_gmm import init_gmm
+
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(), threadpool_limits(1):
+        warnings.simplefilter("ignore")
+        base, _, summary = init_gmm(initial, "initial", rng=np.random.default_rng(opts.seed),
+                                    components=opts.components, min_duration=opts.min_duration, hyper=opts.hyper)
+        t_init = time.perf_counter() - t0
+        results = corrections.correct(base, initial, corrective, opts.max_new, seed=opts.seed, jobs=1)
+        models = [base.with_(name=corrections.NO_UPDATE)] + [m for m, _ in results]
+        table = selection.score_table(models, corrective, "corrective")
+    chosen, margin, runner = table.decision(opts.criterion)
+    entry = {e["name"]: e for _, e in results}
+    chosen_model = next(m for m in models if m.name == chosen)
+    seqs = [] if chosen == corrections.NO_UPDATE else list(entry[chosen]["corrective_sequences"].values())
+    cls, left_out = classify(Graph.of(base), Graph.of(chosen_model), seqs)
+    fsa_paths = _fsa_sequences(chosen_model, corrective)
+    return {
+        "dataset": name,
+        "initial": [d.id for d in initial.demos],
+        "corrective": [d.id for d in corrective.demos],
+        "class": cls,
+        "partial_left_out": None if left_out is None else corrective.demos[left_out].id,
+        "selected": chosen,
+        "margin": None if not np.isfinite(margin) else float(margin),
+        "runner_up": runner,
+        "initial_fsa": _graph_json(base),
+        "selected_fsa": _graph_json(chosen_model),
+        "merge_sequences": dict(zip([d.id for d in corrective.demos], seqs, strict=False)),
+        "fsa_viterbi_sequences": fsa_paths,
+        "scores": {m: {"k": table.k[m], "loglik": table.total(m), "score": table.score(m, opts.criterion)}
+                   for m in table.models},
+        "init": {k: summary[k] for k in ("components", "nodes", "iterations", "converged")},
+        "runtime_s": {"init": round(t_init, 2), "total": round(time.perf_counter() - t0, 2)},
+        "_models": (base, chosen_model),
+    }
+
+
+def _graph_json(model: Model) -> dict:
+    return {"nodes": [{"id": nd.id, "name": nd.name} for nd in model.nodes], "edges": [list(e) for e in model.edges],
+            "start": list(model.start)}
+
+
+def _fsa_sequences(model: Model, ds: DemoSet) -> dict[str, list[int]]:
+    """Collapsed Viterbi node-id sequences of each demo under the model's FSA (as select scores them)."""
+    from itmcd_cli import starhmm
+
+    ids = np.array([nd.id for nd in model.nodes])
+    paths = starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), starhmm.prepare(model, ds.demos))
+    return {d.id: ([int(x) for x in fsa.collapse(ids[p])] if p.size and p[0] >= 0 else [])
+            for d, (p, _) in zip(ds.demos, paths, strict=True)}
+
+
+# ---------------------------------------------------------------- the whole protocol
+
+
+def run(initial: DemoSet, corrective: DemoSet, opts: Options, *, jobs: int = 2,
+        only: list[str] | None = None) -> list[dict]:
+    """Every dataset (or those named in ``only``), in parallel over datasets with joblib."""
+    import joblib
+
+    todo = [(nm, ini, cor) for nm, ini, cor in datasets(len(initial.demos), len(initial.demos) - 1)
+            if only is None or nm in only]
+    tasks = [joblib.delayed(run_dataset)(nm, subset(initial, ini), subset(corrective, cor), opts)
+             for nm, ini, cor in todo]
+    if jobs == 1:
+        return [t[0](*t[1], **t[2]) for t in tasks]
+    return list(joblib.Parallel(n_jobs=jobs)(tasks))
+
+
+def counts(records: list[dict]) -> dict[str, int]:
+    return {c: sum(r["class"] == c for r in records) for c in CLASSES}
+
+
+def write_results(out: Path, records: list[dict], opts: Options, *, runtime_s: float, label: str = "pouring") -> dict:
+    """``out/<label>/<dataset>/`` (selected FSA dot/svg + model.yaml, sequences.json, class) and ``out/<label>.json``;
+    ``out/<label>/correct.svg`` and ``incorrect.svg`` (first dataset of each class, for the README)."""
+    import shutil
+
+    from itmcd_cli.export import write_views
+    from itmcd_cli.model import write_model
+
+    out = Path(out)
+    folder = out / label
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    per = []
+    for r in records:
+        base, chosen = r["_models"]
+        d = folder / r["dataset"]
+        d.mkdir()
+        write_model(d / "selected.yaml", chosen)
+        write_views(d, chosen, ["dot", "svg"], stem="selected")
+        write_views(d, base, ["dot", "svg"], stem="initial")
+        rec = {k: v for k, v in r.items() if k != "_models"}
+        (d / "sequences.json").write_text(json.dumps({"merge_sequences": rec["merge_sequences"],
+                                                      "fsa_viterbi_sequences": rec["fsa_viterbi_sequences"]},
+                                                     indent=1) + "\n")
+        (d / "class").write_text(rec["class"] + "\n")
+        per.append(rec)
+    for cls in (CORRECT, INCORRECT):
+        first = next((r for r in records if r["class"] == cls), None)
+        if first is not None:
+            src = folder / first["dataset"] / "selected.svg"
+            if src.exists():
+                shutil.copy(src, folder / f"{cls}.svg")
+    doc = {"datasets": len(records), **counts(records), "paper": {"correct": 4, "partial": 9, "incorrect": 12},
+           "options": opts.to_json(), "runtime_s": round(runtime_s, 1), "per_dataset": per}
+    (out / f"{label}.json").write_text(json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m itmcd_cli.pouring", description=__doc__.split("\n")[0])
+    p.add_argument("--out", type=Path, default=Path("results"))
+    p.add_argument("--work", type=Path, default=Path("out/pouring"), help="recordings and ingested demo sets")
+    p.add_argument("--label", default="pouring", help="results go to OUT/LABEL/ and OUT/LABEL.json")
+    p.add_argument("--jobs", "-j", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0, help="seed of the method (init, correct)")
+    p.add_argument("--data-seed", type=int, default=0, help="seed of the simulated demos")
+    p.add_argument("--max-new", type=int, default=3)
+    p.add_argument("--components", default="auto")
+    p.add_argument("--min-duration", type=float, default=None)
+    p.add_argument("--criterion", choices=selection.CRITERIA, default="aic")
+    p.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
+                   help="method option (a key of starhmm.DEFAULT_HYPER), e.g. --hyper cov_floor=0.05")
+    p.add_argument("--only", action="append", default=None, help="run only this dataset (repeatable)")
+    a = p.parse_args(argv)
+    from itmcd_cli.init_gmm import parse_components
+
+    hyper = {}
+    for kv in a.hyper:
+        k, _, v = kv.partition("=")
+        hyper[k.strip()] = json.loads(v) if v.strip() not in ("True", "False") else v.strip() == "True"
+    opts = Options(a.max_new, parse_components(a.components), a.min_duration, a.criterion, a.seed, hyper)
+    t0 = time.perf_counter()
+    initial, corrective = make_demo_sets(a.work, seed=a.data_seed)
+    records = run(initial, corrective, opts, jobs=a.jobs, only=a.only)
+    doc = write_results(a.out, records, opts, runtime_s=time.perf_counter() - t0, label=a.label)
+    for r in records:
+        print(f"{r['dataset']:<8} {r['class']:<9} selected {r['selected']:<16} nodes {len(r['selected_fsa']['nodes'])}"
+              f" (initial {len(r['initial_fsa']['nodes'])})  {r['runtime_s']['total']:.1f}s")
+    print(f"pouring: {doc['correct']} correct / {doc['partial']} partial / {doc['incorrect']} incorrect of "
+          f"{doc['datasets']} (paper: 4 / 9 / 12) in {doc['runtime_s']:.0f} s -> {a.out / (a.label + '.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,97 @@
+"""The pouring protocol (paper §V-B): the result classifier on hand-made FSAs, the 25 datasets, and a
+reduced protocol run end to end (simulate -> MCAP -> ingest -> init gmm -> correct -> select -> classify)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from itmcd_cli import pouring
+from itmcd_cli.pouring import CORRECT, INCORRECT, PARTIAL, Graph, classify, is_correct, merged
+
+# the original FSA: START -> 0 -> 1 -> 2
+ORIG = Graph.make([0, 1, 2], [(0, 1), (1, 2)], [0])
+GOOD = [3, 4, 0, 1, 2]  # a chain of new nodes 3 -> 4 leading into the original chain
+
+
+def _update(seqs):
+    return merged(ORIG, seqs)
+
+
+def test_correct_chain_of_new_nodes():
+    seqs = [GOOD] * 4
+    up = _update(seqs)
+    assert up == Graph.make([0, 1, 2, 3, 4], [(0, 1), (1, 2), (3, 4), (4, 0)], [0, 3])
+    assert classify(ORIG, up, seqs) == (CORRECT, None)
+    # a single new node entering the chain after its first node is also a chain "into it"
+    assert classify(ORIG, _update([[3, 1, 2]] * 2), [[3, 1, 2]] * 2)[0] == CORRECT
+
+
+def test_partial_when_one_sequence_spoils_it():
+    bad = [3, 1, 4, 0, 1, 2]  # confusion: an old node inside the new chain (edges 3->1, 1->4)
+    seqs = [GOOD, GOOD, bad, GOOD]
+    up = _update(seqs)
+    assert not is_correct(ORIG, up)
+    assert classify(ORIG, up, seqs) == (PARTIAL, 2)
+
+
+@pytest.mark.parametrize("seqs", [
+    [[3, 0, 3, 0, 1, 2]] * 2,                     # loop between a new and an old node, in two sequences
+    [[3, 4, 3, 4, 0, 1, 2]] * 2,                  # loop among new nodes (repetition)
+    [[0, 1, 2, 0, 1, 2]] * 3,                     # no new node: old chain repeated (edge 2 -> 0)
+    [[3, 4, 0, 1, 2], [5, 4, 0, 1, 2]] * 2,       # two new start nodes: not one chain
+    [[3, 0, 2]] * 2,                              # a new edge between original nodes (0 -> 2)
+])
+def test_incorrect(seqs):
+    up = _update(seqs)
+    assert classify(ORIG, up, seqs) == (INCORRECT, None)
+
+
+def test_no_update_is_incorrect():
+    assert classify(ORIG, ORIG, []) == (INCORRECT, None)
+
+
+def test_original_must_be_kept():
+    # a node of the original missing from the update
+    up = Graph.make([0, 1, 3], [(0, 1), (3, 0)], [0, 3])
+    assert not is_correct(ORIG, up)
+    # START moved from the original start node to another original node
+    up = Graph.make([0, 1, 2, 3], [(0, 1), (1, 2), (3, 0)], [1, 3])
+    assert not is_correct(ORIG, up)
+
+
+def test_loopy_original_kept_is_fine():
+    orig = Graph.make([0, 1], [(0, 1), (1, 0)], [0])
+    seqs = [[2, 0, 1, 0, 1]] * 2
+    assert classify(orig, merged(orig, seqs), seqs)[0] == CORRECT
+
+
+def test_25_datasets():
+    ds = pouring.datasets()
+    assert len(ds) == 25 and len({nm for nm, _, _ in ds}) == 25
+    for nm, ini, cor in ds:
+        assert len(ini) == 4 and len(cor) == 4
+        assert nm == f"i{(set(range(5)) - set(ini)).pop()}-c{(set(range(5)) - set(cor)).pop()}"
+
+
+def test_reduced_protocol(tmp_path):
+    """2 datasets of shortened demos, through MCAP recordings and ingest; results written."""
+    initial, corrective = pouring.make_demo_sets(tmp_path / "work", n=5, seed=3, max_samples=45)
+    assert len(initial.demos) == 5 and len(corrective.demos) == 5
+    assert (tmp_path / "work" / "recordings" / "corrective" / "closed_000.mcap").exists()
+    for a, b in zip(initial.demos, corrective.demos, strict=True):
+        assert a.steps < b.steps
+    opts = pouring.Options(max_new=1, components=4, seed=0)
+    records = pouring.run(initial, corrective, opts, jobs=1, only=["i0-c0", "i0-c1"])
+    assert sorted(r["dataset"] for r in records) == ["i0-c0", "i0-c1"]
+    for r in records:
+        assert r["class"] in pouring.CLASSES
+        assert len(r["corrective"]) == 4
+    doc = pouring.write_results(tmp_path / "results", records, opts, runtime_s=1.0)
+    saved = json.loads((tmp_path / "results" / "pouring.json").read_text())
+    assert saved["datasets"] == 2 and saved["correct"] + saved["partial"] + saved["incorrect"] == 2
+    assert {r["dataset"] for r in doc["per_dataset"]} == {"i0-c0", "i0-c1"}
+    d = tmp_path / "results" / "pouring" / "i0-c0"
+    assert (d / "selected.dot").exists() and (d / "class").read_text().strip() == records[0]["class"]
+    assert "merge_sequences" in json.loads((d / "sequences.json").read_text())
