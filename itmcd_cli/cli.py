@@ -43,6 +43,11 @@ class Criterion(str, Enum):
     bic = "bic"
 
 
+class Penalty(str, Enum):
+    paper = "paper"
+    refit = "refit"
+
+
 def fail(message: str, code: int = 2) -> None:
     typer.echo(f"itmcd: error: {message}", err=True)
     raise typer.Exit(code)
@@ -228,6 +233,8 @@ def select_cmd(
     candidates: Annotated[Path | None, typer.Option("--candidates", "-c", help="Output folder of `correct`.")] = None,
     models: Annotated[list[Path] | None, typer.Option("--model", "-m", help="Model file(s) to compare.")] = None,
     criterion: Annotated[Criterion, typer.Option("--criterion", help="aic or bic.")] = Criterion.aic,
+    penalty: Annotated[Penalty, typer.Option("--penalty", help="paper: k of eq. 12; refit: also count existing "
+                                             "nodes' parameters refitted on these demos.")] = Penalty.paper,
     force: Force = False,
 ) -> None:
     """Score models with Viterbi under their FSA and pick the lowest AIC (or BIC).
@@ -245,7 +252,7 @@ def select_cmd(
     ds = read_demoset(demos)
     if not ds.demos:
         raise ItmcdError("no demos", where=f"{demos}/manifest.yaml", field="$.demos")
-    table = selection.score_table(all_models, ds, f"{demos}/manifest.yaml")
+    table = selection.score_table(all_models, ds, f"{demos}/manifest.yaml", penalty=penalty.value)
     if out.exists() and not force:
         raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
     with output_dir(out, force=force) as tmp:

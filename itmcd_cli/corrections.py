@@ -205,7 +205,8 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, c
     for ds in (prior, corrective):
         if ds.path and ds.ref() not in refs:
             refs.append(ds.ref())
-    updated = updated.with_(gmm=gmm, trained_on=tuple(refs))
+    updated = updated.with_(gmm=gmm, trained_on=tuple(refs), refit=_refit_share(model, cand, res, len(prior.demos),
+                                                                                   corrective))
     entry = {
         "name": cand.name,
         "node_mod": cand.node_mod,
@@ -222,6 +223,16 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, c
         **({"new_node_init": notes} if notes else {}),
     }
     return updated, entry
+
+
+def _refit_share(model: Model, cand: Candidate, res, n_prior: int, corrective) -> dict:
+    """Per existing node refitted by EM, the share of its weight sum_t gamma_t(i) from the corrective demos."""
+    if not cand.node_mod:
+        return {}
+    weight = np.array([p.gamma[:, : model.kappa].sum(axis=0) for p in res.posteriors])
+    tot, corr = weight.sum(axis=0), weight[n_prior:].sum(axis=0)
+    share = {nd.id: float(corr[i] / tot[i]) if tot[i] > 0 else 0.0 for i, nd in enumerate(model.nodes)}
+    return {"demos": corrective.ref(), "share": share}
 
 
 def candidate_seeds(seed: int, cands: list[Candidate]) -> list[int]:
@@ -319,7 +330,8 @@ def write_candidates(folder, model: Model, model_ref: dict, prior, corrective, r
                 "edges": [list(e) for e in model.edges], "start": list(model.start)}]
     (folder / NO_UPDATE).mkdir()
     write_model(folder / NO_UPDATE / "model.yaml",
-                model.with_(name=NO_UPDATE, provenance={**prov, "base_model": base, "candidate": NO_UPDATE}))
+                model.with_(name=NO_UPDATE, refit={},
+                            provenance={**prov, "base_model": base, "candidate": NO_UPDATE}))
     for cand_model, entry in results:
         (folder / entry["name"]).mkdir()
         write_model(folder / entry["name"] / "model.yaml",

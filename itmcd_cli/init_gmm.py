@@ -72,25 +72,49 @@ def smooth_labels(lab: np.ndarray, logp: np.ndarray, min_steps: int, banned: set
         lab[a:b] = best
 
 
-def segmentation(demos, gmm, min_steps: int, min_count: int) -> list[np.ndarray]:
-    """Smoothed per-step labels of each demo (N_d,), components relabelled 0..K-1 by first use."""
-    logps = [mixture.component_logpdf(gmm, mixture.points([d])) for d in demos]
-    labs = [smooth_labels(np.argmax(lp, axis=1), lp, min_steps) for lp in logps]
-    # components with too few steps to fit dynamics are absorbed by their neighbours
+def _absorb_rare(labs, logps, min_steps: int, min_count: int, n_labels: int) -> list[np.ndarray]:
+    """Labels with fewer than ``min_count`` steps in all demos are absorbed by their neighbours."""
     while True:
-        counts = np.bincount(np.concatenate(labs), minlength=len(gmm.weights))
+        counts = np.bincount(np.concatenate(labs), minlength=n_labels)
         banned = {int(c) for c in np.flatnonzero((counts > 0) & (counts < min_count))}
         if not banned or len(banned) == int(np.sum(counts > 0)):
-            break
+            return labs
         new = [smooth_labels(lab, lp, min_steps, banned) for lab, lp in zip(labs, logps, strict=True)]
         if all(np.array_equal(a, b) for a, b in zip(new, labs, strict=True)):
-            break
+            return labs
         labs = new
-    order: list[int] = []
+
+
+def unroll(labs: list[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
+    """Label the k-th run of component c in a demo as its own segment type (c, k).
+
+    Returns the new labels and, per new label, its component (so a primitive a demo repeats, e.g.
+    carrying the pitcher up and back, becomes one node per occurrence instead of a loop).
+    """
+    pairs: dict[tuple[int, int], int] = {}
+    out = []
     for lab in labs:
-        for c in fsa.collapse(lab):
-            if c not in order:
-                order.append(c)
+        seen: dict[int, int] = {}
+        new = np.empty_like(lab)
+        for c, a, b in _runs(lab):
+            k = seen.get(c, 0)
+            seen[c] = k + 1
+            new[a:b] = pairs.setdefault((c, k), len(pairs))
+        out.append(new)
+    comp = np.array([c for (c, _k), _ in sorted(pairs.items(), key=lambda kv: kv[1])], dtype=np.int64)
+    return out, comp
+
+
+def segmentation(demos, gmm, min_steps: int, min_count: int, *, unrolled: bool = False) -> list[np.ndarray]:
+    """Smoothed per-step labels of each demo (N_d,), relabelled 0..K-1 by mean relative first use."""
+    logps = [mixture.component_logpdf(gmm, mixture.points([d])) for d in demos]
+    labs = [smooth_labels(np.argmax(lp, axis=1), lp, min_steps) for lp in logps]
+    labs = _absorb_rare(labs, logps, min_steps, min_count, len(gmm.weights))
+    if unrolled:
+        labs, comp = unroll(labs)
+        logps = [lp[:, comp] for lp in logps]
+        labs = _absorb_rare(labs, logps, min_steps, min_count, len(comp))
+    order = _order_of_use(labs)
     remap = {c: i for i, c in enumerate(order)}
     return [np.array([remap[int(c)] for c in lab], dtype=np.int64) for lab in labs]
 
@@ -128,6 +152,16 @@ def all_transitions(K: int) -> starhmm.Structure:
     return starhmm.Structure(np.ones((K + 1, K), bool), np.ones(K, bool))
 
 
+def forward_transitions(K: int) -> starhmm.Structure:
+    """Left to right: node i may be followed by any node j >= i (in order of first use); START by any."""
+    allowed = np.ones((K + 1, K), bool)
+    allowed[:K] = np.triu(np.ones((K, K), bool))
+    return starhmm.Structure(allowed, np.ones(K, bool))
+
+
+STRUCTURES = ("all", "forward")
+
+
 # ---------------------------------------------------------------- the method
 
 
@@ -137,9 +171,16 @@ def min_steps_of(rate_hz: float, min_duration: float | None) -> int:
 
 
 def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str = "auto",
-             min_duration: float | None = None, hyper: dict | None = None,
-             where: str = "demos") -> tuple[Model, list[str], dict]:
-    """Build the initial model from the demos of ``ds``; returns it, notes, and a summary for provenance."""
+             min_duration: float | None = None, hyper: dict | None = None, structure: str = "all",
+             unrolled: bool = False, where: str = "demos") -> tuple[Model, list[str], dict]:
+    """Build the initial model from the demos of ``ds``; returns it, notes, and a summary for provenance.
+
+    ``structure="all"`` (the paper) lets EM use every transition; ``"forward"`` only left-to-right
+    ones (node order = first use in the segmentation), so the merged FSA has no loop. ``unrolled``
+    makes each occurrence of a component within a demo its own segment type (see :func:`unroll`).
+    """
+    if structure not in STRUCTURES:
+        raise ItmcdError(f"expected one of {', '.join(STRUCTURES)}, got {structure!r}", where="--structure")
     hyper = {**starhmm.DEFAULT_HYPER, **(hyper or {})}
     demos = [d for d in ds.demos if d.steps >= 2]
     if not demos:
@@ -156,7 +197,7 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
             raise ItmcdError(f"{C} components for only {len(X)} steps", where="--components")
         gmm = mixture.fit_gmm(X, C, rng)
     min_steps = min_steps_of(ds.rate_hz, min_duration)
-    labels = segmentation(demos, gmm, min_steps, n + m + 2)
+    labels = segmentation(demos, gmm, min_steps, n + m + 2, unrolled=unrolled)
     K = int(max(int(lab.max()) for lab in labels)) + 1
 
     feats = Features.fit(np.vstack([d.states for d in demos]))
@@ -165,7 +206,7 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
                  gmm=gmm, trained_on=(ds.ref(),) if ds.path else (), hyper=dict(hyper))
     steps = starhmm.prepare(base, demos)
     scales = starhmm.Scales.of(steps, hyper)
-    structure = all_transitions(K)
+    structure = all_transitions(K) if structure == "all" else forward_transitions(K)
     nodes0 = starhmm.m_step(base.nodes, structure, steps, hard_posteriors(labels, K), hyper, scales)
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:

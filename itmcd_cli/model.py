@@ -107,6 +107,7 @@ class Model:
     trained_on: tuple[dict, ...] = ()
     hyper: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+    refit: dict = field(default_factory=dict)  # {"demos": {path, sha256}, "share": {node id: float}}
 
     @property
     def n(self) -> int:
@@ -163,6 +164,9 @@ def model_to_dict(model: Model) -> dict:
         doc["gmm"]["scale"] = _arr(g.scale)
     doc["trained_on"] = [dict(t) for t in model.trained_on]
     doc["hyper"] = dict(model.hyper)
+    if model.refit:
+        doc["refit"] = {"demos": dict(model.refit["demos"]),
+                        "share": [{"id": int(k), "share": float(v)} for k, v in model.refit["share"].items()]}
     doc["provenance"] = dict(model.provenance)
     return doc
 
@@ -257,8 +261,19 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
         gmm=gmm,
         trained_on=tuple(dict(t) for t in doc.get("trained_on", [])),
         hyper=dict(doc.get("hyper") or {}),
+        refit=_refit(doc, ids, where),
         provenance=dict(doc.get("provenance") or {}),
     )
+
+
+def _refit(doc: dict, ids: set[int], where: str) -> dict:
+    if "refit" not in doc:
+        return {}
+    share = {int(e["id"]): float(e["share"]) for e in doc["refit"]["share"]}
+    for j, e in enumerate(doc["refit"]["share"]):
+        if e["id"] not in ids:
+            raise ItmcdError(f"unknown node id {e['id']}", where=where, field=f"$.refit.share[{j}].id")
+    return {"demos": dict(doc["refit"]["demos"]), "share": share}
 
 
 def read_model(path: Path) -> Model:

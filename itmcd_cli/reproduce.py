@@ -53,9 +53,9 @@ def task_spec(sorts: list[str], held: tuple[str, ...] = ()) -> dict:
 class Runner:
     """Paths and seeds of one run; recordings and intermediate files go under ``work``."""
 
-    def __init__(self, seed: int, out: Path, work: Path, hyper: dict, criterion: str, refine: bool):
+    def __init__(self, seed: int, out: Path, work: Path, hyper: dict, criterion: str, refine: bool, penalty: str):
         self.seed, self.out, self.work = seed, out, work
-        self.hyper, self.criterion, self.refine = hyper, criterion, refine
+        self.hyper, self.criterion, self.refine, self.penalty = hyper, criterion, refine, penalty
         self.counter = 0
 
     def sim(self, scenario: str, n: int) -> Path:
@@ -83,7 +83,8 @@ class Runner:
         return out / "model.yaml"
 
     def select(self, demos: Path, out: Path, *, models=(), candidates: Path | None = None) -> dict:
-        args = ["select", "--demos", demos, "--out", out, "--criterion", self.criterion, "--force"]
+        args = ["select", "--demos", demos, "--out", out, "--criterion", self.criterion, "--penalty", self.penalty,
+                "--force"]
         for m in models:
             args += ["--model", m]
         if candidates:
@@ -190,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=None, help="intermediate files (default OUT/work/seedS)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--criterion", default="aic", choices=["aic", "bic"])
+    ap.add_argument("--penalty", default="paper", choices=["paper", "refit"])
     ap.add_argument("--hyper", default="{}", help="JSON of model hyper-parameters, the same for every init")
     ap.add_argument("--refine", action="store_true", help="EM fine-tuning after user init (default: off)")
     ap.add_argument("--no-pictures", action="store_true")
@@ -197,14 +199,15 @@ def main(argv: list[str] | None = None) -> int:
     work = a.work or a.out / "work" / f"seed{a.seed}"
     for sub in ("node_addition", "node_modification", "edge_addition"):
         shutil.rmtree(a.out / sub, ignore_errors=True)
-    r = Runner(a.seed, a.out, work, json.loads(a.hyper), a.criterion, a.refine)
+    r = Runner(a.seed, a.out, work, json.loads(a.hyper), a.criterion, a.refine, a.penalty)
     t0 = time.perf_counter()
     na, na_rows = node_addition(r)
     nm, nm_rows = node_modification(r, a.jobs)
     ea, ea_rows = edge_addition(r, a.jobs)
     fig6 = {"node_addition": na, "node_modification": nm, "edge_addition": ea}
     seconds = time.perf_counter() - t0
-    summary = {"seed": a.seed, "criterion": a.criterion, "hyper": json.loads(a.hyper), "refine": a.refine,
+    summary = {"seed": a.seed, "criterion": a.criterion, "penalty": a.penalty, "hyper": json.loads(a.hyper),
+               "refine": a.refine,
                "seconds": round(seconds, 1), "fig6": fig6, "margins": _margins(na_rows, nm_rows, ea_rows)}
     (a.out / "fig6.json").write_text(json.dumps(fig6, indent=2) + "\n")
     (a.out / f"summary_seed{a.seed}.json").write_text(json.dumps(summary, indent=2) + "\n")

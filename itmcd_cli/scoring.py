@@ -17,11 +17,28 @@ from itmcd_cli.fsa import eta, graph
 from itmcd_cli.model import Model, check_names
 
 
-def n_params(model: Model) -> int:
-    """k of eqs. 12-13 for the model's FSA."""
+def node_params(model: Model) -> dict[int, int]:
+    """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|)."""
     g = graph([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
-    return sum(eta(g, nd.id) * 2 * d + nd.dynamics.n_params for nd in model.nodes)
+    return {nd.id: eta(g, nd.id) * 2 * d + nd.dynamics.n_params for nd in model.nodes}
+
+
+def n_params(model: Model) -> int:
+    """k of eqs. 12-13 for the model's FSA."""
+    return sum(node_params(model).values())
+
+
+def refit_params(model: Model, demos_sha256: str | None) -> float:
+    """Parameters of existing nodes re-estimated on the evaluated demos: sum_i share_i k_i.
+
+    ``share_i`` (recorded by ``correct`` in ``model.refit``) is the fraction of node i's EM weight that
+    came from the corrective demos; it counts only when those are the demos being scored.
+    """
+    if not model.refit or model.refit["demos"].get("sha256") != demos_sha256:
+        return 0.0
+    per_node = node_params(model)
+    return float(sum(share * per_node[i] for i, share in model.refit["share"].items() if i in per_node))
 
 
 def aic(loglik: float, k: int) -> float:

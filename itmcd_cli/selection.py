@@ -35,6 +35,11 @@ class Table:
     k: dict[str, int]
     loglik: dict[str, dict[str, float]]
     steps: dict[str, int]
+    k_refit: dict[str, float] | None = None  # parameters refitted on the evaluated demos (penalty "refit")
+
+    def k_eff(self, model: str) -> float:
+        """The k a score uses: eq. 12's k, plus the refitted parameters under the "refit" penalty."""
+        return self.k[model] + (self.k_refit[model] if self.k_refit else 0.0)
 
     def total(self, model: str) -> float:
         return float(sum(self.loglik[model][d] for d in self.demos))
@@ -42,9 +47,9 @@ class Table:
     def score(self, model: str, criterion: str, demo: str | None = None) -> float:
         ll = self.total(model) if demo is None else self.loglik[model][demo]
         if criterion == "aic":
-            return scoring.aic(ll, self.k[model])
+            return scoring.aic(ll, self.k_eff(model))
         n = sum(self.steps.values()) if demo is None else self.steps[demo]
-        return scoring.bic(ll, self.k[model], n)
+        return scoring.bic(ll, self.k_eff(model), n)
 
     def ranking(self, criterion: str) -> list[str]:
         """Models from best to worst: lowest score, then smallest k, then ``no-update``, then name.
@@ -62,7 +67,16 @@ class Table:
         return r[0], (b - a) if math.isfinite(a) else math.nan, r[1]
 
 
-def score_table(models: list[Model], ds, demos_where: str) -> Table:
+PENALTIES = ("paper", "refit")
+
+
+def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper") -> Table:
+    """Viterbi log-likelihoods of every model on every demo of ``ds``.
+
+    ``penalty``: "paper" is eq. 12's k; "refit" adds, per model, the parameters of existing nodes that
+    ``correct`` re-estimated partly on these very demos (sum_i share_i k_i, see scoring.refit_params):
+    without it, a refit of unchanged structure always beats ``no-update`` by in-sample optimism.
+    """
     names = [m.name for m in models]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
@@ -73,7 +87,8 @@ def score_table(models: list[Model], ds, demos_where: str) -> Table:
         sc = scoring.score_model(m, ds)
         loglik[m.name] = {d.id: d.viterbi_loglik for d in sc.demos}
         k[m.name] = sc.k
-    return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos})
+    k_refit = {m.name: scoring.refit_params(m, ds.sha256) for m in models} if penalty == "refit" else None
+    return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit)
 
 
 def load_candidates(folder: Path) -> list[Model]:
@@ -110,6 +125,8 @@ def markdown(table: Table, criterion: str) -> str:
     head = f"| {criterion.upper()} | " + " | ".join(table.models) + " |"
     lines = [head, "|" + "---|" * (len(table.models) + 1)]
     lines.append("| k | " + " | ".join(str(table.k[m]) for m in table.models) + " |")
+    if table.k_refit:
+        lines.append("| k refit | " + " | ".join(f"{table.k_refit[m]:.1f}" for m in table.models) + " |")
     for r in rows:
         demo = None if r == "all demos" else r
         vals = {m: table.score(m, criterion, demo) for m in table.models}
@@ -122,11 +139,12 @@ def markdown(table: Table, criterion: str) -> str:
 def scores_csv(table: Table, criterion: str) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["model", "demo", "loglik", "k", "score", "aic", "bic", "steps"])
+    w.writerow(["model", "demo", "loglik", "k", "score", "aic", "bic", "steps", "k_refit"])
     for m in table.models:
         for d in table.demos:
             w.writerow([m, d, repr(table.loglik[m][d]), table.k[m], _fmt_csv(table.score(m, criterion, d)),
-                        _fmt_csv(table.score(m, "aic", d)), _fmt_csv(table.score(m, "bic", d)), table.steps[d]])
+                        _fmt_csv(table.score(m, "aic", d)), _fmt_csv(table.score(m, "bic", d)), table.steps[d],
+                        repr(table.k_refit[m]) if table.k_refit else "0.0"])
     return buf.getvalue()
 
 
@@ -137,9 +155,14 @@ def _fmt_csv(x: float) -> str:
 def report(table: Table, criterion: str) -> dict:
     """The object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value)."""
     selected, _, _ = table.decision(criterion)
-    return {"criterion": criterion, "selected": selected,
-            "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
-                       for m in table.models]}
+    out = {"criterion": criterion, "selected": selected,
+           "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
+                      for m in table.models]}
+    if table.k_refit:
+        out["penalty"] = "refit"
+        for entry in out["models"]:
+            entry["k_refit"] = table.k_refit[entry["name"]]
+    return out
 
 
 def decision_lines(table: Table, criterion: str) -> list[str]:

@@ -207,6 +207,18 @@ def test_new_edge_selects_an_edge_only_change(new_edge):
     assert set(chosen.edges) == {(RIGHT, UP), (UP, LEFT), (RIGHT, LEFT)}
 
 
+def test_new_edge_selects_edge_with_refit_penalty(new_edge):
+    # counting the existing nodes' parameters that `mod` refitted on these very demos removes its
+    # in-sample advantage: the edge-only change wins
+    base, _, corr, res, models, _ = new_edge
+    table = selection.score_table(models, corr, "corrective", penalty="refit")
+    selected = table.decision("aic")[0]
+    assert selected == "edge", margins(table, "edge")
+    chosen = next(m for m in models if m.name == selected)
+    assert set(chosen.edges) == {(RIGHT, UP), (UP, LEFT), (RIGHT, LEFT)}
+    assert table.k_refit["edge"] == 0.0 and table.k_refit["mod"] > 0
+
+
 def test_new_edge_candidates_find_the_edge(new_edge):
     # what does hold: every edge candidate adds exactly right -> left and explains the demos as right, left
     base, _, corr, res, models, table = new_edge
@@ -231,6 +243,24 @@ def explained():
 def test_explained_demos_select_no_update(explained):
     *_, table = explained
     assert table.decision("aic")[0] == "no-update", margins(table, "no-update")
+
+
+def test_explained_demos_select_no_update_with_refit_penalty(explained):
+    base, _, corr, res, models, _ = explained
+    table = selection.score_table(models, corr, "corrective", penalty="refit")
+    assert table.decision("aic")[0] == "no-update", margins(table, "no-update")
+    assert table.decision("bic")[0] == "no-update", margins(table, "no-update")
+
+
+def test_refit_share_is_the_corrective_fraction_of_each_nodes_weight(explained):
+    base, prior, corr, res, models, _ = explained
+    mod = next(m for m in models if m.name == "mod")
+    # every node is used by every demo here, so its share lies strictly between 0 and 1 and, with
+    # corrective demos as long as the prior ones on average, near 2 / 5 of the demos
+    shares = mod.refit["share"]
+    assert set(shares) == {RIGHT, UP, LEFT}
+    assert all(0.1 < s < 0.8 for s in shares.values()), shares
+    assert next(m for m in models if m.name == "edge").refit == {}
 
 
 def test_explained_demos_change_no_structure(explained):
