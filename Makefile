@@ -6,7 +6,14 @@ STAMP := $(VENV)/.installed-stamp
 SEED  ?= 0
 OUT   ?= out
 
-.PHONY: setup test lint demo bench data clean
+# One configuration for every experiment and seed (see README, "Choices"): dynamics ridge and offset.
+HYPER ?= {"ridge": 0.01, "offset": true}
+PENALTY ?= refit
+CRITERION ?= aic
+BS    := data/blocksort
+MAP   := $(BS)/pool/mapping.yaml
+
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring
 
 setup: $(STAMP)
 
@@ -22,15 +29,37 @@ lint: $(STAMP)
 test: lint
 	$(PY) -m pytest
 
-# The main job on shipped data: score and export the example model on its demos.
+# The main job on shipped data: the node-addition experiment (paper Fig. 6a) on recordings in data/.
 demo: $(STAMP)
-	$(ITMCD) score --model data/example/model.yaml --demos data/example/demos
-	$(ITMCD) export --model data/example/model.yaml --out $(OUT)/demo/export --format yaml,dot,svg --force
-	@echo "exported to $(OUT)/demo/export"
+	rm -rf $(OUT)/demo
+	$(ITMCD) inspect data/sample/mcap/red_000.mcap
+	$(ITMCD) ingest data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml --out $(OUT)/demo/sample_mcap --quiet
+	$(ITMCD) ingest data/sample/csv/red_000.csv --mapping data/sample/csv/mapping.yaml --out $(OUT)/demo/sample_csv --quiet
+	$(ITMCD) ingest $(BS)/pool/*.mcap --mapping $(MAP) --out $(OUT)/demo/pool --quiet
+	for c in red green blue; do \
+	  $(ITMCD) ingest $(BS)/test_$$c/*.mcap --mapping $(MAP) --out $(OUT)/demo/test_$$c --quiet || exit 1; done
+	for m in R RG RGB; do \
+	  $(ITMCD) init --method user --demos $(OUT)/demo/pool --task $(BS)/tasks/$$m.yaml --name $$m \
+	    --out $(OUT)/demo/models/$$m --no-refine --hyper '$(HYPER)' || exit 1; done
+	for c in red green blue; do echo; echo "== the $$c demo: which model explains it most simply?"; \
+	  $(ITMCD) select --model $(OUT)/demo/models/R --model $(OUT)/demo/models/RG --model $(OUT)/demo/models/RGB \
+	    --demos $(OUT)/demo/test_$$c --criterion $(CRITERION) --out $(OUT)/demo/select_$$c || exit 1; done
+	$(ITMCD) export --model $(OUT)/demo/models/RGB/model.yaml --out $(OUT)/demo/export_RGB --format yaml,dot,svg
+	@echo "outputs in $(OUT)/demo"
+
+# The paper's three model-selection experiments (Fig. 6) for one seed, through the whole pipeline.
+reproduce-selection: $(STAMP)
+	$(PY) -m itmcd_cli.reproduce --seed $(SEED) --out results --hyper '$(HYPER)' --penalty $(PENALTY) \
+	  --criterion $(CRITERION) --jobs 2
+
+# Seeds 0-4: results/seeds.md with every decision and margin.
+reproduce-seeds: $(STAMP)
+	$(PY) -m itmcd_cli.seeds --seeds 0 1 2 3 4 --out results/seeds --hyper '$(HYPER)' --penalty $(PENALTY) --jobs 2
 
 # Regenerate the shipped data (seeded; see data/README.md).
 data: $(STAMP)
 	$(PY) data/make_example.py
+	$(PY) data/make_samples.py
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py --out results/bench.json

@@ -1,0 +1,14 @@
+format: itmcd.task/1
+steps:
+- name: grasp
+  labels: [grasp]
+- name: sort_red
+  labels: [sort_red]
+- name: sort_green
+  labels: [sort_green]
+- name: sort_blue
+  labels: [sort_blue]
+- name: return
+  labels: [return]
+edges: [[grasp, sort_red], [grasp, sort_green], [grasp, sort_blue], [sort_red, return], [sort_green, return], [sort_blue, return]]
+start: [grasp]
