@@ -56,6 +56,11 @@ reproduce-selection: $(STAMP)
 reproduce-seeds: $(STAMP)
 	$(PY) -m itmcd_cli.seeds --seeds 0 1 2 3 4 --out results/seeds --hyper '$(HYPER)' --penalty $(PENALTY) --jobs 2
 
+# Decisions for a range of covariance floors and classifier penalties: results/sensitivity/sensitivity.md
+reproduce-sensitivity: $(STAMP)
+	$(PY) -m itmcd_cli.seeds --sensitivity --seeds $(SEED) --out results/sensitivity --hyper '$(HYPER)' \
+	  --penalty $(PENALTY) --jobs 2
+
 # Regenerate the shipped data (seeded; see data/README.md).
 data: $(STAMP)
 	$(PY) data/make_example.py

@@ -53,8 +53,9 @@ def task_spec(sorts: list[str], held: tuple[str, ...] = ()) -> dict:
 class Runner:
     """Paths and seeds of one run; recordings and intermediate files go under ``work``."""
 
-    def __init__(self, seed: int, out: Path, work: Path, hyper: dict, criterion: str, refine: bool, penalty: str):
-        self.seed, self.out, self.work = seed, out, work
+    def __init__(self, seed: int, out: Path, work: Path, hyper: dict, criterion: str, refine: bool, penalty: str,
+                 pool: int = POOL, max_new: int = MAX_NEW):
+        self.seed, self.out, self.work, self.pool, self.max_new = seed, out, work, pool, max_new
         self.hyper, self.criterion, self.refine, self.penalty = hyper, criterion, refine, penalty
         self.counter = 0
 
@@ -94,19 +95,28 @@ class Runner:
 
     def correct(self, model: Path, prior: Path, corrective: Path, name: str, jobs: int) -> Path:
         out = self.work / "candidates" / name
-        run("correct", "--model", model, "--prior", prior, "--corrective", corrective, "--max-new", MAX_NEW,
+        run("correct", "--model", model, "--prior", prior, "--corrective", corrective, "--max-new", self.max_new,
             "--out", out, "--jobs", jobs, "--seed", self.seed, "--quiet", "--force")
         return out
 
 
-def _base_and_selected(sel_dir: Path, base_model: Path) -> tuple[dict, dict]:
-    """Structure views of the base model and of the selected one (with ``changed``: parameters moved)."""
-    from itmcd_cli.model import model_to_dict, read_model
+def _view(base, model) -> dict:
+    """Structure view of ``model`` with ``changed``: whether its node parameters differ from ``base``'s."""
+    from itmcd_cli.model import model_to_dict
+
+    return {**_structure(model), "changed": model_to_dict(base)["nodes"] != model_to_dict(model)["nodes"]}
+
+
+def _base_and_selected(sel_dir: Path, base_model: Path, cands: Path, classify) -> tuple[dict, dict, dict]:
+    """Structure views of the base and the selected model, and the outcome label of every candidate."""
+    from itmcd_cli.model import read_model
+    from itmcd_cli.selection import load_candidates
 
     base = read_model(base_model)
     chosen = read_model(sel_dir / "selected" / "model.yaml")
-    changed = model_to_dict(base)["nodes"] != model_to_dict(chosen)["nodes"]
-    return _structure(base), {**_structure(chosen), "changed": changed}
+    b = _structure(base)
+    labels = {m.name: classify(b, _view(base, m)) for m in load_candidates(cands)}
+    return b, _view(base, chosen), labels
 
 
 def _structure(model) -> dict:
@@ -141,7 +151,7 @@ def classify_edge(base: dict, chosen: dict) -> str:
 
 
 def node_addition(r: Runner) -> tuple[dict, list]:
-    pool = r.ingest([r.sim(c, POOL) for c in COLOURS], "pool_rgb")
+    pool = r.ingest([r.sim(c, r.pool) for c in COLOURS], "pool_rgb")
     models = {}
     for name, cols in (("R", ["red"]), ("RG", ["red", "green"]), ("RGB", ["red", "green", "blue"])):
         models[name] = r.init(pool, task_spec(cols), name)
@@ -159,28 +169,33 @@ def node_modification(r: Runner, jobs: int) -> tuple[dict, list]:
     decisions, rows = {}, []
     for side, other, key, label in (("left", "right", "left_model_right_demo", "L"),
                                     ("right", "left", "right_model_left_demo", "R")):
-        pool = r.ingest([r.sim(f"red-{side}", POOL)], f"pool_{side}")
+        pool = r.ingest([r.sim(f"red-{side}", r.pool)], f"pool_{side}")
         model = r.init(pool, task_spec(["red"]), label)
         corr = r.ingest([r.sim(f"red-{other}", 1)], f"corr_{other}")
         cands = r.correct(model, pool, corr, f"{label}_{other}", jobs)
         out = r.out / "node_modification" / key
         rep = r.select(corr, out, candidates=cands)
-        base, chosen = _base_and_selected(out, model)
-        decisions[key] = classify_modification(base, chosen, label)
-        rows.append({"key": key, "report": rep, "dir": out, "demos": corr, "base": base, "chosen": chosen})
+        def classify(b, c, label=label):
+            return classify_modification(b, c, label)
+
+        base, chosen, labels = _base_and_selected(out, model, cands, classify)
+        decisions[key] = classify(base, chosen)
+        rows.append({"key": key, "report": rep, "dir": out, "demos": corr, "base": base, "chosen": chosen,
+                     "labels": labels})
     return decisions, rows
 
 
 def edge_addition(r: Runner, jobs: int) -> tuple[dict, list]:
-    pool = r.ingest([r.sim("red", POOL), r.sim("blue-held", POOL)], "pool_red_blueheld")
+    pool = r.ingest([r.sim("red", r.pool), r.sim("blue-held", r.pool)], "pool_red_blueheld")
     spec = task_spec(["red"], held=("blue",))
     model = r.init(pool, spec, "RB_held")
     corr = r.ingest([r.sim("blue", 1)], "corr_blue")
     cands = r.correct(model, pool, corr, "RB_held_blue", jobs)
     out = r.out / "edge_addition" / "blue_from_table"
     rep = r.select(corr, out, candidates=cands)
-    base, chosen = _base_and_selected(out, model)
-    row = {"key": "blue_from_table", "report": rep, "dir": out, "demos": corr, "base": base, "chosen": chosen}
+    base, chosen, labels = _base_and_selected(out, model, cands, classify_edge)
+    row = {"key": "blue_from_table", "report": rep, "dir": out, "demos": corr, "base": base, "chosen": chosen,
+           "labels": labels}
     return {"blue_from_table": classify_edge(base, chosen)}, [row]
 
 
@@ -195,20 +210,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hyper", default="{}", help="JSON of model hyper-parameters, the same for every init")
     ap.add_argument("--refine", action="store_true", help="EM fine-tuning after user init (default: off)")
     ap.add_argument("--no-pictures", action="store_true")
+    ap.add_argument("--pool", type=int, default=POOL, help="demos per scenario in a training pool")
+    ap.add_argument("--max-new", type=int, default=MAX_NEW, help="K of correct")
     a = ap.parse_args(argv)
     work = a.work or a.out / "work" / f"seed{a.seed}"
     for sub in ("node_addition", "node_modification", "edge_addition"):
         shutil.rmtree(a.out / sub, ignore_errors=True)
-    r = Runner(a.seed, a.out, work, json.loads(a.hyper), a.criterion, a.refine, a.penalty)
+    r = Runner(a.seed, a.out, work, json.loads(a.hyper), a.criterion, a.refine, a.penalty, a.pool, a.max_new)
     t0 = time.perf_counter()
     na, na_rows = node_addition(r)
     nm, nm_rows = node_modification(r, a.jobs)
     ea, ea_rows = edge_addition(r, a.jobs)
     fig6 = {"node_addition": na, "node_modification": nm, "edge_addition": ea}
     seconds = time.perf_counter() - t0
-    summary = {"seed": a.seed, "criterion": a.criterion, "penalty": a.penalty, "hyper": json.loads(a.hyper),
+    summary = {"seed": a.seed, "pool": a.pool, "max_new": a.max_new, "criterion": a.criterion,
+               "penalty": a.penalty, "hyper": json.loads(a.hyper),
                "refine": a.refine,
-               "seconds": round(seconds, 1), "fig6": fig6, "margins": _margins(na_rows, nm_rows, ea_rows)}
+               "seconds": round(seconds, 1), "fig6": fig6, "margins": _margins(na_rows, nm_rows, ea_rows),
+               "labels": {row["key"]: row["labels"] for row in nm_rows + ea_rows},
+               "selected_fsa": {row["key"]: row["chosen"] for row in nm_rows + ea_rows}}
     (a.out / "fig6.json").write_text(json.dumps(fig6, indent=2) + "\n")
     (a.out / f"summary_seed{a.seed}.json").write_text(json.dumps(summary, indent=2) + "\n")
     _write_tables(a.out, na_rows, nm_rows, ea_rows)
