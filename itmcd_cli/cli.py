@@ -326,10 +326,15 @@ class SimFormat(str, Enum):
     csv = "csv"
 
 
-def _write_sim(episodes, domain: str, out: Path, fmt: SimFormat, force: bool) -> None:
+def _sim(domain: str, variant: str, where: str, n: int, seed: int, out: Path, fmt: SimFormat, force: bool) -> None:
+    """Generate ``n`` demos of a simulated domain and write them (with their mapping) atomically."""
     from itmcd_cli.formats import output_dir
-    from itmcd_cli.sim import write_dataset
+    from itmcd_cli.sim import DOMAINS, write_dataset
 
+    try:
+        episodes = DOMAINS[domain].generate(variant, n, seed)
+    except ValueError as exc:
+        raise ItmcdError(str(exc), where=where) from None
     with output_dir(out, force=force) as tmp:
         write_dataset(tmp, episodes, domain=domain, fmt=fmt.value)
     typer.echo(f"wrote {out}: {len(episodes)} {domain} recordings ({fmt.value}) and mapping.yaml")
@@ -353,13 +358,7 @@ def sim_blocksort_cmd(
 
     Example: itmcd sim blocksort --scenario red --n 4 --seed 0 --out rec/red
     """
-    from itmcd_cli.sim import blocksort
-
-    try:
-        episodes = blocksort.generate(scenario, n, seed)
-    except ValueError as exc:
-        raise ItmcdError(str(exc), where="--scenario") from None
-    _write_sim(episodes, "blocksort", out, fmt, force)
+    _sim("blocksort", scenario, "--scenario", n, seed, out, fmt, force)
 
 
 @sim_app.command("pour")
@@ -376,13 +375,7 @@ def sim_pour_cmd(
 
     Example: itmcd sim pour --lid closed --n 5 --seed 0 --out rec/closed
     """
-    from itmcd_cli.sim import pour
-
-    try:
-        episodes = pour.generate(lid, n, seed)
-    except ValueError as exc:
-        raise ItmcdError(str(exc), where="--lid") from None
-    _write_sim(episodes, "pour", out, fmt, force)
+    _sim("pour", lid, "--lid", n, seed, out, fmt, force)
 
 
 def main() -> None:

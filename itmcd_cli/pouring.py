@@ -196,10 +196,13 @@ class Options:
     criterion: str = "aic"
     seed: int = 0
     hyper: dict = field(default_factory=dict)
+    structure: str = "all"      # init_gmm: "all" transitions in EM (paper) or "forward" (left to right)
+    unrolled: bool = False      # init_gmm: each occurrence of a component in a demo its own segment type
 
     def to_json(self) -> dict:
         return {"max_new": self.max_new, "components": self.components, "min_duration": self.min_duration,
-                "criterion": self.criterion, "seed": self.seed, "hyper": dict(self.hyper)}
+                "criterion": self.criterion, "seed": self.seed, "hyper": dict(self.hyper),
+                "structure": self.structure, "unrolled": self.unrolled}
 
 
 def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options) -> dict:
@@ -212,7 +215,8 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
     with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")
         base, _, summary = init_gmm(initial, "initial", rng=np.random.default_rng(opts.seed),
-                                    components=opts.components, min_duration=opts.min_duration, hyper=opts.hyper)
+                                    components=opts.components, min_duration=opts.min_duration, hyper=opts.hyper,
+                                    structure=opts.structure, unrolled=opts.unrolled)
         t_init = time.perf_counter() - t0
         results = corrections.correct(base, initial, corrective, opts.max_new, seed=opts.seed, jobs=1)
         models = [base.with_(name=corrections.NO_UPDATE)] + [m for m, _ in results]
@@ -335,6 +339,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--criterion", choices=selection.CRITERIA, default="aic")
     p.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
                    help="method option (a key of starhmm.DEFAULT_HYPER), e.g. --hyper cov_floor=0.05")
+    p.add_argument("--structure", choices=("all", "forward"), default="all",
+                   help="transitions EM may use in the GMM init: all (paper) or forward (left to right)")
+    p.add_argument("--unrolled", action="store_true", help="GMM init: one segment type per occurrence in a demo")
     p.add_argument("--only", action="append", default=None, help="run only this dataset (repeatable)")
     a = p.parse_args(argv)
     from itmcd_cli.init_gmm import parse_components
@@ -343,7 +350,8 @@ def main(argv: list[str] | None = None) -> int:
     for kv in a.hyper:
         k, _, v = kv.partition("=")
         hyper[k.strip()] = json.loads(v) if v.strip() not in ("True", "False") else v.strip() == "True"
-    opts = Options(a.max_new, parse_components(a.components), a.min_duration, a.criterion, a.seed, hyper)
+    opts = Options(a.max_new, parse_components(a.components), a.min_duration, a.criterion, a.seed, hyper,
+                   a.structure, a.unrolled)
     t0 = time.perf_counter()
     initial, corrective = make_demo_sets(a.work, seed=a.data_seed)
     records = run(initial, corrective, opts, jobs=a.jobs, only=a.only)
