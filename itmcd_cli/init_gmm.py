@@ -285,7 +285,8 @@ def parse_components(text: str) -> int | str:
 
 
 def run_init(demos, name: str, out, components: int | str, min_duration: float | None, *, seed: int,
-             force: bool, echo=print, hyper: dict | None = None) -> Model:
+             force: bool, echo=print, hyper: dict | None = None, structure: str = "all",
+             unrolled: bool = False) -> Model:
     """Read the demo set, build the model, write ``OUT/model.yaml`` atomically (the CLI's body)."""
     from pathlib import Path
 
@@ -297,9 +298,11 @@ def run_init(demos, name: str, out, components: int | str, min_duration: float |
     if out.exists() and not force:
         raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
     model, notes, summary = init_gmm(ds, name, rng=np.random.default_rng(seed), components=components,
-                                     min_duration=min_duration, hyper=hyper, where=f"{demos}/manifest.yaml")
+                                     min_duration=min_duration, hyper=hyper, structure=structure,
+                                     unrolled=unrolled, where=f"{demos}/manifest.yaml")
     model = model.with_(provenance=provenance([Path(demos)], seed=seed, method="gmm", components=components,
-                                              min_duration=min_duration, summary=summary))
+                                              min_duration=min_duration, structure=structure, unrolled=unrolled,
+                                              summary=summary))
     for line in notes:
         echo(f"itmcd: warning: {line}")
     with output_dir(out, force=force) as tmp:

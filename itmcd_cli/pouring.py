@@ -267,8 +267,9 @@ def _fsa_sequences(model: Model, ds: DemoSet) -> dict[str, list[int]]:
 
 
 def run(initial: DemoSet, corrective: DemoSet, opts: Options, *, jobs: int = 2,
-        only: list[str] | None = None) -> list[dict]:
-    """Every dataset (or those named in ``only``), in parallel over datasets with joblib."""
+        only: list[str] | None = None, progress=None) -> list[dict]:
+    """Every dataset (or those named in ``only``), in parallel over datasets with joblib; results in
+    dataset order. ``progress(record)`` is called as each dataset finishes."""
     import joblib
 
     todo = [(nm, ini, cor) for nm, ini, cor in datasets(len(initial.demos), len(initial.demos) - 1)
@@ -276,8 +277,20 @@ def run(initial: DemoSet, corrective: DemoSet, opts: Options, *, jobs: int = 2,
     tasks = [joblib.delayed(run_dataset)(nm, subset(initial, ini), subset(corrective, cor), opts)
              for nm, ini, cor in todo]
     if jobs == 1:
-        return [t[0](*t[1], **t[2]) for t in tasks]
-    return list(joblib.Parallel(n_jobs=jobs)(tasks))
+        gen = (t[0](*t[1], **t[2]) for t in tasks)
+    else:
+        gen = joblib.Parallel(n_jobs=jobs, return_as="generator_unordered")(tasks)
+    done = {}
+    for rec in gen:
+        done[rec["dataset"]] = rec
+        if progress is not None:
+            progress(rec)
+    return [done[nm] for nm, _, _ in todo]
+
+
+def _line(r: dict) -> str:
+    return (f"{r['dataset']:<8} {r['class']:<9} selected {r['selected']:<16} nodes {len(r['selected_fsa']['nodes'])}"
+            f" (initial {len(r['initial_fsa']['nodes'])})  {r['runtime_s']['total']:.1f}s")
 
 
 def counts(records: list[dict]) -> dict[str, int]:
@@ -354,11 +367,8 @@ def main(argv: list[str] | None = None) -> int:
                    a.structure, a.unrolled)
     t0 = time.perf_counter()
     initial, corrective = make_demo_sets(a.work, seed=a.data_seed)
-    records = run(initial, corrective, opts, jobs=a.jobs, only=a.only)
+    records = run(initial, corrective, opts, jobs=a.jobs, only=a.only, progress=lambda r: print(_line(r), flush=True))
     doc = write_results(a.out, records, opts, runtime_s=time.perf_counter() - t0, label=a.label)
-    for r in records:
-        print(f"{r['dataset']:<8} {r['class']:<9} selected {r['selected']:<16} nodes {len(r['selected_fsa']['nodes'])}"
-              f" (initial {len(r['initial_fsa']['nodes'])})  {r['runtime_s']['total']:.1f}s")
     print(f"pouring: {doc['correct']} correct / {doc['partial']} partial / {doc['incorrect']} incorrect of "
           f"{doc['datasets']} (paper: 4 / 9 / 12) in {doc['runtime_s']:.0f} s -> {a.out / (a.label + '.json')}")
     return 0

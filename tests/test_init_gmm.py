@@ -15,7 +15,7 @@ import pytest
 from itmcd_cli import starhmm
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.formats import Demo, DemoSet, output_dir, write_demoset
-from itmcd_cli.init_gmm import init_gmm, parse_components, per_step_nodes, smooth_labels
+from itmcd_cli.init_gmm import init_gmm, parse_components, per_step_nodes, smooth_labels, unroll
 from itmcd_cli.model import read_model
 from itmcd_cli.sample import example_chain, sample_demo
 
@@ -51,6 +51,20 @@ def test_recovers_known_chain(chain_demos, components):
     model, _, summary = init_gmm(ds, "g", rng=np.random.default_rng(0), components=components)
     _check_recovery(model, ds, truth)
     assert summary["nodes"] == 3
+
+
+def test_forward_structure_recovers_known_chain(chain_demos):
+    ds, truth = chain_demos
+    model, _, _ = init_gmm(ds, "g", rng=np.random.default_rng(0), components=3, structure="forward", unrolled=True)
+    _check_recovery(model, ds, truth)
+    with pytest.raises(ItmcdError):
+        init_gmm(ds, "g", rng=np.random.default_rng(0), components=3, structure="sideways")
+
+
+def test_unroll_splits_repeated_components():
+    labs, comp = unroll([np.array([0, 0, 1, 1, 0, 0]), np.array([0, 1, 1, 0])])
+    assert labs[0].tolist() == [0, 0, 1, 1, 2, 2] and labs[1].tolist() == [0, 1, 1, 2]
+    assert comp.tolist() == [0, 1, 0]
 
 
 def test_seeded(chain_demos):
