@@ -47,6 +47,9 @@ def run(T: int = 10_000, kappa: int = 10, repeats: int = 5) -> dict:
     hyper = starhmm.DEFAULT_HYPER
     steps = starhmm.prepare(model, [demo])
     scales = starhmm.Scales.of(steps, hyper)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)  # as inside starhmm.fit_em
     posts = starhmm.e_step(model.nodes, structure, steps)  # warm-up (compile)
     e_t, m_t, fb_t = [], [], []
     inputs = starhmm.phase_inputs(model.nodes, steps[0])

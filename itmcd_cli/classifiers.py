@@ -6,6 +6,7 @@ penalised) with L-BFGS and analytic gradients.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.optimize import minimize
 from scipy.special import expit, log_expit
@@ -41,7 +42,7 @@ def fit_logistic(
         grad = X.T @ (pos * (1 - s) - neg * s) - pen * w
         return -val, -grad
 
-    res = minimize(f, np.asarray(w0, float), jac=True, method="L-BFGS-B", options={"maxiter": 200, "gtol": 1e-8})
+    res = minimize(f, np.asarray(w0, float), jac=True, method="L-BFGS-B", options={"maxiter": 100})
     return res.x if f(res.x)[0] <= f(np.asarray(w0, float))[0] else np.asarray(w0, float)
 
 
@@ -49,6 +50,61 @@ def logistic_objective(X: np.ndarray, pos: np.ndarray, neg: np.ndarray, w: np.nd
     """The value :func:`fit_logistic` maximises, at ``w``."""
     z = X @ w
     return float(pos @ log_expit(z) + neg @ log_expit(-z) - 0.5 * l2 * (w[1:] @ w[1:]))
+
+
+@numba.njit(cache=True)
+def _initiation_terms(Wt, Phi, enter, rows, W):
+    """J (without penalty) and dJ/dWt of :func:`initiation_objective`, one fused pass over the steps."""
+    N, d = Phi.shape
+    K = Wt.shape[0]
+    R = W.shape[0]
+    grad = np.zeros((K, d))
+    J = 0.0
+    ls = np.empty(K)
+    st = np.empty(K)
+    om = np.empty(K)
+    ratio = np.empty(R)
+    for t in range(N):
+        shift = -np.inf
+        for k in range(K):
+            z = 0.0
+            for j in range(d):
+                z += Wt[k, j] * Phi[t, j]
+            # log sigmoid(z) and sigmoid(-z), stably
+            if z >= 0:
+                e = np.exp(-z)
+                ls[k] = -np.log1p(e)
+                om[k] = e / (1.0 + e)
+            else:
+                e = np.exp(z)
+                ls[k] = z - np.log1p(e)
+                om[k] = 1.0 / (1.0 + e)
+            if ls[k] > shift:
+                shift = ls[k]
+        for k in range(K):
+            st[k] = np.exp(ls[k] - shift)
+        for i in range(R):
+            ratio[i] = 0.0
+            if rows[t, i] > 0:
+                zt = 0.0
+                for k in range(K):
+                    zt += W[i, k] * st[k]
+                if zt > 0:
+                    J -= rows[t, i] * (np.log(zt) + shift)
+                    ratio[i] = rows[t, i] / zt
+                else:
+                    J = -np.inf
+        for k in range(K):
+            c = 0.0
+            for i in range(R):
+                c += ratio[i] * W[i, k]
+            g = -st[k] * om[k] * c
+            if enter[t, k] > 0:
+                J += enter[t, k] * ls[k]
+                g += enter[t, k] * om[k]
+            for j in range(d):
+                grad[k, j] += g * Phi[t, j]
+    return J, grad
 
 
 def initiation_objective(
@@ -64,24 +120,16 @@ def initiation_objective(
     rows : (N, kappa+1) expected initiations from i (last column START); W : (kappa+1, kappa) allowed*prior;
     free : (kappa,) bool, the nodes whose weights move. Returns (J, dJ/dWt (kappa, d), zero for fixed rows).
     """
-    Z = Phi @ Wt.T  # (N, kappa) logits
-    logs = log_expit(Z)
-    shift = logs.max(axis=1, keepdims=True)
-    st = np.exp(logs - shift)  # sigma / exp(shift)
-    zt = st @ W.T  # (N, kappa+1)
-    used = rows > 0
-    with np.errstate(divide="ignore"):
-        logz = np.log(zt) + shift
-    J = float(np.sum(enter * logs) - np.sum(rows[used] * logz[used]))
-    ratio = np.where(used, rows / np.where(zt > 0, zt, 1.0), 0.0)  # (N, kappa+1)
-    one_minus = expit(-Z)
-    G = enter * one_minus - st * one_minus * (ratio @ W)  # (N, kappa)
-    grad = G.T @ Phi
+    f64 = np.float64
+    J, grad = _initiation_terms(np.ascontiguousarray(Wt, f64), np.ascontiguousarray(Phi, f64),
+                                np.ascontiguousarray(enter, f64), np.ascontiguousarray(rows, f64),
+                                np.ascontiguousarray(W, f64))
+    free = np.asarray(free, bool)
     pen = Wt[:, 1:] * free[:, None]
     J -= 0.5 * l2 * float(np.sum(pen * pen))
     grad[:, 1:] -= l2 * pen
     grad[~free] = 0.0
-    return J, grad
+    return float(J), grad
 
 
 def fit_initiation(
@@ -101,7 +149,7 @@ def fit_initiation(
         return -J, -g[free].ravel()
 
     x0 = Wt0[free].ravel()
-    res = minimize(f, x0, jac=True, method="L-BFGS-B", options={"maxiter": 200, "gtol": 1e-8})
+    res = minimize(f, x0, jac=True, method="L-BFGS-B", options={"maxiter": 30})
     out = Wt0.copy()
     if f(res.x)[0] <= f(x0)[0]:
         out[free] = res.x.reshape(-1, d)

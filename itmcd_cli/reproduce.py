@@ -259,14 +259,14 @@ def _margins(na_rows, nm_rows, ea_rows) -> dict:
 
 
 def _table_from_csv(path: Path) -> dict:
-    """model -> summed loglik, k, and AIC/BIC over the demos of a scores.csv."""
+    """model -> summed loglik, k, and AIC/BIC over the demos of a scores.csv (as select scored them)."""
     import csv
     import math
 
     rows = list(csv.DictReader(path.open()))
     out: dict = {}
-    for row in rows:
-        m = out.setdefault(row["model"], {"loglik": 0.0, "k": int(row["k"]), "steps": 0})
+    for row in rows:  # the k a score used: eq. 12's k plus k_refit (0 unless --penalty refit)
+        m = out.setdefault(row["model"], {"loglik": 0.0, "k": int(row["k"]) + float(row["k_refit"]), "steps": 0})
         m["loglik"] += float(row["loglik"])
         m["steps"] += int(row["steps"])
     for m in out.values():

@@ -31,7 +31,7 @@ def run_one(seed: int, out: Path, hyper: dict, penalty: str, criterion: str, job
 
 def table(rows: list[tuple[str, dict]], criterion: str) -> str:
     """Markdown: one row per run, one column per decision, ``label (margin)``; mismatches marked."""
-    head = "| run | " + " | ".join(f"{exp.split('_')[1]}: {key}" for exp, key in DECISIONS) + " | matches |"
+    head = "| run | " + " | ".join(f"{exp.replace('_', ' ')}: {key}" for exp, key in DECISIONS) + " | matches |"
     lines = [head, "|" + "---|" * (len(DECISIONS) + 2), "| paper | " + " | ".join(
         PAPER[exp][key] for exp, key in DECISIONS) + " | |"]
     for name, s in rows:

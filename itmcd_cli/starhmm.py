@@ -34,6 +34,9 @@ DEFAULT_HYPER = {
 }
 
 
+NEGLIGIBLE = 1e-12  # posterior weight below which a step is left out of a classifier's M-step
+
+
 def hyper_of(model: Model) -> dict:
     return {**DEFAULT_HYPER, **{k: v for k, v in model.hyper.items() if k in DEFAULT_HYPER}}
 
@@ -156,10 +159,12 @@ def m_step(
         nd = nodes[i]
         dyn = dynamics.fit_dynamics(S, A, S1, gamma[:, i], floor=scales.floor, ridge=hyper["ridge"],
                                     offset=hyper["offset"], col_scale=scales.col_scale)
-        term = classifiers.fit_logistic(tX, tpos[:, i], tall[:, i] - tpos[:, i], l2=hyper["l2"], w0=nd.term)
+        on = tall[:, i] > NEGLIGIBLE  # steps where node i may be active: the others weigh nothing
+        term = classifiers.fit_logistic(tX[on], tpos[on, i], tall[on, i] - tpos[on, i], l2=hyper["l2"], w0=nd.term)
         new[i] = replace(nd, dynamics=dyn if dyn is not None else nd.dynamics, term=term)
     Wt0 = np.array([nd.init for nd in new])
-    Wt = classifiers.fit_initiation(Wt0, Phi, enter, rows, structure.W, l2=hyper["l2"], free=free)
+    on = (enter.sum(axis=1) + rows.sum(axis=1)) > NEGLIGIBLE  # steps where an initiation may happen
+    Wt = classifiers.fit_initiation(Wt0, Phi[on], enter[on], rows[on], structure.W, l2=hyper["l2"], free=free)
     return tuple(replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(new))
 
 
@@ -175,6 +180,18 @@ class EMResult:
 
 
 def fit_em(
+    nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], hyper: dict, *,
+    callback: Callable[[int, float], None] | None = None,
+) -> EMResult:
+    """EM (see :func:`_fit_em`) with one BLAS thread: its matrices are small, and threads only add overhead
+    (and make results depend on the thread count)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return _fit_em(nodes, structure, steps, hyper, callback=callback)
+
+
+def _fit_em(
     nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], hyper: dict, *,
     callback: Callable[[int, float], None] | None = None,
 ) -> EMResult:
