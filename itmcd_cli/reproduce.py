@@ -83,6 +83,10 @@ class Runner:
         run(*args, *([] if self.refine else ["--no-refine"]))
         return out / "model.yaml"
 
+    def export(self, model: Path, out: Path) -> None:
+        """The model's FSA as YAML, dot and svg (when Graphviz is installed) under ``out``."""
+        run("export", "--model", model, "--out", out, "--format", "yaml,dot,svg", "--force")
+
     def select(self, demos: Path, out: Path, *, models=(), candidates: Path | None = None) -> dict:
         args = ["select", "--demos", demos, "--out", out, "--criterion", self.criterion, "--penalty", self.penalty,
                 "--force"]
@@ -155,6 +159,7 @@ def node_addition(r: Runner) -> tuple[dict, list]:
     models = {}
     for name, cols in (("R", ["red"]), ("RG", ["red", "green"]), ("RGB", ["red", "green", "blue"])):
         models[name] = r.init(pool, task_spec(cols), name)
+        r.export(models[name], r.out / "node_addition" / "models" / name)
     decisions, rows = {}, []
     for c in COLOURS:
         demos = r.ingest([r.sim(c, 1)], f"test_{c}")
@@ -171,6 +176,7 @@ def node_modification(r: Runner, jobs: int) -> tuple[dict, list]:
                                     ("right", "left", "right_model_left_demo", "R")):
         pool = r.ingest([r.sim(f"red-{side}", r.pool)], f"pool_{side}")
         model = r.init(pool, task_spec(["red"]), label)
+        r.export(model, r.out / "node_modification" / "models" / label)
         corr = r.ingest([r.sim(f"red-{other}", 1)], f"corr_{other}")
         cands = r.correct(model, pool, corr, f"{label}_{other}", jobs)
         out = r.out / "node_modification" / key
@@ -189,6 +195,7 @@ def edge_addition(r: Runner, jobs: int) -> tuple[dict, list]:
     pool = r.ingest([r.sim("red", r.pool), r.sim("blue-held", r.pool)], "pool_red_blueheld")
     spec = task_spec(["red"], held=("blue",))
     model = r.init(pool, spec, "RB_held")
+    r.export(model, r.out / "edge_addition" / "models" / "RB_held")
     corr = r.ingest([r.sim("blue", 1)], "corr_blue")
     cands = r.correct(model, pool, corr, "RB_held_blue", jobs)
     out = r.out / "edge_addition" / "blue_from_table"
