@@ -13,7 +13,7 @@ CRITERION ?= aic
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful
 
 setup: $(STAMP)
 
@@ -68,6 +68,15 @@ data: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py --out results/bench.json
+
+# Paper §V-B on the simulated pouring domain: 25 datasets -> results/pouring.json (+ results/pouring/).
+POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
+reproduce-pouring: $(STAMP)
+	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) --structure forward
+
+# The same with the paper's method unchanged (EM over all transitions in the GMM init).
+reproduce-pouring-faithful: $(STAMP)
+	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring-faithful $(POUR_FLAGS)
 
 clean:
 	rm -rf $(OUT) .pytest_cache
