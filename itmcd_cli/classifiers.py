@@ -1,7 +1,9 @@
 """Logistic initiation and termination classifiers over phi(s) (bias first), fitted with weights.
 
 All fits maximise a weighted log-likelihood minus an L2 penalty ``l2/2 |w[1:]|^2`` (the bias is not
-penalised) with L-BFGS and analytic gradients.
+penalised) with analytic gradients: one classifier by Newton's method (d is small), the joint
+initiation objective by BFGS over the free nodes' weights (scipy's L-BFGS-B core was measured to cost
+~3 ms per iteration here, more than the objective itself).
 """
 
 from __future__ import annotations
@@ -35,15 +37,35 @@ def fit_logistic(
             p = np.clip(pos.sum() / tot, 1e-6, 1 - 1e-6)
             w0[0] = np.log(p / (1 - p))
 
-    def f(w):
-        z = X @ w
-        val = pos @ log_expit(z) + neg @ log_expit(-z) - 0.5 * pen @ (w * w)
-        s = expit(z)
-        grad = X.T @ (pos * (1 - s) - neg * s) - pen * w
-        return -val, -grad
+    w = np.asarray(w0, float).copy()
+    tot_w = pos + neg
 
-    res = minimize(f, np.asarray(w0, float), jac=True, method="L-BFGS-B", options={"maxiter": 100})
-    return res.x if f(res.x)[0] <= f(np.asarray(w0, float))[0] else np.asarray(w0, float)
+    def value(v: np.ndarray) -> float:
+        z = X @ v
+        return float(pos @ log_expit(z) + neg @ log_expit(-z) - 0.5 * pen @ (v * v))
+
+    # Newton's method with a backtracking line search: the objective is concave, d is small
+    f = value(w)
+    scale = 1.0 + float(tot_w.sum())
+    for _ in range(100):
+        s = expit(X @ w)
+        grad = X.T @ (pos - tot_w * s) - pen * w
+        H = (X * (tot_w * s * (1 - s))[:, None]).T @ X
+        H[np.diag_indices(d)] += pen + 1e-10 * scale
+        step = np.linalg.solve(H, grad)
+        t = 1.0
+        while True:
+            cand = w + t * step
+            fc = value(cand)
+            if fc >= f or t < 1e-6:
+                break
+            t *= 0.5
+        if fc < f:  # no ascent along the Newton direction: at the optimum to working precision
+            break
+        gain, w, f = fc - f, cand, fc
+        if gain <= 1e-12 * (1.0 + abs(f)):
+            break
+    return w
 
 
 def logistic_objective(X: np.ndarray, pos: np.ndarray, neg: np.ndarray, w: np.ndarray, l2: float) -> float:
@@ -149,7 +171,7 @@ def fit_initiation(
         return -J, -g[free].ravel()
 
     x0 = Wt0[free].ravel()
-    res = minimize(f, x0, jac=True, method="L-BFGS-B", options={"maxiter": 30})
+    res = minimize(f, x0, jac=True, method="BFGS", options={"maxiter": 100, "gtol": 1e-6})
     out = Wt0.copy()
     if f(res.x)[0] <= f(x0)[0]:
         out[free] = res.x.reshape(-1, d)
