@@ -196,10 +196,6 @@ def output_dir(path: Path, *, force: bool = False) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def write_text(path: Path, text: str) -> None:
-    Path(path).write_text(text)
-
-
 # ---------------------------------------------------------------- demo sets
 
 

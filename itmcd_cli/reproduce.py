@@ -26,19 +26,16 @@ POOL = 4          # demos per scenario in a training pool
 MAX_NEW = 2       # K of `correct`
 
 
-def run(*args: str) -> None:
-    """Run one ``itmcd`` command in-process; raise if it fails."""
+def run(*args) -> None:
+    """Run one ``itmcd`` command in-process (the same code path as the shell); raise if it fails."""
     from itmcd_cli.cli import app
 
     try:
-        app([str(a) for a in args], standalone_mode=False)
+        code = app([str(a) for a in args], standalone_mode=False)  # click returns the exit code of typer.Exit
     except SystemExit as exc:
-        if exc.code not in (0, None):
-            raise RuntimeError(f"itmcd {' '.join(map(str, args))} exited {exc.code}") from None
-    except Exception as exc:  # click raises Exit for typer.Exit in non-standalone mode
-        code = getattr(exc, "exit_code", 1)
-        if code != 0:
-            raise RuntimeError(f"itmcd {' '.join(map(str, args))} exited {code}") from None
+        code = exc.code
+    if code not in (0, None):
+        raise RuntimeError(f"itmcd {' '.join(map(str, args))} exited {code}")
 
 
 def task_spec(sorts: list[str], held: tuple[str, ...] = ()) -> dict:

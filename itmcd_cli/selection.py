@@ -15,11 +15,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from itmcd_cli import scoring
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import read_validated, sha256_file
+from itmcd_cli.formats import read_validated
 from itmcd_cli.model import Model, check_names, read_model
 
 CRITERIA = ("aic", "bic")
@@ -100,7 +98,7 @@ def load_candidates(folder: Path) -> list[Model]:
     doc = read_validated(mpath, "candidates")
     base = doc["base_model"]["sha256"]
     models = []
-    for i, entry in enumerate(doc["candidates"]):
+    for entry in doc["candidates"]:
         path = folder / entry["name"] / "model.yaml"
         m = read_model(path)
         made_from = (m.provenance.get("base_model") or {}).get("sha256")
@@ -111,7 +109,6 @@ def load_candidates(folder: Path) -> list[Model]:
             raise ItmcdError(f"model name {m.name!r} differs from the manifest's {entry['name']!r}", where=str(path),
                              field="$.name")
         models.append(m)
-        del i
     return models
 
 
@@ -193,10 +190,3 @@ def write_selection(folder: Path, table: Table, models: list[Model], criterion: 
     sel.mkdir()
     write_model(sel / "model.yaml", chosen)
     write_views(sel, chosen, ["dot", "svg"])
-
-
-def model_refs(paths: list[Path]) -> list[dict]:
-    return [{"path": str(p), "sha256": sha256_file(p)} for p in paths]
-
-
-__all__ = ["Table", "score_table", "load_candidates", "markdown", "report", "write_selection", "np"]
