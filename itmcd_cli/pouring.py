@@ -227,6 +227,9 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
     seqs = [] if chosen == corrections.NO_UPDATE else list(entry[chosen]["corrective_sequences"].values())
     cls, left_out = classify(Graph.of(base), Graph.of(chosen_model), seqs)
     fsa_paths = _fsa_sequences(chosen_model, corrective)
+    # diagnostic only (never used to select): the class every candidate would have had
+    per_candidate = {e["name"]: classify(Graph.of(base), Graph.of(m), list(e["corrective_sequences"].values()))[0]
+                     for m, e in results}
     return {
         "dataset": name,
         "initial": [d.id for d in initial.demos],
@@ -242,6 +245,7 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
         "fsa_viterbi_sequences": fsa_paths,
         "scores": {m: {"k": table.k[m], "loglik": table.total(m), "score": table.score(m, opts.criterion)}
                    for m in table.models},
+        "candidate_classes": per_candidate,
         "init": {k: summary[k] for k in ("components", "nodes", "iterations", "converged")},
         "runtime_s": {"init": round(t_init, 2), "total": round(time.perf_counter() - t0, 2)},
         "_models": (base, chosen_model),
