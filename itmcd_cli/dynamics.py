@@ -49,11 +49,14 @@ def fit_dynamics(
     S: np.ndarray, A: np.ndarray, S1: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
     offset: bool, col_scale: np.ndarray | None = None,
 ) -> Dynamics | None:
-    """Weighted least squares of ``S1 (N, n)`` on ``S (N, n)``, ``A (N, m)`` with weights ``w (N,)``.
+    """Penalised weighted least squares of ``S1 (N, n)`` on ``S (N, n)``, ``A (N, m)`` with weights ``w (N,)``.
 
-    ``col_scale`` standardises the regressors (default: their unweighted std); the ridge is
-    ``ridge × sum(w)`` on the standardised, non-offset coefficients. Returns None when the weights
-    carry less than one effective sample per regressor (the caller keeps the old dynamics).
+    Maximises sum_t w_t log N(s'_t; A s_t + B a_t (+ c), Sigma) - :func:`ridge_penalty` over the
+    coefficients and then Sigma >= diag(floor): the ridge ``lam = ridge × N`` acts on the standardised,
+    non-offset coefficients of the increment regression (``col_scale`` standardises the regressors;
+    default their unweighted std) in the Sigma^-1 metric, so the coefficients are a plain ridge solution
+    and Sigma = (weighted residual scatter + lam K) / sum(w), K = C_std^T C_std. Returns None when the
+    weights carry less than one effective sample per regressor (the caller keeps the old dynamics).
     """
     n, m = S.shape[1], A.shape[1]
     X = _design(S, A, offset)
@@ -63,20 +66,30 @@ def fit_dynamics(
         return None
     if col_scale is None:
         col_scale = regressor_scale(S, A, offset)
+    lam = ridge * len(S)
     Xs = X / col_scale
     Y = S1 - S
     G = (Xs * w[:, None]).T @ Xs
-    reg = np.full(p, ridge * W)
+    reg = np.full(p, lam)
     if offset:
         reg[-1] = 0.0
     G[np.diag_indices(p)] += reg
-    coef = np.linalg.solve(G, (Xs * w[:, None]).T @ Y) / col_scale[:, None]  # (p, n)
-    Amat = np.eye(n) + coef[:n].T
-    Bmat = coef[n:n + m].T
-    c = coef[-1] if offset else None
+    coef_std = np.linalg.solve(G, (Xs * w[:, None]).T @ Y)  # (p, n)
+    coef = coef_std / col_scale[:, None]
     R = Y - X @ coef
-    Sig = (R * w[:, None]).T @ R / W
-    return Dynamics(Amat, Bmat, floor_covariance(Sig, floor), c)
+    K = coef_std[: n + m].T @ coef_std[: n + m]
+    Sig = ((R * w[:, None]).T @ R + lam * K) / W
+    return Dynamics(np.eye(n) + coef[:n].T, coef[n:n + m].T, floor_covariance(Sig, floor),
+                    coef[-1] if offset else None)
+
+
+def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:
+    """lam/2 tr(Sigma^-1 C_std^T C_std), C_std = [(A - I)^T; B^T] scaled by the regressors' std."""
+    if lam == 0:
+        return 0.0
+    n, m = dyn.B.shape
+    C = np.vstack([(dyn.A - np.eye(n)).T, dyn.B.T]) * col_scale[: n + m, None]
+    return 0.5 * lam * float(np.trace(np.linalg.solve(dyn.Sigma, C.T @ C)))
 
 
 def regressor_scale(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:

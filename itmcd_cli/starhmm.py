@@ -26,7 +26,7 @@ from itmcd_cli.model import Model, Node
 
 DEFAULT_HYPER = {
     "l2": 1.0,          # L2 penalty on standardised classifier weights (bias free)
-    "ridge": 1e-6,      # ridge on standardised dynamics coefficients, relative to the node's weight
+    "ridge": 1e-6,      # ridge on standardised dynamics coefficients, times the number of steps
     "cov_floor": 0.01,  # Sigma_i >= cov_floor * diag(var of one-step increments)
     "offset": False,    # dynamics offset c_i (eq. 6 has none); counted in k when used
     "tol": 1e-5,        # EM stops when the objective changes by less than tol nats per step
@@ -112,9 +112,13 @@ def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps])
     return [kernels.viterbi(*phase_inputs(nodes, st), allowed, prior) for st in steps]
 
 
-def penalty(nodes: Sequence[Node], l2: float) -> float:
-    """The classifiers' L2 penalty that EM's M-step subtracts (log-prior up to a constant)."""
-    return 0.5 * l2 * sum(float(nd.init[1:] @ nd.init[1:] + nd.term[1:] @ nd.term[1:]) for nd in nodes)
+def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, ridge_lam: float = 0.0) -> float:
+    """What EM's M-step subtracts from the log-likelihood: the classifiers' L2 penalty and, given the
+    scales, the dynamics' ridge penalty (:func:`dynamics.ridge_penalty`)."""
+    out = 0.5 * l2 * sum(float(nd.init[1:] @ nd.init[1:] + nd.term[1:] @ nd.term[1:]) for nd in nodes)
+    if scales is not None:
+        out += sum(dynamics.ridge_penalty(nd.dynamics, scales.col_scale, ridge_lam) for nd in nodes)
+    return out
 
 
 @dataclass(frozen=True)
@@ -203,10 +207,15 @@ def _fit_em(
     """
     scales = Scales.of(steps, hyper)
     n_steps = max(1, sum(st.N for st in steps))
+    lam = hyper["ridge"] * n_steps  # as in dynamics.fit_dynamics, which sees all steps
+
+    def objective(nodes_, ll_):
+        return ll_ - penalty(nodes_, hyper["l2"], scales, lam)
+
     nodes = tuple(nodes)
     posts = e_step(nodes, structure, steps)
     ll = float(sum(p.loglik for p in posts))
-    obj = ll - penalty(nodes, hyper["l2"])
+    obj = objective(nodes, ll)
     history, ll_hist = [obj], [ll]
     converged = not np.any(structure.free)
     it = 0
@@ -215,7 +224,7 @@ def _fit_em(
         cand = m_step(nodes, structure, steps, posts, hyper, scales)
         cposts = e_step(cand, structure, steps)
         cll = float(sum(p.loglik for p in cposts))
-        cobj = cll - penalty(cand, hyper["l2"])
+        cobj = objective(cand, cll)
         if not np.isfinite(cobj):
             warnings.warn("EM: M-step gave a non-finite likelihood; keeping the previous parameters",
                           stacklevel=2)
