@@ -47,12 +47,13 @@ def _design(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
 
 def fit_dynamics(
     S: np.ndarray, A: np.ndarray, S1: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
-    offset: bool, col_scale: np.ndarray | None = None,
+    offset: bool, col_scale: np.ndarray | None = None, ref_weight: float | None = None,
 ) -> Dynamics | None:
     """Penalised weighted least squares of ``S1 (N, n)`` on ``S (N, n)``, ``A (N, m)`` with weights ``w (N,)``.
 
     Maximises sum_t w_t log N(s'_t; A s_t + B a_t (+ c), Sigma) - :func:`ridge_penalty` over the
-    coefficients and then Sigma >= diag(floor): the ridge ``lam = ridge × N`` acts on the standardised,
+    coefficients and then Sigma >= diag(floor): the ridge ``lam = ridge × ref_weight`` (default
+    ``sum(w)``, the node's weight; EM fixes it at the start of a run) acts on the standardised,
     non-offset coefficients of the increment regression (``col_scale`` standardises the regressors;
     default their unweighted std) in the Sigma^-1 metric, so the coefficients are a plain ridge solution
     and Sigma = (weighted residual scatter + lam K) / sum(w), K = C_std^T C_std. Returns None when the
@@ -66,7 +67,7 @@ def fit_dynamics(
         return None
     if col_scale is None:
         col_scale = regressor_scale(S, A, offset)
-    lam = ridge * len(S)
+    lam = ridge * (W if ref_weight is None else ref_weight)
     Xs = X / col_scale
     Y = S1 - S
     G = (Xs * w[:, None]).T @ Xs
@@ -89,7 +90,7 @@ def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:
         return 0.0
     n, m = dyn.B.shape
     C = np.vstack([(dyn.A - np.eye(n)).T, dyn.B.T]) * col_scale[: n + m, None]
-    return 0.5 * lam * float(np.trace(np.linalg.solve(dyn.Sigma, C.T @ C)))
+    return float(0.5 * lam * np.trace(np.linalg.solve(dyn.Sigma, C.T @ C)))
 
 
 def regressor_scale(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:

@@ -112,12 +112,13 @@ def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps])
     return [kernels.viterbi(*phase_inputs(nodes, st), allowed, prior) for st in steps]
 
 
-def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, ridge_lam: float = 0.0) -> float:
+def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None) -> float:
     """What EM's M-step subtracts from the log-likelihood: the classifiers' L2 penalty and, given the
-    scales, the dynamics' ridge penalty (:func:`dynamics.ridge_penalty`)."""
+    scales and each node's ridge ``lams (kappa,)``, the dynamics' ridge penalty (dynamics.ridge_penalty)."""
     out = 0.5 * l2 * sum(float(nd.init[1:] @ nd.init[1:] + nd.term[1:] @ nd.term[1:]) for nd in nodes)
-    if scales is not None:
-        out += sum(dynamics.ridge_penalty(nd.dynamics, scales.col_scale, ridge_lam) for nd in nodes)
+    if scales is not None and lams is not None:
+        out += sum(dynamics.ridge_penalty(nd.dynamics, scales.col_scale, lam)
+                   for nd, lam in zip(nodes, lams, strict=True))
     return out
 
 
@@ -138,9 +139,13 @@ class Scales:
 
 def m_step(
     nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], posts: Sequence[kernels.Posterior],
-    hyper: dict, scales: Scales,
+    hyper: dict, scales: Scales, ref_weight: np.ndarray | None = None,
 ) -> tuple[Node, ...]:
-    """Maximise the expected complete-data log-likelihood (minus penalties) over the free nodes."""
+    """Maximise the expected complete-data log-likelihood (minus penalties) over the free nodes.
+
+    ``ref_weight (kappa,)`` fixes each node's ridge at ``ridge × ref_weight`` (EM passes the weights of
+    its first E-step, so the objective stays the same through a run); None uses the current weights.
+    """
     free = np.asarray(structure.free, bool)
     kappa = len(nodes)
     S = np.vstack([st.S for st in steps])
@@ -162,7 +167,8 @@ def m_step(
     for i in np.flatnonzero(free):
         nd = nodes[i]
         dyn = dynamics.fit_dynamics(S, A, S1, gamma[:, i], floor=scales.floor, ridge=hyper["ridge"],
-                                    offset=hyper["offset"], col_scale=scales.col_scale)
+                                    offset=hyper["offset"], col_scale=scales.col_scale,
+                                    ref_weight=None if ref_weight is None else float(ref_weight[i]))
         on = tall[:, i] > NEGLIGIBLE  # steps where node i may be active: the others weigh nothing
         term = classifiers.fit_logistic(tX[on], tpos[on, i], tall[on, i] - tpos[on, i], l2=hyper["l2"], w0=nd.term)
         new[i] = replace(nd, dynamics=dyn if dyn is not None else nd.dynamics, term=term)
@@ -207,21 +213,23 @@ def _fit_em(
     """
     scales = Scales.of(steps, hyper)
     n_steps = max(1, sum(st.N for st in steps))
-    lam = hyper["ridge"] * n_steps  # as in dynamics.fit_dynamics, which sees all steps
-
-    def objective(nodes_, ll_):
-        return ll_ - penalty(nodes_, hyper["l2"], scales, lam)
-
     nodes = tuple(nodes)
     posts = e_step(nodes, structure, steps)
     ll = float(sum(p.loglik for p in posts))
+    # each node's ridge is fixed for the run at ridge x its weight in the first E-step
+    ref_weight = np.sum([p.gamma.sum(axis=0) for p in posts], axis=0) if np.isfinite(ll) else None
+    lams = None if ref_weight is None else hyper["ridge"] * ref_weight
+
+    def objective(nodes_, ll_):
+        return ll_ - penalty(nodes_, hyper["l2"], scales, lams)
+
     obj = objective(nodes, ll)
     history, ll_hist = [obj], [ll]
     converged = not np.any(structure.free)
     it = 0
     while not converged and it < int(hyper["max_iter"]) and np.isfinite(obj):
         it += 1
-        cand = m_step(nodes, structure, steps, posts, hyper, scales)
+        cand = m_step(nodes, structure, steps, posts, hyper, scales, ref_weight)
         cposts = e_step(cand, structure, steps)
         cll = float(sum(p.loglik for p in cposts))
         cobj = objective(cand, cll)
