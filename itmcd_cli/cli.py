@@ -280,6 +280,10 @@ def init_cmd(
                                             "(BIC over 2..12).")] = "auto",
     min_duration: Annotated[float | None, typer.Option("--min-duration", help="gmm: shortest segment in seconds "
                                                       "(default 0.3).")] = None,
+    structure: Annotated[str, typer.Option("--structure", help="gmm: transitions EM may use, 'all' (paper) or "
+                                           "'forward' (left to right: the FSA has no loop).")] = "all",
+    unrolled: Annotated[bool, typer.Option("--unrolled", help="gmm: each occurrence of a GMM component in a demo "
+                                           "is its own segment type.")] = False,
     no_refine: Annotated[bool, typer.Option("--no-refine", help="Skip the EM fine-tuning.")] = False,
     hyper: Annotated[str, typer.Option("--hyper", help='JSON of hyper-parameters, e.g. \'{"ridge": 0.01}\'.')] = "{}",
     seed: Seed = 0,
@@ -299,7 +303,8 @@ def init_cmd(
     if method == Method.gmm:
         from itmcd_cli.init_gmm import parse_components, run_init
 
-        run_init(demos, name, out, parse_components(components), min_duration, seed=seed, force=force, echo=typer.echo)
+        run_init(demos, name, out, parse_components(components), min_duration, seed=seed, force=force, echo=typer.echo,
+                 structure=structure, unrolled=unrolled)
         return
     if task is None:
         raise ItmcdError("--method user needs --task SPEC", where="--task")
