@@ -196,13 +196,14 @@ class Options:
     criterion: str = "aic"
     seed: int = 0
     hyper: dict = field(default_factory=dict)
+    penalty: str = "paper"      # select: eq. 12's k ("paper") or + refitted parameters ("refit")
     structure: str = "all"      # init_gmm: "all" transitions in EM (paper) or "forward" (left to right)
     unrolled: bool = False      # init_gmm: each occurrence of a component in a demo its own segment type
 
     def to_json(self) -> dict:
         return {"max_new": self.max_new, "components": self.components, "min_duration": self.min_duration,
                 "criterion": self.criterion, "seed": self.seed, "hyper": dict(self.hyper),
-                "structure": self.structure, "unrolled": self.unrolled}
+                "penalty": self.penalty, "structure": self.structure, "unrolled": self.unrolled}
 
 
 def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options) -> dict:
@@ -220,7 +221,9 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
         t_init = time.perf_counter() - t0
         results = corrections.correct(base, initial, corrective, opts.max_new, seed=opts.seed, jobs=1)
         models = [base.with_(name=corrections.NO_UPDATE)] + [m for m, _ in results]
-        table = selection.score_table(models, corrective, "corrective")
+        tables = {pen: selection.score_table(models, corrective, "corrective", penalty=pen)
+                  for pen in selection.PENALTIES}
+    table = tables[opts.penalty]
     chosen, margin, runner = table.decision(opts.criterion)
     entry = {e["name"]: e for _, e in results}
     chosen_model = next(m for m in models if m.name == chosen)
@@ -230,6 +233,10 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
     # diagnostic only (never used to select): the class every candidate would have had
     per_candidate = {e["name"]: classify(Graph.of(base), Graph.of(m), list(e["corrective_sequences"].values()))[0]
                      for m, e in results}
+    per_candidate[corrections.NO_UPDATE] = INCORRECT
+    # diagnostic: what every selection rule would have chosen from the same candidates
+    rules = {f"{crit}/{pen}": (tables[pen].decision(crit)[0]) for crit in selection.CRITERIA for pen in tables}
+    rules = {k: {"selected": v, "class": per_candidate[v]} for k, v in rules.items()}
     return {
         "dataset": name,
         "initial": [d.id for d in initial.demos],
@@ -246,6 +253,7 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
         "scores": {m: {"k": table.k[m], "loglik": table.total(m), "score": table.score(m, opts.criterion)}
                    for m in table.models},
         "candidate_classes": per_candidate,
+        "selection_rules": rules,
         "init": {k: summary[k] for k in ("components", "nodes", "iterations", "converged")},
         "runtime_s": {"init": round(t_init, 2), "total": round(time.perf_counter() - t0, 2)},
         "_models": (base, chosen_model),
@@ -354,6 +362,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--components", default="auto")
     p.add_argument("--min-duration", type=float, default=None)
     p.add_argument("--criterion", choices=selection.CRITERIA, default="aic")
+    p.add_argument("--penalty", choices=selection.PENALTIES, default="paper",
+                   help="select: k of eq. 12 (paper) or + parameters refitted on the corrective demos (refit)")
     p.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
                    help="method option (a key of starhmm.DEFAULT_HYPER), e.g. --hyper cov_floor=0.05")
     p.add_argument("--structure", choices=("all", "forward"), default="all",
@@ -368,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         k, _, v = kv.partition("=")
         hyper[k.strip()] = json.loads(v) if v.strip() not in ("True", "False") else v.strip() == "True"
     opts = Options(a.max_new, parse_components(a.components), a.min_duration, a.criterion, a.seed, hyper,
-                   a.structure, a.unrolled)
+                   a.penalty, a.structure, a.unrolled)
     t0 = time.perf_counter()
     initial, corrective = make_demo_sets(a.work, seed=a.data_seed)
     records = run(initial, corrective, opts, jobs=a.jobs, only=a.only, progress=lambda r: print(_line(r), flush=True))
