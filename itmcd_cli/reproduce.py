@@ -70,11 +70,11 @@ class Runner:
         run("ingest", *sources, "--mapping", folders[0] / "mapping.yaml", "--out", out, "--quiet", "--force")
         return out
 
-    def init(self, demos: Path, spec: dict, name: str) -> Path:
-        task = self.work / "tasks" / f"{name}.yaml"
+    def init(self, demos: Path, spec: dict, name: str, experiment: str) -> Path:
+        task = self.work / "tasks" / experiment / f"{name}.yaml"
         task.parent.mkdir(parents=True, exist_ok=True)
         task.write_text(dump_yaml(spec))
-        out = self.work / "models" / name
+        out = self.work / "models" / experiment / name
         args = ["init", "--method", "user", "--demos", demos, "--task", task, "--name", name, "--out", out,
                 "--seed", self.seed, "--hyper", json.dumps(self.hyper), "--force"]
         run(*args, *([] if self.refine else ["--no-refine"]))
@@ -155,7 +155,7 @@ def node_addition(r: Runner) -> tuple[dict, list]:
     pool = r.ingest([r.sim(c, r.pool) for c in COLOURS], "pool_rgb")
     models = {}
     for name, cols in (("R", ["red"]), ("RG", ["red", "green"]), ("RGB", ["red", "green", "blue"])):
-        models[name] = r.init(pool, task_spec(cols), name)
+        models[name] = r.init(pool, task_spec(cols), name, "node_addition")
         r.export(models[name], r.out / "node_addition" / "models" / name)
     decisions, rows = {}, []
     for c in COLOURS:
@@ -172,7 +172,7 @@ def node_modification(r: Runner, jobs: int) -> tuple[dict, list]:
     for side, other, key, label in (("left", "right", "left_model_right_demo", "L"),
                                     ("right", "left", "right_model_left_demo", "R")):
         pool = r.ingest([r.sim(f"red-{side}", r.pool)], f"pool_{side}")
-        model = r.init(pool, task_spec(["red"]), label)
+        model = r.init(pool, task_spec(["red"]), label, "node_modification")
         r.export(model, r.out / "node_modification" / "models" / label)
         corr = r.ingest([r.sim(f"red-{other}", 1)], f"corr_{other}")
         cands = r.correct(model, pool, corr, f"{label}_{other}", jobs)
@@ -191,7 +191,7 @@ def node_modification(r: Runner, jobs: int) -> tuple[dict, list]:
 def edge_addition(r: Runner, jobs: int) -> tuple[dict, list]:
     pool = r.ingest([r.sim("red", r.pool), r.sim("blue-held", r.pool)], "pool_red_blueheld")
     spec = task_spec(["red"], held=("blue",))
-    model = r.init(pool, spec, "RB_held")
+    model = r.init(pool, spec, "RB_held", "edge_addition")
     r.export(model, r.out / "edge_addition" / "models" / "RB_held")
     corr = r.ingest([r.sim("blue", 1)], "corr_blue")
     cands = r.correct(model, pool, corr, "RB_held_blue", jobs)
