@@ -234,7 +234,7 @@ def select_cmd(
     models: Annotated[list[Path] | None, typer.Option("--model", "-m", help="Model file(s) to compare.")] = None,
     criterion: Annotated[Criterion, typer.Option("--criterion", help="aic or bic.")] = Criterion.aic,
     penalty: Annotated[Penalty, typer.Option("--penalty", help="paper: k of eq. 12; refit: also count existing "
-                                             "nodes' parameters refitted on these demos.")] = Penalty.paper,
+                                             "nodes' parameters refitted on these demos.")] = Penalty.refit,
     force: Force = False,
 ) -> None:
     """Score models with Viterbi under their FSA and pick the lowest AIC (or BIC).

@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=None, help="intermediate files (default OUT/work/seedS)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--criterion", default="aic", choices=["aic", "bic"])
-    ap.add_argument("--penalty", default="paper", choices=["paper", "refit"])
+    ap.add_argument("--penalty", default="refit", choices=["paper", "refit"])
     ap.add_argument("--hyper", default="{}", help="JSON of model hyper-parameters, the same for every init")
     ap.add_argument("--refine", action="store_true", help="EM fine-tuning after user init (default: off)")
     ap.add_argument("--no-pictures", action="store_true")
