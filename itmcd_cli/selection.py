@@ -122,7 +122,7 @@ def markdown(table: Table, criterion: str) -> str:
     head = f"| {criterion.upper()} | " + " | ".join(table.models) + " |"
     lines = [head, "|" + "---|" * (len(table.models) + 1)]
     lines.append("| k | " + " | ".join(str(table.k[m]) for m in table.models) + " |")
-    if table.k_refit:
+    if table.k_refit and any(table.k_refit.values()):
         lines.append("| k refit | " + " | ".join(f"{table.k_refit[m]:.1f}" for m in table.models) + " |")
     for r in rows:
         demo = None if r == "all demos" else r
