@@ -150,15 +150,12 @@ def _fmt_csv(x: float) -> str:
 
 
 def report(table: Table, criterion: str) -> dict:
-    """The object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value)."""
+    """Exactly the object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value, which
+    under ``--penalty refit`` uses k + k_refit; k_refit itself is in scores.csv)."""
     selected, _, _ = table.decision(criterion)
     out = {"criterion": criterion, "selected": selected,
            "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
                       for m in table.models]}
-    if table.k_refit:
-        out["penalty"] = "refit"
-        for entry in out["models"]:
-            entry["k_refit"] = table.k_refit[entry["name"]]
     return out
 
 
