@@ -72,9 +72,10 @@ bench: $(STAMP)
 # Paper §V-B on the simulated pouring domain: 25 datasets -> results/pouring.json (+ results/pouring/).
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
 reproduce-pouring: $(STAMP)
-	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) --structure forward
+	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
+		--penalty refit --criterion bic
 
-# The same with the paper's method unchanged (EM over all transitions in the GMM init).
+# The same with the paper's selection unchanged (AIC, k of eq. 12).
 reproduce-pouring-faithful: $(STAMP)
 	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring-faithful $(POUR_FLAGS)
 
