@@ -23,7 +23,13 @@
 
 Nothing depends on which dataset is which: every dataset runs the same code with the same options.
 Options that change the method are ``hyper`` keys (:data:`itmcd_cli.starhmm.DEFAULT_HYPER`) and the
-keyword arguments of :func:`run_dataset`.
+fields of :class:`Options` (init: ``components``, ``min_duration``, ``structure``, ``unrolled``;
+select: ``criterion``, ``penalty``). Protocol settings used by ``make reproduce-pouring``: K = 2 new
+nodes at most (4K+3 = 11 candidates), EM tolerance 1e-4 nats per step (the 10-minute budget), seed 0.
+
+Every dataset's record also holds, as diagnostics never used to decide anything, the class each
+candidate would have had (``candidate_classes``) and what each selection rule (AIC/BIC x paper/refit
+k) would have chosen from the same candidates (``selection_rules``).
 """
 
 from __future__ import annotations
