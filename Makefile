@@ -71,9 +71,10 @@ bench: $(STAMP)
 
 # Paper §V-B on the simulated pouring domain: 25 datasets -> results/pouring.json (+ results/pouring/).
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
+# The project's selection (AIC, --penalty refit: the configuration of the Fig. 6 results).
 reproduce-pouring: $(STAMP)
 	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
-		--penalty refit --criterion bic
+		--penalty refit --criterion $(CRITERION)
 
 # The same with the paper's selection unchanged (AIC, k of eq. 12).
 reproduce-pouring-faithful: $(STAMP)
