@@ -277,9 +277,13 @@ def correct(
         return out
     if dask is not None:
         return _run_dask(tasks, dask, jobs, progress)
-    results = []
-    for res in joblib.Parallel(n_jobs=jobs, return_as="generator")(tasks):
-        results.append(res)
+    # the largest candidates (most new nodes, most free parameters) first, so that the workers finish
+    # together; results go back into candidate order
+    order = sorted(range(len(cands)), key=lambda i: (-cands[i].n_new, not cands[i].node_mod, i))
+    results: list = [None] * len(cands)
+    for i, res in zip(order, joblib.Parallel(n_jobs=jobs, return_as="generator")(tasks[i] for i in order),
+                      strict=True):
+        results[i] = res
         if progress:
             progress.done(res[1]["name"], res[1])
     return results
