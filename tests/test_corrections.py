@@ -7,18 +7,17 @@ Scenario data are sampled from the known chain of :func:`itmcd_cli.sample.exampl
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from cli_helpers import itmcd, one_error_line, write_set
 
 from itmcd_cli import corrections, selection, starhmm
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import Demo, DemoSet, output_dir, write_demoset
+from itmcd_cli.formats import Demo, DemoSet
 from itmcd_cli.model import Dynamics, Features, Model, Node, write_model
 from itmcd_cli.sample import example_chain, sample_demo
 
@@ -299,15 +298,6 @@ def test_existing_nodes_fixed_without_node_modification(scenario, request):
 # ---------------------------------------------------------------- CLI: --jobs 1 / 2 / --dask local
 
 
-def itmcd(*args, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "itmcd_cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=600)
-
-
-def write_set(folder: Path, ds: DemoSet) -> Path:
-    with output_dir(folder) as tmp:
-        write_demoset(tmp, ds)
-    return folder
 
 
 @pytest.fixture(scope="module")
@@ -380,15 +370,6 @@ def test_written_fixed_nodes_round_trip_bit_identical(files):
 # ---------------------------------------------------------------- CLI: bad input
 
 
-def _one_error_line(r: subprocess.CompletedProcess, *needles: str) -> None:
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1, r.stderr
-    assert "Traceback" not in r.stderr and lines[0].startswith("itmcd: error: ")
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-
-
 def _listing(root: Path) -> set:
     return {str(p.relative_to(root)) for p in root.rglob("*")}
 
@@ -404,20 +385,20 @@ def test_bad_corrective_names(files, tmp_path):
     corr = write_set(tmp_path / "renamed", ds)
     before = _listing(tmp_path)
     r = _correct(files, corr, tmp_path / "out", "--max-new", 1)
-    _one_error_line(r, str(corr / "manifest.yaml"), "$.state_names")
+    one_error_line(r, str(corr / "manifest.yaml"), "$.state_names")
     assert _listing(tmp_path) == before
     ds = DemoSet(("x", "y"), ("vx", "k"), 20.0, ds.demos)
     corr = write_set(tmp_path / "renamed-actions", ds)
     before = _listing(tmp_path)
     r = _correct(files, corr, tmp_path / "out", "--max-new", 1)
-    _one_error_line(r, str(corr / "manifest.yaml"), "$.action_names")
+    one_error_line(r, str(corr / "manifest.yaml"), "$.action_names")
     assert _listing(tmp_path) == before
 
 
 def test_negative_max_new(files, tmp_path):
     before = _listing(tmp_path)
     r = _correct(files, files["corr"], tmp_path / "out", "--max-new", -1)
-    _one_error_line(r, "--max-new")
+    one_error_line(r, "--max-new")
     assert _listing(tmp_path) == before
 
 
@@ -425,7 +406,7 @@ def test_empty_corrective_set(files, tmp_path):
     corr = write_set(tmp_path / "empty", DemoSet(("x", "y"), ("vx", "vy"), 20.0, ()))
     before = _listing(tmp_path)
     r = _correct(files, corr, tmp_path / "out", "--max-new", 1)
-    _one_error_line(r, str(corr / "manifest.yaml"), "$.demos")
+    one_error_line(r, str(corr / "manifest.yaml"), "$.demos")
     assert _listing(tmp_path) == before
 
 
@@ -435,6 +416,6 @@ def test_existing_out_without_force(files, tmp_path):
     (out / "keep.txt").write_text("mine")
     before = _listing(tmp_path)
     r = _correct(files, files["corr"], out, "--max-new", 0)
-    _one_error_line(r, str(out), "--force")
+    one_error_line(r, str(out), "--force")
     assert _listing(tmp_path) == before and (out / "keep.txt").read_text() == "mine"
 

@@ -11,17 +11,16 @@ from __future__ import annotations
 import csv
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from cli_helpers import itmcd, one_error_line, write_set
 from scipy.stats import multivariate_normal
 
 from itmcd_cli import selection
-from itmcd_cli.formats import Demo, DemoSet, output_dir, write_demoset
+from itmcd_cli.formats import Demo, DemoSet
 from itmcd_cli.model import Dynamics, Features, Model, Node, Policy, write_model
 from itmcd_cli.sample import example_chain, sample_demo
 from itmcd_cli.starhmm import fsa_structure
@@ -55,15 +54,6 @@ def make_demos(rng, lengths=(30, 45)) -> DemoSet:
     return DemoSet(("x", "y"), ("vx", "vy"), 10.0, tuple(demos))
 
 
-def itmcd(*args, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "itmcd_cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=600)
-
-
-def write_set(folder: Path, ds: DemoSet) -> Path:
-    with output_dir(folder) as tmp:
-        write_demoset(tmp, ds)
-    return folder
 
 
 pytestmark = pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
@@ -190,15 +180,6 @@ def test_exact_tie_goes_to_no_update():
 # ---------------------------------------------------------------- bad input
 
 
-def _one_error_line(r: subprocess.CompletedProcess, *needles: str) -> None:
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1, r.stderr
-    assert "Traceback" not in r.stderr and lines[0].startswith("itmcd: error: ")
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-
-
 @pytest.fixture(scope="module")
 def cands(tmp_path_factory):
     """A real `correct` output (K = 0) on data sampled from a two-node chain."""
@@ -239,7 +220,7 @@ def test_candidates_from_another_model(cands, tmp_path):
     target.write_text(yaml.safe_dump(doc, sort_keys=False))
     before = _listing(tmp_path)
     r = itmcd("select", "--candidates", folder, "--demos", cands["corr"], "--out", tmp_path / "sel")
-    _one_error_line(r, str(target), "$.provenance.base_model")
+    one_error_line(r, str(target), "$.provenance.base_model")
     assert _listing(tmp_path) == before
 
 
@@ -249,7 +230,7 @@ def test_select_existing_out_without_force(cands, tmp_path):
     (out / "keep.txt").write_text("mine")
     before = _listing(tmp_path)
     r = itmcd("select", "--candidates", cands["cands"], "--demos", cands["corr"], "--out", out)
-    _one_error_line(r, str(out), "--force")
+    one_error_line(r, str(out), "--force")
     assert _listing(tmp_path) == before and (out / "keep.txt").read_text() == "mine"
     r = itmcd("select", "--candidates", cands["cands"], "--demos", cands["corr"], "--out", out, "--force")
     assert r.returncode == 0, r.stderr
@@ -262,5 +243,5 @@ def test_select_demos_with_other_names(cands, tmp_path):
     demos = write_set(tmp_path / "renamed", ds)
     before = _listing(tmp_path)
     r = itmcd("select", "--candidates", cands["cands"], "--demos", demos, "--out", tmp_path / "sel")
-    _one_error_line(r, str(demos / "manifest.yaml"), "$.state_names")
+    one_error_line(r, str(demos / "manifest.yaml"), "$.state_names")
     assert _listing(tmp_path) == before
