@@ -242,7 +242,7 @@ def select_cmd(
     Example: itmcd select --candidates cands --demos corr --out sel
     """
     from itmcd_cli import selection
-    from itmcd_cli.formats import output_dir, read_demoset
+    from itmcd_cli.formats import output_dir, provenance, read_demoset
     from itmcd_cli.model import read_model
 
     all_models = selection.load_candidates(candidates) if candidates else []
@@ -257,6 +257,9 @@ def select_cmd(
         raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
     with output_dir(out, force=force) as tmp:
         selection.write_selection(tmp, table, all_models, criterion.value)
+        inputs = [demos, *([candidates] if candidates else []), *(models or [])]
+        (tmp / "provenance.json").write_text(json.dumps(
+            provenance(inputs, criterion=criterion.value, penalty=penalty.value), indent=2) + "\n")
     typer.echo(selection.markdown(table, criterion.value), nl=False)
     for line in selection.decision_lines(table, criterion.value):
         typer.echo(line)

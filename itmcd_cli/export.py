@@ -90,6 +90,9 @@ def export_model(model: Model, out: Path, formats, *, force: bool = False) -> li
     if bad or not formats:
         raise ItmcdError(f"unknown format {bad[0] if bad else '(none)'}; expected some of {','.join(FORMATS)}",
                          where="--format")
+    from itmcd_cli.formats import provenance
+
     with output_dir(out, force=force) as tmp:
         notes = write_views(tmp, model, formats)
+        (tmp / "provenance.yaml").write_text(dump_yaml(provenance(model=model.name, model_provenance=model.provenance)))
     return notes

@@ -157,7 +157,7 @@ def test_export_existing_out_without_force(tmp_path):
     # with --force it is replaced
     proc = run("export", "--model", MODEL, "--out", out, "--force", "--format", "dot")
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["model.dot"]
+    assert sorted(p.name for p in out.iterdir()) == ["model.dot", "provenance.yaml"]
 
 
 def test_export_unknown_view_format(tmp_path):
