@@ -84,7 +84,7 @@ def test_export_writes_yaml_dot_deterministically(tmp_path):
     for out in (a, b):
         proc = run("export", "--model", MODEL, "--out", out, "--format", "yaml,dot")
         assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in a.iterdir()) == ["model.dot", "model.yaml"]
+    assert sorted(p.name for p in a.iterdir()) == ["model.dot", "model.yaml", "provenance.yaml"]
     dot = (a / "model.dot").read_text()
     assert dot == (b / "model.dot").read_text()
     assert (a / "model.yaml").read_bytes() == (b / "model.yaml").read_bytes()
@@ -126,7 +126,7 @@ def test_export_svg_with_graphviz(tmp_path):
     out = tmp_path / "out"
     proc = run("export", "--model", MODEL, "--out", out, "--format", "yaml,dot,svg")
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["model.dot", "model.svg", "model.yaml"]
+    assert sorted(p.name for p in out.iterdir()) == ["model.dot", "model.svg", "model.yaml", "provenance.yaml"]
     svg = (out / "model.svg").read_text()
     assert "<svg" in svg
     for name in ("right", "up", "left"):
@@ -139,7 +139,7 @@ def test_export_svg_without_graphviz_still_writes_dot(tmp_path):
     out = tmp_path / "out"
     proc = run("export", "--model", MODEL, "--out", out, "--format", "dot,svg", env={"PATH": str(empty)})
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["model.dot"]
+    assert sorted(p.name for p in out.iterdir()) == ["model.dot", "provenance.yaml"]
     assert "dot" in proc.stderr and "not found" in proc.stderr
 
 
