@@ -155,6 +155,38 @@ def _row_logz(logW, i, logsig):
 
 
 @numba.njit(cache=True)
+def _shifted_sigmoids(x, st, logsig):
+    """``logsig[j] = log sigma(x_j)`` and ``st[j] = exp(logsig[j] - max)``; returns the max (-inf if all are)."""
+    k = x.shape[0]
+    xmin = np.inf
+    for j in range(k):
+        if x[j] < xmin:
+            xmin = x[j]
+    if xmin > _FAST_LOGIT:
+        # sigmoids are normal numbers: one exp and one log each
+        smax = 0.0
+        for j in range(k):
+            s = _sigmoid_pair(x[j])[0]
+            st[j] = s
+            if s > smax:
+                smax = s
+        inv = 1.0 / smax
+        for j in range(k):
+            logsig[j] = math.log(st[j])
+            st[j] *= inv
+        return math.log(smax)
+    lm = -np.inf
+    for j in range(k):
+        v = _log_sigmoid(x[j])
+        logsig[j] = v
+        if v > lm:
+            lm = v
+    for j in range(k):
+        st[j] = 0.0 if lm == -np.inf else math.exp(logsig[j] - lm)
+    return lm
+
+
+@numba.njit(cache=True)
 def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
     """Per-step log pieces for ``t >= 1`` (row 0 unused).
 
@@ -172,32 +204,7 @@ def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
         l1b[0, j] = 0.0
     for t in range(1, n):
         st = sig[t]
-        xmin = np.inf
-        for j in range(k):
-            if init_logit[t, j] < xmin:
-                xmin = init_logit[t, j]
-        if xmin > _FAST_LOGIT:
-            # sigmoids are normal numbers: one exp and one log each
-            smax = 0.0
-            for j in range(k):
-                s = _sigmoid_pair(init_logit[t, j])[0]
-                st[j] = s
-                if s > smax:
-                    smax = s
-            lm = math.log(smax)
-            inv = 1.0 / smax
-            for j in range(k):
-                logsig[t, j] = math.log(st[j])
-                st[j] *= inv
-        else:
-            lm = -np.inf
-            for j in range(k):
-                v = _log_sigmoid(init_logit[t, j])
-                logsig[t, j] = v
-                if v > lm:
-                    lm = v
-            for j in range(k):
-                st[j] = 0.0 if lm == -np.inf else math.exp(logsig[t, j] - lm)
+        lm = _shifted_sigmoids(init_logit[t], st, logsig[t])
         lmax[t] = lm
         for i in range(k):
             zt = 0.0
@@ -477,31 +484,7 @@ def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
     if best == -np.inf:
         return -np.inf
     for t in range(1, n):
-        xmin = np.inf
-        for j in range(k):
-            if init_logit[t, j] < xmin:
-                xmin = init_logit[t, j]
-        if xmin > _FAST_LOGIT:
-            # sigmoids are normal numbers: one exp and one log each
-            smax = 0.0
-            for j in range(k):
-                s = _sigmoid_pair(init_logit[t, j])[0]
-                st[j] = s
-                if s > smax:
-                    smax = s
-            lm = math.log(smax)
-            inv = 1.0 / smax
-            for j in range(k):
-                logsig[j] = math.log(st[j])
-                st[j] *= inv
-        else:
-            _fill_logsig(init_logit, t, logsig)
-            lm = -np.inf
-            for j in range(k):
-                if logsig[j] > lm:
-                    lm = logsig[j]
-            for j in range(k):
-                st[j] = 0.0 if lm == -np.inf else math.exp(logsig[j] - lm)
+        lm = _shifted_sigmoids(init_logit[t], st, logsig)
         for i in range(k):
             zt = 0.0
             for kk in range(k):
