@@ -7,14 +7,14 @@ Run: .venv/bin/python data/make_example.py
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from itmcd_cli.formats import Demo, DemoSet, output_dir, write_demoset
+from itmcd_cli.formats import DemoSet, output_dir, write_demoset
 from itmcd_cli.model import write_model
-from itmcd_cli.sample import example_chain, sample_demo
-from itmcd_cli.starhmm import fsa_structure
+from itmcd_cli.sample import example_chain, example_demos
 
 SEED = 20180521
 HERE = Path(__file__).resolve().parent / "example"
@@ -24,12 +24,8 @@ def main() -> None:
     rng = np.random.default_rng(SEED)
     model = example_chain()
     model = model.with_(provenance={"tool": "itmcd", "script": "data/make_example.py", "seed": SEED})
-    structure = fsa_structure(model)
-    demos = []
-    for i in range(4):
-        s0 = rng.normal(0.0, 0.02, size=2)
-        s, a, _ = sample_demo(model, structure, s0, 400, rng, stop_at=2)
-        demos.append(Demo(f"chain_{i:03d}", np.arange(len(s)) / 10.0, s, a, source={"sampled": "example_chain"}))
+    demos, _ = example_demos(4, rng, ids="chain_{i:03d}")
+    demos = [replace(d, source={"sampled": "example_chain"}) for d in demos]
     ds = DemoSet(model.state_names, model.action_names, 10.0, tuple(demos),
                  provenance={"script": "data/make_example.py", "seed": SEED})
     if HERE.exists():

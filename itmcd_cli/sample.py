@@ -76,3 +76,19 @@ def example_chain(name: str = "chain3") -> Model:
         for i, (nm, B, k, init, term) in enumerate(spec))
     return Model(name=name, state_names=("x", "y"), action_names=("vx", "vy"), features=feats, nodes=nodes,
                  edges=((0, 1), (1, 2)), start=(0,), hyper={"offset": False})
+
+
+def example_demos(n: int, rng: np.random.Generator, *, ids: str = "d{i}") -> tuple[list, list[np.ndarray]]:
+    """``n`` demos of :func:`example_chain` (10 Hz, start N(0, 0.02^2) per axis, ended when `left`
+    terminates, at most 400 states) and their sampled phases ``(T-1,)`` each."""
+    from itmcd_cli.formats import Demo
+    from itmcd_cli.starhmm import fsa_structure
+
+    model = example_chain()
+    structure = fsa_structure(model)
+    demos, phases = [], []
+    for i in range(n):
+        s, a, ph = sample_demo(model, structure, rng.normal(0.0, 0.02, size=2), 400, rng, stop_at=2)
+        demos.append(Demo(ids.format(i=i), np.arange(len(s)) / 10.0, s, a))
+        phases.append(ph)
+    return demos, phases

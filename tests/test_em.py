@@ -10,19 +10,13 @@ import pytest
 from scipy.special import expit
 
 from itmcd_cli import classifiers, starhmm
-from itmcd_cli.formats import Demo
-from itmcd_cli.sample import example_chain, sample_demo
+from itmcd_cli.sample import example_chain, example_demos
 
 
 def sampled(seed: int = 0, n_demos: int = 6):
     model = example_chain()
     structure = starhmm.fsa_structure(model)
-    rng = np.random.default_rng(seed)
-    demos, phases = [], []
-    for i in range(n_demos):
-        s, a, ph = sample_demo(model, structure, rng.normal(0.0, 0.02, size=2), 400, rng, stop_at=2)
-        demos.append(Demo(f"d{i}", np.arange(len(s)) / 10.0, s, a))
-        phases.append(ph)
+    demos, phases = example_demos(n_demos, np.random.default_rng(seed))
     return model, structure, demos, phases
 
 

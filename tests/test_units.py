@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 from itmcd_cli import dynamics, starhmm
-from itmcd_cli.formats import Demo
-from itmcd_cli.sample import example_chain, sample_demo
+from itmcd_cli.sample import example_chain, example_demos
 from itmcd_cli.scoring import aic, n_params
 
 F = 1000.0
@@ -43,10 +42,7 @@ def setting(request):
     truth = example_chain()
     structure = starhmm.fsa_structure(truth)
     rng = np.random.default_rng(11)
-    demos = []
-    for i in range(5):
-        s, a, _ = sample_demo(truth, structure, rng.normal(0.0, 0.02, size=2), 400, rng, stop_at=2)
-        demos.append(Demo(f"d{i}", np.arange(len(s)) / 10.0, s, a))
+    demos, _ = example_demos(5, rng)
     prng = np.random.default_rng(12)
     start = tuple(replace(nd, init=0.3 * nd.init, term=0.3 * nd.term, dynamics=replace(
         nd.dynamics, B=nd.dynamics.B + prng.normal(0.0, 0.3, (2, 2)), Sigma=10.0 * nd.dynamics.Sigma,
@@ -131,10 +127,7 @@ def test_an_absolute_floor_would_break_the_invariance(monkeypatch):
     truth = example_chain()
     structure = starhmm.fsa_structure(truth)
     rng = np.random.default_rng(5)
-    demos = []
-    for i in range(3):
-        s, a, _ = sample_demo(truth, structure, rng.normal(0.0, 0.02, size=2), 400, rng, stop_at=2)
-        demos.append(Demo(f"d{i}", np.arange(len(s)) / 10.0, s, a))
+    demos, _ = example_demos(3, rng)
     model_mm, nodes_mm = to_mm_model(truth, truth.nodes)
     steps = starhmm.prepare(truth, demos)
     steps_mm = starhmm.prepare(model_mm, to_mm_demos(demos))
