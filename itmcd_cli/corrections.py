@@ -86,7 +86,8 @@ def init_new_nodes(
 ) -> tuple[list[Node], object, dict]:
     """Initial parameters of ``n_new`` new nodes from the anomalous corrective points (§IV-F).
 
-    Corrective step pairs scoring below the ``ANOMALY_QUANTILE`` of the training points under the
+    Corrective step pairs scoring ``anomaly_margin`` (hyper-parameter, nats; 0 by default) below the
+    ``ANOMALY_QUANTILE`` of the training points under the
     model's GMM are anomalous (at least 2(n+m+1) per new node, the lowest-scoring, so a fit is
     possible); a GMM with ``n_new`` components over them assigns each anomalous step to a new node.
     Each new node gets dynamics fitted on its steps, an initiation classifier separating its steps from
@@ -97,7 +98,7 @@ def init_new_nodes(
     X_train = mixture.points(prior_demos)
     X_corr = mixture.points(corr_demos)
     n_min = 2 * (model.n + model.m + 1) * n_new
-    idx = mixture.anomalies(gmm, X_train, X_corr, n_min)
+    idx = mixture.anomalies(gmm, X_train, X_corr, n_min, margin=hyper["anomaly_margin"])
     sub = mixture.fit_gmm(X_corr[idx], n_new, rng)
     lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
     steps = starhmm.prepare(model, corr_demos)
@@ -147,13 +148,17 @@ def update_fsa(
 ) -> tuple[Model, dict[str, list[int]]]:
     """Viterbi (the candidate's T) on each corrective demo, collapse, merge into the model's FSA.
 
+    With the hyper-parameter ``min_phase > 0`` (seconds) the Viterbi paths are the most probable ones
+    whose every phase lasts at least that long (:func:`itmcd_cli.kernels.viterbi`, ``min_steps``).
+
     New nodes no sequence uses are dropped; kept new nodes get consecutive ids and fresh names
     ``new_1``, ...; their policies are fitted on the steps Viterbi assigned to them.
     Returns the updated model and each corrective demo's collapsed node-id sequence.
     """
     kappa = model.kappa
     steps = starhmm.prepare(model, corr_demos)
-    paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps)]
+    mins = starhmm.phase_steps(corr_demos, starhmm.hyper_of(model)["min_phase"])
+    paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps, mins)]
     if any(p.size and p[0] < 0 for p in paths):
         raise ItmcdError("a corrective demo has zero likelihood under the candidate", where=name)
     used_new = sorted({int(q) for p in paths for q in np.unique(p) if q >= kappa})

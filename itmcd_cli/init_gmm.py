@@ -213,7 +213,8 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
         warnings.simplefilter("always")
         res = starhmm.fit_em(nodes0, structure, steps, hyper)
     notes += [str(c.message) for c in caught]
-    paths = [p for p, _ in starhmm.viterbi(res.nodes, structure, steps)]
+    mins = starhmm.phase_steps(demos, hyper["min_phase"])
+    paths = [p for p, _ in starhmm.viterbi(res.nodes, structure, steps, mins)]
     if any(p.size and p[0] < 0 for p in paths):
         raise ItmcdError("a demo has zero likelihood under the fitted STARHMM", where=where)
     model = fsa_from_paths(base, res.nodes, steps, paths)

@@ -462,6 +462,54 @@ def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_p
 
 
 @numba.njit(cache=True)
+def _viterbi_start(log_emit, W, logW, logsig, delta):
+    """delta_0(j) = log Init_{START,j}(0) + log e_0(j); returns its max (-inf: no start possible)."""
+    k = log_emit.shape[1]
+    logz = _row_logz(logW, k, logsig)
+    if logz == -np.inf:
+        return -np.inf
+    best = -np.inf
+    for j in range(k):
+        d = logW[k, j] + logsig[j] - logz + log_emit[0, j]
+        delta[j] = d
+        if d > best:
+            best = d
+    return best
+
+
+@numba.njit(cache=True)
+def _leave_stay(init_logit_t, term_logit_t, W, logW, st, logsig, h, diag):
+    """Per-step factors of ``log M_t``: ``log M_t[i, j] = h[i] + log W_ij + log sigma_j(t)`` for
+    j != i (leave i for j) and ``log M_t[i, i] = diag[i]`` (stay, or terminate and re-enter i)."""
+    k = W.shape[1]
+    lm = _shifted_sigmoids(init_logit_t, st, logsig)
+    for i in range(k):
+        zt = 0.0
+        for kk in range(k):
+            zt += W[i, kk] * st[kk]
+        b, ob = _sigmoid_pair(term_logit_t[i])
+        done = False
+        if zt >= _Z_RESCUE:
+            r = b / zt
+            x = ob + b * (W[i, i] * st[i] / zt)
+            if r > _P_FLOOR and x > _P_FLOOR:
+                h[i] = math.log(r) - lm
+                diag[i] = math.log(x)
+                done = True
+            lz = lm + math.log(zt)
+        else:
+            lz = _row_logz(logW, i, logsig)
+        if not done:
+            lb, l1b = _log_sigmoid_pair(term_logit_t[i])
+            if lz == -np.inf:
+                h[i] = -np.inf
+                diag[i] = l1b
+            else:
+                h[i] = lb - lz
+                diag[i] = _logaddexp(l1b, lb + logW[i, i] + logsig[i] - lz)
+
+
+@numba.njit(cache=True)
 def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
     n, k = log_emit.shape
     delta = np.empty(k)
@@ -472,43 +520,10 @@ def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
     diag = np.empty(k)
     bp = np.empty((n, k), dtype=np.int32)
     _fill_logsig(init_logit, 0, logsig)
-    logz = _row_logz(logW, k, logsig)
-    if logz == -np.inf:
-        return -np.inf
-    best = -np.inf
-    for j in range(k):
-        d = logW[k, j] + logsig[j] - logz + log_emit[0, j]
-        delta[j] = d
-        if d > best:
-            best = d
-    if best == -np.inf:
+    if _viterbi_start(log_emit, W, logW, logsig, delta) == -np.inf:
         return -np.inf
     for t in range(1, n):
-        lm = _shifted_sigmoids(init_logit[t], st, logsig)
-        for i in range(k):
-            zt = 0.0
-            for kk in range(k):
-                zt += W[i, kk] * st[kk]
-            b, ob = _sigmoid_pair(term_logit[t, i])
-            done = False
-            if zt >= _Z_RESCUE:
-                r = b / zt
-                x = ob + b * (W[i, i] * st[i] / zt)
-                if r > _P_FLOOR and x > _P_FLOOR:
-                    h[i] = delta[i] + (math.log(r) - lm)
-                    diag[i] = math.log(x)
-                    done = True
-                lz = lm + math.log(zt)
-            else:
-                lz = _row_logz(logW, i, logsig)
-            if not done:
-                lb, l1b = _log_sigmoid_pair(term_logit[t, i])
-                if lz == -np.inf:
-                    h[i] = -np.inf
-                    diag[i] = l1b
-                else:
-                    h[i] = delta[i] + lb - lz
-                    diag[i] = _logaddexp(l1b, lb + logW[i, i] + logsig[i] - lz)
+        _leave_stay(init_logit[t], term_logit[t], W, logW, st, logsig, h, diag)
         best = -np.inf
         for j in range(k):
             # staying (no termination, or terminated and re-initiated itself)
@@ -517,7 +532,7 @@ def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
             off = -np.inf
             oarg = j
             for i in range(k):
-                c = h[i] + logW[i, j]
+                c = delta[i] + h[i] + logW[i, j]
                 if c > off:
                     off = c
                     oarg = i
@@ -543,6 +558,87 @@ def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
     path[n - 1] = arg
     for t in range(n - 1, 0, -1):
         arg = bp[t, arg]
+        path[t - 1] = arg
+    return best
+
+
+@numba.njit(cache=True)
+def _viterbi_min(log_emit, init_logit, term_logit, W, logW, d, path):
+    """Viterbi over paths whose every segment (run of one phase) lasts at least ``d >= 2`` steps.
+
+    State (j, a): phase j, a + 1 steps into its segment (a = d - 1: d or more). A segment is left
+    only from a = d - 1, and only for another phase (re-entering j continues j's segment). The path
+    must end in a = d - 1, unless no such path exists (the demo is shorter than the constraint
+    allows), then the best end of any age is taken.
+    """
+    n, k = log_emit.shape
+    delta = np.full((k, d), -np.inf)
+    new = np.empty((k, d))
+    logsig = np.empty(k)
+    st = np.empty(k)
+    h = np.empty(k)
+    diag = np.empty(k)
+    bp = np.empty((n, k), dtype=np.int32)  # backpointer of (j, a = 0): the phase left
+    _fill_logsig(init_logit, 0, logsig)
+    d0 = np.empty(k)
+    if _viterbi_start(log_emit, W, logW, logsig, d0) == -np.inf:
+        return -np.inf
+    for j in range(k):
+        delta[j, 0] = d0[j]
+    # (j, a >= 1) always came from (j, a - 1) except (j, d - 1), which may have come from itself
+    stay_full = np.zeros((n, k), dtype=np.bool_)
+    for t in range(1, n):
+        _leave_stay(init_logit[t], term_logit[t], W, logW, st, logsig, h, diag)
+        best = -np.inf
+        for j in range(k):
+            off = -np.inf
+            oarg = j
+            for i in range(k):
+                if i != j:
+                    c = delta[i, d - 1] + h[i] + logW[i, j]
+                    if c > off:
+                        off = c
+                        oarg = i
+            e = log_emit[t, j]
+            new[j, 0] = off + logsig[j] + e
+            bp[t, j] = oarg
+            for a in range(1, d - 1):
+                new[j, a] = delta[j, a - 1] + diag[j] + e
+            grow = delta[j, d - 2]
+            keep = delta[j, d - 1]
+            stay_full[t, j] = keep > grow
+            new[j, d - 1] = (keep if keep > grow else grow) + diag[j] + e
+            for a in range(d):
+                if new[j, a] > best:
+                    best = new[j, a]
+        if best == -np.inf:
+            return -np.inf
+        for j in range(k):
+            for a in range(d):
+                delta[j, a] = new[j, a]
+    best = -np.inf
+    arg = 0
+    age = d - 1
+    for j in range(k):
+        if delta[j, d - 1] > best:
+            best = delta[j, d - 1]
+            arg = j
+    if best == -np.inf:
+        for j in range(k):
+            for a in range(d):
+                if delta[j, a] > best:
+                    best = delta[j, a]
+                    arg = j
+                    age = a
+    path[n - 1] = arg
+    for t in range(n - 1, 0, -1):
+        if age == 0:
+            arg = bp[t, arg]
+            age = d - 1
+        elif age == d - 1 and stay_full[t, arg]:
+            pass
+        else:
+            age -= 1
         path[t - 1] = arg
     return best
 
@@ -676,10 +772,12 @@ def log_likelihood(log_emit, init_logit, term_logit, allowed, prior) -> float:
     return _run_forward(le, il, tl, W, logW)[0]
 
 
-def viterbi(log_emit, init_logit, term_logit, allowed, prior) -> tuple[np.ndarray, float]:
+def viterbi(log_emit, init_logit, term_logit, allowed, prior, min_steps: int = 1) -> tuple[np.ndarray, float]:
     """Most probable phase path under ``M_t`` (termination marginalised), in log space.
 
-    Same parameters as :func:`forward_backward`.
+    Same parameters as :func:`forward_backward`; ``min_steps > 1`` restricts the maximisation to
+    paths whose every segment (maximal run of one phase) lasts at least ``min_steps`` steps (the
+    joint probability is the model's, unchanged; see :func:`_viterbi_min`).
 
     Returns
     -------
@@ -691,7 +789,12 @@ def viterbi(log_emit, init_logit, term_logit, allowed, prior) -> tuple[np.ndarra
     le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, prior)
     n = le.shape[0]
     path = np.empty(n, dtype=np.int64)
-    logp = float(_viterbi(le, il, tl, W, logW, path))
+    if int(min_steps) < 1:
+        raise ValueError(f"min_steps must be >= 1, got {min_steps}")
+    if int(min_steps) == 1:
+        logp = float(_viterbi(le, il, tl, W, logW, path))
+    else:
+        logp = float(_viterbi_min(le, il, tl, W, logW, int(min_steps), path))
     if logp == -np.inf:
         return np.full(n, -1, dtype=np.int64), -np.inf
     return path, logp

@@ -74,12 +74,13 @@ def score_samples(gmm: GMM, X: np.ndarray) -> np.ndarray:
 
 
 def anomalies(gmm: GMM, X_train: np.ndarray, X_new: np.ndarray, min_points: int,
-              quantile: float = ANOMALY_QUANTILE) -> np.ndarray:
-    """Indices of rows of ``X_new`` that score below the ``quantile`` of the training points' scores.
+              quantile: float = ANOMALY_QUANTILE, margin: float = 0.0) -> np.ndarray:
+    """Indices of rows of ``X_new`` that score more than ``margin`` nats below the ``quantile`` of the
+    training points' scores (log-densities; differences between them do not depend on units).
 
     At least ``min_points`` rows are returned (the lowest-scoring ones), so a new-node GMM can be fitted.
     """
-    thr = np.quantile(score_samples(gmm, X_train), quantile)
+    thr = np.quantile(score_samples(gmm, X_train), quantile) - float(margin)
     s = score_samples(gmm, X_new)
     idx = np.flatnonzero(s < thr)
     if len(idx) < min_points:

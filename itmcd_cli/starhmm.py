@@ -31,6 +31,8 @@ DEFAULT_HYPER = {
     "offset": False,    # dynamics offset c_i (eq. 6 has none); counted in k when used
     "tol": 1e-5,        # EM stops when the objective changes by less than tol nats per step
     "max_iter": 50,
+    "min_phase": 0.0,   # seconds: Viterbi paths that build an FSA keep every phase this long (0: the paper)
+    "anomaly_margin": 0.0,  # nats: new-node points score this far below the training points' 1% quantile
 }
 
 
@@ -106,10 +108,24 @@ def log_likelihoods(nodes: Sequence[Node], structure: Structure, steps: Sequence
     return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), allowed, prior) for st in steps])
 
 
-def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[tuple[np.ndarray, float]]:
-    """Most probable phase path (N,) (phase indices) and its joint log-probability, per demo."""
+def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
+            min_steps: Sequence[int] | None = None) -> list[tuple[np.ndarray, float]]:
+    """Most probable phase path (N,) (phase indices) and its joint log-probability, per demo.
+
+    ``min_steps (D,)``: the shortest segment each demo's path may have (None: 1, any path).
+    """
     allowed, prior = structure.kernel_args()
-    return [kernels.viterbi(*phase_inputs(nodes, st), allowed, prior) for st in steps]
+    mins = [1] * len(steps) if min_steps is None else list(min_steps)
+    return [kernels.viterbi(*phase_inputs(nodes, st), allowed, prior, d) for st, d in zip(steps, mins, strict=True)]
+
+
+def phase_steps(demos, seconds: float) -> list[int]:
+    """Per demo (with times ``t (T,)`` in seconds), the number of steps lasting ``seconds`` (at least 1)."""
+    out = []
+    for d in demos:
+        dt = np.diff(np.asarray(d.t, float))
+        out.append(max(1, int(round(seconds / float(np.median(dt))))) if seconds > 0 and dt.size else 1)
+    return out
 
 
 def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None) -> float:

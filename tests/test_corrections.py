@@ -419,3 +419,50 @@ def test_existing_out_without_force(files, tmp_path):
     one_error_line(r, str(out), "--force")
     assert _listing(tmp_path) == before and (out / "keep.txt").read_text() == "mine"
 
+
+
+# ---------------------------------------------------------------- minimum phase duration, anomaly margin
+
+
+def _run_lengths(path) -> list[int]:
+    cuts = np.flatnonzero(np.diff(path)) + 1
+    return list(np.diff(np.r_[0, cuts, len(path)]))
+
+
+def test_min_phase_keeps_every_phase_of_the_fsa_update_that_long():
+    """Noise demos make plain Viterbi flicker; with min_phase = 0.25 s (5 steps at 20 Hz) no segment of
+    the update's paths is shorter, and update_fsa's sequences are those paths collapsed."""
+    rng = np.random.default_rng(3)
+    demos = tuple(Demo(f"n{i}", np.arange(120) * 0.05, rng.normal(size=(120, 2)), rng.normal(size=(120, 2)))
+                  for i in range(3))
+    st = starhmm.fsa_structure(FULL)
+    steps = starhmm.prepare(FULL, demos)
+    assert starhmm.phase_steps(demos, 0.25) == [5, 5, 5]
+    assert starhmm.phase_steps(demos, 0.0) == [1, 1, 1]
+    free = [p for p, _ in starhmm.viterbi(FULL.nodes, st, steps)]
+    assert min(min(_run_lengths(p)) for p in free) < 5  # the constraint has something to do
+    held = [p for p, _ in starhmm.viterbi(FULL.nodes, st, steps, [5, 5, 5])]
+    assert min(min(_run_lengths(p)) for p in held) >= 5
+    model = FULL.with_(hyper={**FULL.hyper, "min_phase": 0.25})
+    _, seqs = corrections.update_fsa(model, model.nodes, st, demos, "x")
+    ids = np.array([nd.id for nd in FULL.nodes])
+    assert list(seqs.values()) == [_collapse(ids[p]) for p in held]
+    _, plain = corrections.update_fsa(FULL, FULL.nodes, st, demos, "x")
+    assert list(plain.values()) == [_collapse(ids[p]) for p in free]
+
+
+def test_anomaly_margin_keeps_only_points_far_below_the_training_scores():
+    from itmcd_cli import mixture
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(2000, 2))
+    gmm = mixture.fit_gmm(X, 1, rng)
+    near = rng.normal(size=(50, 2)) * 0.3 + np.array([3.5, 0.0])   # a little outside the training cloud
+    far = rng.normal(size=(50, 2)) * 0.3 + np.array([12.0, 0.0])   # far outside
+    new = np.vstack([rng.normal(size=(200, 2)), near, far])
+    plain = mixture.anomalies(gmm, X, new, 5)
+    strict = mixture.anomalies(gmm, X, new, 5, margin=20.0)
+    assert set(range(250, 300)) <= set(plain) and len(set(plain) & set(range(200, 250))) > 25
+    assert set(strict) == set(range(250, 300))
+    # at least min_points are always returned, the lowest-scoring ones
+    assert len(mixture.anomalies(gmm, X, new, 80, margin=20.0)) == 80

@@ -500,3 +500,77 @@ def test_infinite_logits_are_accepted():
     args[2][3, 0] = -np.inf
     args[2][4, 1] = np.inf
     _check_against_brute(tuple(args))
+
+
+# ----------------------------------------------------------------------------------------------
+# Viterbi with a minimum segment length
+# ----------------------------------------------------------------------------------------------
+
+
+def _runs_at_least(rho, d):
+    runs, count = [], 1
+    for a, b in zip(rho[:-1], rho[1:], strict=True):
+        if a == b:
+            count += 1
+        else:
+            runs.append(count)
+            count = 1
+    runs.append(count)
+    return min(runs) >= d
+
+
+def _path_logps(args):
+    """log P(rho, data) of every phase path (terminations marginalised), by enumeration."""
+    log_emit, init_logit, term_logit, allowed, prior = args
+    n, k = log_emit.shape
+    log_init = _log_init_table(init_logit, allowed, prior)
+    logb = -np.logaddexp(0.0, -term_logit)
+    log1mb = -np.logaddexp(0.0, term_logit)
+    out = {}
+    for rho in itertools.product(range(k), repeat=n):
+        lp = log_init[0, k, rho[0]] + log_emit[0, rho[0]]
+        for t in range(1, n):
+            i, j = rho[t - 1], rho[t]
+            move = logb[t, i] + log_init[t, i, j]
+            lp += np.logaddexp(log1mb[t, i], move) if i == j else move
+            lp += log_emit[t, j]
+        if lp > NEG_INF:
+            out[rho] = lp
+    return out
+
+
+@pytest.mark.parametrize("name", ["chain", "loop", "multi_start", "forbidden", "two_nodes"])
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_min_steps_viterbi_is_the_best_path_with_long_segments(name, d, seed):
+    k = GRAPHS[name][0]
+    args = _random_model(name, 7 if k <= 2 else 6, seed, scale=3.0)
+    paths = _path_logps(args)
+    ok = {rho: lp for rho, lp in paths.items() if _runs_at_least(rho, d)}
+    best = max(ok, key=ok.get)
+    path, logp = viterbi(*args, min_steps=d)
+    np.testing.assert_array_equal(path, best)
+    np.testing.assert_allclose(logp, ok[best], rtol=1e-9)
+    # the constraint costs probability only when the free optimum has a short segment
+    free_best = max(paths, key=paths.get)
+    assert logp <= paths[free_best] + 1e-9
+    if _runs_at_least(free_best, d):
+        np.testing.assert_array_equal(path, free_best)
+
+
+def test_min_steps_one_is_plain_viterbi_and_short_demo_falls_back():
+    args = _random_model("loop", 6, 3, scale=3.0)
+    p1, l1 = viterbi(*args)
+    p2, l2 = viterbi(*args, min_steps=1)
+    np.testing.assert_array_equal(p1, p2)
+    assert l1 == l2
+    # a demo shorter than the constraint: no path satisfies it; the best one-segment path is returned
+    log_emit, init_logit, term_logit, allowed, prior = args
+    short = (log_emit[:3], init_logit[:3], term_logit[:3], allowed, prior)
+    paths = _path_logps(short)
+    single = {rho: lp for rho, lp in paths.items() if len(set(rho)) == 1}
+    path, logp = viterbi(*short, min_steps=5)
+    np.testing.assert_array_equal(path, max(single, key=single.get))
+    np.testing.assert_allclose(logp, max(single.values()), rtol=1e-9)
+    with pytest.raises(ValueError, match="min_steps"):
+        viterbi(*args, min_steps=0)
