@@ -281,6 +281,37 @@ def _fsa_sequences(model: Model, ds: DemoSet) -> dict[str, list[int]]:
             for d, (p, _) in zip(ds.demos, paths, strict=True)}
 
 
+# ---------------------------------------------------------------- held-out likelihood of the initial model
+
+
+def heldout(initial: DemoSet, hyper: dict, *, seed: int = 0, components: int | str = "auto") -> dict:
+    """Leave-one-demo-out over the initial demos only: for each demo, ``init --method gmm`` on the
+    others, then the Viterbi log-likelihood per step (nats) of the training demos and of the left-out
+    one under the initial FSA. A way to choose hyper-parameters from the initial demos alone (the
+    corrective demos and the classes play no part). Returns means and per-split values."""
+    from itmcd_cli import starhmm
+    from itmcd_cli.init_gmm import init_gmm
+
+    train, test, nodes = [], [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for out in range(len(initial.demos)):
+            keep = [i for i in range(len(initial.demos)) if i != out]
+            base, _, summary = init_gmm(subset(initial, keep), "initial", rng=np.random.default_rng(seed),
+                                        components=components, hyper=hyper)
+            st = starhmm.fsa_structure(base)
+
+            def per_step(demos):
+                steps = starhmm.prepare(base, demos)
+                return sum(lp for _, lp in starhmm.viterbi(base.nodes, st, steps)) / sum(x.N for x in steps)
+
+            train.append(per_step(subset(initial, keep).demos))
+            test.append(per_step([initial.demos[out]]))
+            nodes.append(summary["nodes"])
+    return {"hyper": dict(hyper), "train": float(np.mean(train)), "heldout": float(np.mean(test)),
+            "per_split": {"train": train, "heldout": test, "nodes": nodes}}
+
+
 # ---------------------------------------------------------------- the whole protocol
 
 
@@ -376,6 +407,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="transitions EM may use in the GMM init: all (paper) or forward (left to right)")
     p.add_argument("--unrolled", action="store_true", help="GMM init: one segment type per occurrence in a demo")
     p.add_argument("--only", action="append", default=None, help="run only this dataset (repeatable)")
+    p.add_argument("--heldout", action="append", default=None, metavar="JSON",
+                   help="instead of the protocol: leave-one-demo-out log-likelihood of the initial model for "
+                        "these hyper-parameters (repeatable) -> OUT/LABEL-heldout.md")
     a = p.parse_args(argv)
     from itmcd_cli.init_gmm import parse_components
 
@@ -387,6 +421,16 @@ def main(argv: list[str] | None = None) -> int:
                    a.penalty, a.structure, a.unrolled)
     t0 = time.perf_counter()
     initial, corrective = make_demo_sets(a.work, seed=a.data_seed)
+    if a.heldout:
+        rows = [heldout(initial, {**hyper, **json.loads(h)}, seed=a.seed, components=opts.components)
+                for h in a.heldout]
+        lines = ["| hyper-parameters | train (nats/step) | held-out (nats/step) | gap | nodes |", "|---|---|---|---|---|"]
+        lines += [f"| `{json.dumps(r['hyper'])}` | {r['train']:.3f} | {r['heldout']:.3f} | "
+                  f"{r['train'] - r['heldout']:.3f} | {r['per_split']['nodes']} |" for r in rows]
+        a.out.mkdir(parents=True, exist_ok=True)
+        (a.out / f"{a.label}-heldout.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines))
+        return 0
     records = run(initial, corrective, opts, jobs=a.jobs, only=a.only, progress=lambda r: print(_line(r), flush=True))
     doc = write_results(a.out, records, opts, runtime_s=time.perf_counter() - t0, label=a.label)
     print(f"pouring: {doc['correct']} correct / {doc['partial']} partial / {doc['incorrect']} incorrect of "

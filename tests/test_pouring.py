@@ -95,3 +95,23 @@ def test_reduced_protocol(tmp_path):
     d = tmp_path / "results" / "pouring" / "i0-c0"
     assert (d / "selected.dot").exists() and (d / "class").read_text().strip() == records[0]["class"]
     assert "merge_sequences" in json.loads((d / "sequences.json").read_text())
+
+
+def test_heldout_leaves_each_initial_demo_out_in_turn(tmp_path):
+    import numpy as np
+
+    from itmcd_cli import starhmm
+    from itmcd_cli.init_gmm import init_gmm
+
+    initial, _ = pouring.make_demo_sets(tmp_path / "work", n=5, seed=3, max_samples=30)
+    three = pouring.subset(initial, [0, 1, 2])
+    rep = pouring.heldout(three, {"tol": 1e-3}, components=3)
+    assert len(rep["per_split"]["heldout"]) == 3 and rep["hyper"] == {"tol": 1e-3}
+    # split 1: the model of demos 0 and 2 scores demo 1
+    hyper = {"tol": 1e-3}
+    base, _, _ = init_gmm(pouring.subset(three, [0, 2]), "initial", rng=np.random.default_rng(0), components=3,
+                          hyper=hyper)
+    steps = starhmm.prepare(base, [three.demos[1]])
+    (_, lp), = starhmm.viterbi(base.nodes, starhmm.fsa_structure(base), steps)
+    np.testing.assert_allclose(rep["per_split"]["heldout"][1], lp / steps[0].N, rtol=1e-9)
+    assert rep["heldout"] == np.mean(rep["per_split"]["heldout"])
