@@ -6,14 +6,15 @@ STAMP := $(VENV)/.installed-stamp
 SEED  ?= 0
 OUT   ?= out
 
-# One configuration for every experiment and seed (see README, "Choices"): dynamics ridge and offset.
-HYPER ?= {"ridge": 0.01, "offset": true}
+# One configuration for every experiment and seed (see README, "Choices" 12, 14, 15): dynamics ridge,
+# minimum phase duration of FSA-building Viterbi paths, anomaly margin of new-node initialisation.
+HYPER ?= {"ridge": 0.01, "min_phase": 0.5, "anomaly_margin": 50}
 PENALTY ?= refit
 CRITERION ?= aic
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation pouring-heldout
 
 setup: $(STAMP)
 
@@ -71,10 +72,31 @@ bench: $(STAMP)
 
 # Paper §V-B on the simulated pouring domain: 25 datasets -> results/pouring.json (+ results/pouring/).
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
-# The project's selection (AIC, --penalty refit: the configuration of the Fig. 6 results).
+# The project's improvements (README, "Results: pouring"): minimum phase 0.5 s, anomaly margin 50 nats,
+# dynamics ridge 0.01 (chosen by `make pouring-heldout`), selection by AIC with --penalty refit.
+POUR_IMPROVED ?= --hyper min_phase=0.5 --hyper anomaly_margin=50 --hyper ridge=0.01 --penalty refit
 reproduce-pouring: $(STAMP)
 	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
-		--penalty refit --criterion $(CRITERION)
+		$(POUR_IMPROVED) --criterion $(CRITERION)
+
+# One improvement at a time, and the offset tried with them (results/pouring-ablation/<label>.json; ~4 min each).
+reproduce-pouring-ablation: $(STAMP)
+	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label refit \
+		$(POUR_FLAGS) --penalty refit
+	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label min_phase \
+		$(POUR_FLAGS) --penalty refit --hyper min_phase=0.5
+	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label min_phase+margin \
+		$(POUR_FLAGS) --penalty refit --hyper min_phase=0.5 --hyper anomaly_margin=50
+	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label offset+min_phase \
+		$(POUR_FLAGS) --penalty refit --hyper min_phase=0.5 --hyper ridge=0.01 --hyper offset=true
+	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label improved+offset \
+		$(POUR_FLAGS) $(POUR_IMPROVED) --hyper offset=true
+
+# Leave-one-demo-out likelihood of the initial model (initial demos only) for candidate ridges.
+pouring-heldout: $(STAMP)
+	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
+		--heldout '{}' --heldout '{"ridge": 0.001}' --heldout '{"ridge": 0.01}' --heldout '{"ridge": 0.1}' \
+		--heldout '{"ridge": 1.0}' --heldout '{"ridge": 0.01, "offset": true}'
 
 # The same with the paper's selection unchanged (AIC, k of eq. 12).
 reproduce-pouring-faithful: $(STAMP)

@@ -25,7 +25,9 @@ Nothing depends on which dataset is which: every dataset runs the same code with
 Options that change the method are ``hyper`` keys (:data:`itmcd_cli.starhmm.DEFAULT_HYPER`) and the
 fields of :class:`Options` (init: ``components``, ``min_duration``, ``structure``, ``unrolled``;
 select: ``criterion``, ``penalty``). Protocol settings used by ``make reproduce-pouring``: K = 2 new
-nodes at most (4K+3 = 11 candidates), EM tolerance 1e-4 nats per step (the 10-minute budget), seed 0.
+nodes at most (4K+3 = 11 candidates), EM tolerance 1e-4 nats per step (the 10-minute budget), seed 0;
+the method: hyper ``min_phase`` 0.5, ``anomaly_margin`` 50, ``ridge`` 0.01, ``--penalty refit``, AIC
+(README, "Results: pouring"; ``make reproduce-pouring-faithful`` runs the paper's method).
 
 Every dataset's record also holds, as diagnostics never used to decide anything, the class each
 candidate would have had (``candidate_classes``) and what each selection rule (AIC/BIC x paper/refit
@@ -289,7 +291,6 @@ def heldout(initial: DemoSet, hyper: dict, *, seed: int = 0, components: int | s
     others, then the Viterbi log-likelihood per step (nats) of the training demos and of the left-out
     one under the initial FSA. A way to choose hyper-parameters from the initial demos alone (the
     corrective demos and the classes play no part). Returns means and per-split values."""
-    from itmcd_cli import starhmm
     from itmcd_cli.init_gmm import init_gmm
 
     train, test, nodes = [], [], []
@@ -299,17 +300,20 @@ def heldout(initial: DemoSet, hyper: dict, *, seed: int = 0, components: int | s
             keep = [i for i in range(len(initial.demos)) if i != out]
             base, _, summary = init_gmm(subset(initial, keep), "initial", rng=np.random.default_rng(seed),
                                         components=components, hyper=hyper)
-            st = starhmm.fsa_structure(base)
-
-            def per_step(demos):
-                steps = starhmm.prepare(base, demos)
-                return sum(lp for _, lp in starhmm.viterbi(base.nodes, st, steps)) / sum(x.N for x in steps)
-
-            train.append(per_step(subset(initial, keep).demos))
-            test.append(per_step([initial.demos[out]]))
+            train.append(_viterbi_per_step(base, subset(initial, keep).demos))
+            test.append(_viterbi_per_step(base, [initial.demos[out]]))
             nodes.append(summary["nodes"])
     return {"hyper": dict(hyper), "train": float(np.mean(train)), "heldout": float(np.mean(test)),
             "per_split": {"train": train, "heldout": test, "nodes": nodes}}
+
+
+def _viterbi_per_step(model: Model, demos) -> float:
+    """Viterbi log-likelihood of ``demos`` under the model's FSA, per step (nats)."""
+    from itmcd_cli import starhmm
+
+    steps = starhmm.prepare(model, demos)
+    paths = starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), steps)
+    return sum(lp for _, lp in paths) / sum(x.N for x in steps)
 
 
 # ---------------------------------------------------------------- the whole protocol
@@ -424,7 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.heldout:
         rows = [heldout(initial, {**hyper, **json.loads(h)}, seed=a.seed, components=opts.components)
                 for h in a.heldout]
-        lines = ["| hyper-parameters | train (nats/step) | held-out (nats/step) | gap | nodes |", "|---|---|---|---|---|"]
+        lines = ["| hyper-parameters | train (nats/step) | held-out (nats/step) | gap | nodes |",
+                 "|---|---|---|---|---|"]
         lines += [f"| `{json.dumps(r['hyper'])}` | {r['train']:.3f} | {r['heldout']:.3f} | "
                   f"{r['train'] - r['heldout']:.3f} | {r['per_split']['nodes']} |" for r in rows]
         a.out.mkdir(parents=True, exist_ok=True)

@@ -23,4 +23,4 @@ nodes:
   eta: 2
 edges: [[grasp, sort_red], [sort_red, return], [sort_blue, return]]
 start: [grasp, sort_blue]
-k: 1116
+k: 1072

@@ -23,4 +23,4 @@ nodes:
   eta: 2
 edges: [[grasp, sort_red], [grasp, sort_green], [sort_red, return], [sort_green, return]]
 start: [grasp]
-k: 1116
+k: 1072

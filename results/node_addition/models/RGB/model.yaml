@@ -28,4 +28,4 @@ nodes:
   eta: 3
 edges: [[grasp, sort_red], [grasp, sort_green], [grasp, sort_blue], [sort_red, return], [sort_green, return], [sort_blue, return]]
 start: [grasp]
-k: 1419
+k: 1364

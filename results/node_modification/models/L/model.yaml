@@ -18,4 +18,4 @@ nodes:
   eta: 1
 edges: [[grasp, sort_red], [sort_red, return]]
 start: [grasp]
-k: 813
+k: 780
