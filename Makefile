@@ -8,13 +8,13 @@ OUT   ?= out
 
 # One configuration for every experiment and seed (see README, "Choices" 12, 14, 15): dynamics ridge,
 # minimum phase duration of FSA-building Viterbi paths, anomaly margin of new-node initialisation.
-HYPER ?= {"ridge": 0.01, "min_phase": 0.5, "anomaly_margin": 50}
+HYPER ?= {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}
 PENALTY ?= refit
 CRITERION ?= aic
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation pouring-heldout
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh pouring-heldout
 
 setup: $(STAMP)
 
@@ -72,30 +72,37 @@ bench: $(STAMP)
 
 # Paper §V-B on the simulated pouring domain: 25 datasets -> results/pouring.json (+ results/pouring/).
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
-# The project's improvements (README, "Results: pouring"): minimum phase 0.5 s, anomaly margin 50 nats,
-# dynamics ridge 0.01 (chosen by `make pouring-heldout`), selection by AIC with --penalty refit.
-POUR_IMPROVED ?= --hyper min_phase=0.5 --hyper anomaly_margin=50 --hyper ridge=0.01 --penalty refit
+# The project's improvements (README, "Results: pouring"): minimum phase 1 s, anomaly margin 50 nats,
+# dynamics ridge 0.01, selection by AIC with --penalty refit.
+POUR_IMPROVED ?= --hyper min_phase=1.0 --hyper anomaly_margin=50 --hyper ridge=0.01 --penalty refit
 reproduce-pouring: $(STAMP)
 	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
 		$(POUR_IMPROVED) --criterion $(CRITERION)
 
-# One improvement at a time, and the offset tried with them (results/pouring-ablation/<label>.json; ~4 min each).
+# The improvements one at a time, and the variants tried (results/pouring-ablation/<label>.json; ~4 min each).
+ABL := $(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring $(POUR_FLAGS) --penalty refit
 reproduce-pouring-ablation: $(STAMP)
-	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label refit \
-		$(POUR_FLAGS) --penalty refit
-	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label min_phase \
-		$(POUR_FLAGS) --penalty refit --hyper min_phase=0.5
-	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label min_phase+margin \
-		$(POUR_FLAGS) --penalty refit --hyper min_phase=0.5 --hyper anomaly_margin=50
-	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label offset+min_phase \
-		$(POUR_FLAGS) --penalty refit --hyper min_phase=0.5 --hyper ridge=0.01 --hyper offset=true
-	$(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring --label improved+offset \
-		$(POUR_FLAGS) $(POUR_IMPROVED) --hyper offset=true
+	$(ABL) --label refit
+	$(ABL) --label min_phase0.5 --hyper min_phase=0.5
+	$(ABL) --label min_phase0.5+margin --hyper min_phase=0.5 --hyper anomaly_margin=50
+	$(ABL) --label min_phase0.5+margin+ridge --hyper min_phase=0.5 --hyper anomaly_margin=50 --hyper ridge=0.01
+	$(ABL) --label min_phase0.5+margin+ridge+offset --hyper min_phase=0.5 --hyper anomaly_margin=50 \
+		--hyper ridge=0.01 --hyper offset=true
+	$(ABL) --label offset+min_phase0.5 --hyper min_phase=0.5 --hyper ridge=0.01 --hyper offset=true
 
-# Leave-one-demo-out likelihood of the initial model (initial demos only) for candidate ridges.
+# Fresh demos (simulator seed 1, never used while choosing the method): results/pouring-fresh/<label>.json.
+FRESH := $(PY) -m itmcd_cli.pouring --out results/pouring-fresh --work $(OUT)/pouring-ds1 --data-seed 1 $(POUR_FLAGS)
+reproduce-pouring-fresh: $(STAMP)
+	$(FRESH) --label improved $(POUR_IMPROVED)
+	$(FRESH) --label min_phase0.5+margin+ridge --penalty refit --hyper min_phase=0.5 --hyper anomaly_margin=50 \
+		--hyper ridge=0.01
+	$(FRESH) --label refit --penalty refit
+
+# Leave-one-demo-out likelihood of the initial model (initial demos only) for candidate ridges
+# (min_phase as in POUR_IMPROVED; the margin plays no part in the initial model).
 pouring-heldout: $(STAMP)
 	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
-		--heldout '{}' --heldout '{"ridge": 0.001}' --heldout '{"ridge": 0.01}' --heldout '{"ridge": 0.1}' \
+		--hyper min_phase=1.0 --heldout '{}' --heldout '{"ridge": 0.001}' --heldout '{"ridge": 0.01}' --heldout '{"ridge": 0.1}' \
 		--heldout '{"ridge": 1.0}' --heldout '{"ridge": 0.01, "offset": true}'
 
 # The same with the paper's selection unchanged (AIC, k of eq. 12).

@@ -58,9 +58,9 @@ edges: [[0, 1], [1, 3], [2, 3], [3, 2]]
 start: [0, 2, 3]
 trained_on:
 - path: results/work/seed0/demos/pool_red_blueheld
-  sha256: 8f0248319b0d8e1619e218f4fd4cb999e89db95b5eefdada451e2765c2127b3a
+  sha256: 295b460e23b98fe1b33b9957228e980dfcea63a07d650c43dfb236927223e6d0
 - path: results/work/seed0/demos/corr_blue
-  sha256: 24a168a9faf75d932addd4a13b68b9b3ceacc02e7c7a7cc079e44b3ca828840e
+  sha256: cbcdd66b0ce00ca9bbe64ff3fa72974edaef481417b79b8899dd31422fa68de3
 hyper:
   l2: 1.0
   ridge: 0.01
@@ -68,12 +68,12 @@ hyper:
   offset: false
   tol: 1.0e-05
   max_iter: 50
-  min_phase: 0.5
+  min_phase: 1.0
   anomaly_margin: 50
 refit:
   demos:
     path: results/work/seed0/demos/corr_blue
-    sha256: 24a168a9faf75d932addd4a13b68b9b3ceacc02e7c7a7cc079e44b3ca828840e
+    sha256: cbcdd66b0ce00ca9bbe64ff3fa72974edaef481417b79b8899dd31422fa68de3
   share:
   - id: 0
     share: 2.057837193834301e-09
@@ -86,17 +86,17 @@ refit:
 provenance:
   tool: itmcd
   version: 0.1.0
-  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 0.5, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
+  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
   inputs:
   - path: results/work/seed0/models/edge_addition/RB_held/model.yaml
-    sha256: c3a069cdada6b95a43ff839710222ddecf8f20da1831c0884369a032f4de1ef2
+    sha256: 3cd03ce1e6861619ca9b649e4b8ae0eea15d0a87754ae551fab87373a5a44e08
   - path: results/work/seed0/demos/pool_red_blueheld
-    sha256: 8f0248319b0d8e1619e218f4fd4cb999e89db95b5eefdada451e2765c2127b3a
+    sha256: 295b460e23b98fe1b33b9957228e980dfcea63a07d650c43dfb236927223e6d0
   - path: results/work/seed0/demos/corr_blue
-    sha256: 24a168a9faf75d932addd4a13b68b9b3ceacc02e7c7a7cc079e44b3ca828840e
+    sha256: cbcdd66b0ce00ca9bbe64ff3fa72974edaef481417b79b8899dd31422fa68de3
   seed: 3241444873
   base_model:
     name: RB_held
     path: results/work/seed0/models/edge_addition/RB_held/model.yaml
-    sha256: c3a069cdada6b95a43ff839710222ddecf8f20da1831c0884369a032f4de1ef2
+    sha256: 3cd03ce1e6861619ca9b649e4b8ae0eea15d0a87754ae551fab87373a5a44e08
   candidate: mod+edge

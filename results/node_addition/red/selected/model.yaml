@@ -46,7 +46,7 @@ edges: [[0, 1], [1, 2]]
 start: [0]
 trained_on:
 - path: results/work/seed0/demos/pool_rgb
-  sha256: 3bccab686b4cc830e73bb28a145f7713677b078215baa3d909fd0631bdc6c40d
+  sha256: 1cbcce2331d16acfbd9b44d29f6c118c8455ebf6cd2bfcab43654d6e5da4b17a
 hyper:
   l2: 1.0
   ridge: 0.01
@@ -54,15 +54,15 @@ hyper:
   offset: false
   tol: 1.0e-05
   max_iter: 50
-  min_phase: 0.5
+  min_phase: 1.0
   anomaly_margin: 50
 provenance:
   tool: itmcd
   version: 0.1.0
-  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 0.5, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
+  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
   inputs:
   - path: results/work/seed0/demos/pool_rgb
-    sha256: 3bccab686b4cc830e73bb28a145f7713677b078215baa3d909fd0631bdc6c40d
+    sha256: 1cbcce2331d16acfbd9b44d29f6c118c8455ebf6cd2bfcab43654d6e5da4b17a
   - path: results/work/seed0/tasks/node_addition/R.yaml
     sha256: 41c94f2b8b2c3b560b3a6a9076c6c3b85d439badb682c7e4d81df865b06fc63c
   seed: 0

@@ -46,9 +46,9 @@ edges: [[0, 1], [0, 2], [1, 2], [2, 0]]
 start: [0]
 trained_on:
 - path: results/work/seed0/demos/pool_left
-  sha256: 88ec716d1d5ded84e1022b48ed3dadfa6cfc15e5f6cd2a8dd20606355df1633b
+  sha256: 8dbfb13420c3150b774c0adf88ca5299baf894070a5a4a063669c5c1fbc67bb4
 - path: results/work/seed0/demos/corr_right
-  sha256: a2e6f402aa2f14e80f1dedf5577879995877d71f5c0e12877c03235137b5a891
+  sha256: 37fa6af2c83a575fbccd88eb7ba9a3302956e47b923a56c770f91a9f33f1b474
 hyper:
   l2: 1.0
   ridge: 0.01
@@ -56,12 +56,12 @@ hyper:
   offset: false
   tol: 1.0e-05
   max_iter: 50
-  min_phase: 0.5
+  min_phase: 1.0
   anomaly_margin: 50
 refit:
   demos:
     path: results/work/seed0/demos/corr_right
-    sha256: a2e6f402aa2f14e80f1dedf5577879995877d71f5c0e12877c03235137b5a891
+    sha256: 37fa6af2c83a575fbccd88eb7ba9a3302956e47b923a56c770f91a9f33f1b474
   share:
   - id: 0
     share: 0.1364396913151607
@@ -72,17 +72,17 @@ refit:
 provenance:
   tool: itmcd
   version: 0.1.0
-  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 0.5, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
+  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
   inputs:
   - path: results/work/seed0/models/node_modification/L/model.yaml
-    sha256: 7871ddcdfc27bb1ecf1cdfdcbb6db84e5682bb38da1195fe3d1742613891a1cf
+    sha256: e1db8dbb7f3b69dc17b35d6dff8051dc72950e8c6a77383942d3c7f940de217a
   - path: results/work/seed0/demos/pool_left
-    sha256: 88ec716d1d5ded84e1022b48ed3dadfa6cfc15e5f6cd2a8dd20606355df1633b
+    sha256: 8dbfb13420c3150b774c0adf88ca5299baf894070a5a4a063669c5c1fbc67bb4
   - path: results/work/seed0/demos/corr_right
-    sha256: a2e6f402aa2f14e80f1dedf5577879995877d71f5c0e12877c03235137b5a891
+    sha256: 37fa6af2c83a575fbccd88eb7ba9a3302956e47b923a56c770f91a9f33f1b474
   seed: 3241444873
   base_model:
     name: L
     path: results/work/seed0/models/node_modification/L/model.yaml
-    sha256: 7871ddcdfc27bb1ecf1cdfdcbb6db84e5682bb38da1195fe3d1742613891a1cf
+    sha256: e1db8dbb7f3b69dc17b35d6dff8051dc72950e8c6a77383942d3c7f940de217a
   candidate: mod+edge

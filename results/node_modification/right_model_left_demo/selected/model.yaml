@@ -46,9 +46,9 @@ edges: [[0, 1], [1, 2]]
 start: [0]
 trained_on:
 - path: results/work/seed0/demos/pool_right
-  sha256: a00b25833e1bf5ae4f2437c4f94ff9423209dd041a0d051d517ad383cf8ec9a8
+  sha256: 4815003a7b6d90da2088ead06a08e626988635c7d5e23f85fbedc305d5c08871
 - path: results/work/seed0/demos/corr_left
-  sha256: 2966c12a030ac36b25956218e2e0cb5a362f719943bbee23a7f7acfeca160e34
+  sha256: ddb4c33664f4c4481e729a01eed72dc856cf7a26f9a666520f86a563d90a7f67
 hyper:
   l2: 1.0
   ridge: 0.01
@@ -56,12 +56,12 @@ hyper:
   offset: false
   tol: 1.0e-05
   max_iter: 50
-  min_phase: 0.5
+  min_phase: 1.0
   anomaly_margin: 50
 refit:
   demos:
     path: results/work/seed0/demos/corr_left
-    sha256: 2966c12a030ac36b25956218e2e0cb5a362f719943bbee23a7f7acfeca160e34
+    sha256: ddb4c33664f4c4481e729a01eed72dc856cf7a26f9a666520f86a563d90a7f67
   share:
   - id: 0
     share: 0.17819520544258766
@@ -72,17 +72,17 @@ refit:
 provenance:
   tool: itmcd
   version: 0.1.0
-  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 0.5, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
+  command: 'itmcd --seed 0 --out results --hyper {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50} --penalty refit --criterion aic --jobs 2'
   inputs:
   - path: results/work/seed0/models/node_modification/R/model.yaml
-    sha256: 25360aa90f104b05f06e369373895486e94f2afba2e01888516226cd2e0856ad
+    sha256: a9edaa58d635ee42d2387a46247a080da67664b89e7ca01ab6703432e30adda0
   - path: results/work/seed0/demos/pool_right
-    sha256: a00b25833e1bf5ae4f2437c4f94ff9423209dd041a0d051d517ad383cf8ec9a8
+    sha256: 4815003a7b6d90da2088ead06a08e626988635c7d5e23f85fbedc305d5c08871
   - path: results/work/seed0/demos/corr_left
-    sha256: 2966c12a030ac36b25956218e2e0cb5a362f719943bbee23a7f7acfeca160e34
+    sha256: ddb4c33664f4c4481e729a01eed72dc856cf7a26f9a666520f86a563d90a7f67
   seed: 673228719
   base_model:
     name: R
     path: results/work/seed0/models/node_modification/R/model.yaml
-    sha256: 25360aa90f104b05f06e369373895486e94f2afba2e01888516226cd2e0856ad
+    sha256: a9edaa58d635ee42d2387a46247a080da67664b89e7ca01ab6703432e30adda0
   candidate: mod
