@@ -87,6 +87,8 @@ def parse_hyper(text: str) -> dict:
     unknown = sorted(set(doc) - set(DEFAULT_HYPER))
     if unknown:
         raise ItmcdError(f"unknown key {unknown[0]!r}; known: {', '.join(DEFAULT_HYPER)}", where="--hyper")
+    if "new_init" in doc and doc["new_init"] not in ("gmm", "order"):
+        raise ItmcdError(f"new_init must be \"gmm\" or \"order\", got {doc['new_init']!r}", where="--hyper")
     return doc
 
 
@@ -307,7 +309,7 @@ def init_cmd(
         from itmcd_cli.init_gmm import parse_components, run_init
 
         run_init(demos, name, out, parse_components(components), min_duration, seed=seed, force=force, echo=typer.echo,
-                 structure=structure, unrolled=unrolled)
+                 hyper=parse_hyper(hyper), structure=structure, unrolled=unrolled)
         return
     if task is None:
         raise ItmcdError("--method user needs --task SPEC", where="--task")

@@ -6,6 +6,7 @@ demos end when `left` terminates. Expectations come from that model, never from 
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -129,3 +130,20 @@ def test_cli_init_gmm(chain_demos, tmp_path):
     bad = cmd[:-4] + ["--components", "zero", "--name", "G", "--out", str(tmp_path / "m2"), "--force"]
     r = subprocess.run(bad, capture_output=True, text=True)
     assert r.returncode == 2 and "--components" in r.stderr
+
+
+def test_cli_init_gmm_keeps_hyper_parameters(chain_demos, tmp_path):
+    ds, _ = chain_demos
+    with output_dir(tmp_path / "demos") as tmp:
+        write_demoset(tmp, ds)
+    base = [sys.executable, "-m", "itmcd_cli", "init", "--method", "gmm", "--demos", str(tmp_path / "demos"),
+            "--components", "3", "--name", "G"]
+    hyper = {"ridge": 0.01, "min_phase": 1.0, "new_init": "order"}
+    r = subprocess.run(base + ["--out", str(tmp_path / "m"), "--hyper", json.dumps(hyper)], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    stored = read_model(tmp_path / "m" / "model.yaml").hyper
+    assert {k: stored[k] for k in hyper} == hyper
+    r = subprocess.run(base + ["--out", str(tmp_path / "m2"), "--hyper", '{"new_init": "kmeans"}'],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "new_init" in r.stderr and not (tmp_path / "m2").exists()
