@@ -87,8 +87,6 @@ def parse_hyper(text: str) -> dict:
     unknown = sorted(set(doc) - set(DEFAULT_HYPER))
     if unknown:
         raise ItmcdError(f"unknown key {unknown[0]!r}; known: {', '.join(DEFAULT_HYPER)}", where="--hyper")
-    if "new_init" in doc and doc["new_init"] not in ("gmm", "order"):
-        raise ItmcdError(f"new_init must be \"gmm\" or \"order\", got {doc['new_init']!r}", where="--hyper")
     return doc
 
 

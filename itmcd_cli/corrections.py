@@ -80,18 +80,6 @@ def _runs(mask: np.ndarray) -> list[int]:
     return list(np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1))
 
 
-def order_labels(idx: np.ndarray, steps: list[int], n_new: int) -> np.ndarray:
-    """New node of each anomalous step ``idx`` (indices into the demos' concatenated steps, ``steps``
-    per demo): each demo's anomalous steps, in time order, cut into ``n_new`` consecutive runs of
-    (nearly) equal size, so new node j is the j-th part of what the model has not seen."""
-    bounds = np.cumsum([0] + list(steps))
-    lab = np.empty(len(idx), dtype=int)
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        sel = np.flatnonzero((idx >= a) & (idx < b))
-        lab[sel] = (np.arange(len(sel)) * n_new) // max(1, len(sel))
-    return lab
-
-
 def init_new_nodes(
     model: Model, prior_demos, corr_demos, n_new: int, rng: np.random.Generator, hyper: dict,
     scales: starhmm.Scales,
@@ -111,12 +99,8 @@ def init_new_nodes(
     X_corr = mixture.points(corr_demos)
     n_min = 2 * (model.n + model.m + 1) * n_new
     idx = mixture.anomalies(gmm, X_train, X_corr, n_min, margin=hyper["anomaly_margin"])
-    if hyper["new_init"] == "order":
-        lab = order_labels(idx, [d.steps - 1 for d in corr_demos], n_new)
-        sub = mixture.gmm_from_labels(X_corr[idx], lab, n_new)
-    else:
-        sub = mixture.fit_gmm(X_corr[idx], n_new, rng)
-        lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
+    sub = mixture.fit_gmm(X_corr[idx], n_new, rng)
+    lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
     steps = starhmm.prepare(model, corr_demos)
     S = np.vstack([st.S for st in steps])
     A = np.vstack([st.A for st in steps])

@@ -55,20 +55,6 @@ def fit_gmm_bic(X: np.ndarray, components: range, rng: np.random.Generator) -> G
     return GMM(best.weights_.copy(), best.means_.copy(), best.covariances_.copy(), center, scale)
 
 
-def gmm_from_labels(X: np.ndarray, lab: np.ndarray, n_components: int) -> GMM:
-    """The GMM whose component c is the mean and covariance (+ REG_COVAR) of the rows labelled c."""
-    center, scale = standardiser(X)
-    Z = (X - center) / scale
-    D = Z.shape[1]
-    w, mu, cov = [], [], []
-    for c in range(n_components):
-        Zc = Z[lab == c]
-        w.append(len(Zc))
-        mu.append(Zc.mean(axis=0))
-        cov.append(np.cov(Zc, rowvar=False, bias=True).reshape(D, D) + REG_COVAR * np.eye(D))
-    return GMM(np.array(w, float) / sum(w), np.array(mu), np.array(cov), center, scale)
-
-
 def component_logpdf(gmm: GMM, X: np.ndarray) -> np.ndarray:
     """log w_c + log N(z; mu_c, Sigma_c) for each row of ``X`` (raw units): (P, C)."""
     Z = (X - gmm.center) / gmm.scale

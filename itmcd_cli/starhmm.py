@@ -33,7 +33,6 @@ DEFAULT_HYPER = {
     "max_iter": 50,
     "min_phase": 0.0,   # seconds: Viterbi paths that build an FSA keep every phase this long (0: the paper)
     "anomaly_margin": 0.0,  # nats: new-node points score this far below the training points' 1% quantile
-    "new_init": "gmm",  # new nodes' first segments: a GMM over the anomalous points, or "order" (time order)
 }
 
 

@@ -466,11 +466,3 @@ def test_anomaly_margin_keeps_only_points_far_below_the_training_scores():
     assert set(strict) == set(range(250, 300))
     # at least min_points are always returned, the lowest-scoring ones
     assert len(mixture.anomalies(gmm, X, new, 80, margin=20.0)) == 80
-
-
-def test_order_labels_cut_each_demos_anomalous_steps_in_time_order():
-    # two demos of 10 and 6 steps; anomalous: steps 2..7 of the first, 0..2 of the second
-    idx = np.r_[np.arange(2, 8), 10 + np.arange(0, 3)]
-    lab = corrections.order_labels(idx, [10, 6], 2)
-    assert list(lab) == [0, 0, 0, 1, 1, 1, 0, 0, 1]
-    assert list(corrections.order_labels(idx, [10, 6], 1)) == [0] * 9

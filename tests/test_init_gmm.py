@@ -138,12 +138,12 @@ def test_cli_init_gmm_keeps_hyper_parameters(chain_demos, tmp_path):
         write_demoset(tmp, ds)
     base = [sys.executable, "-m", "itmcd_cli", "init", "--method", "gmm", "--demos", str(tmp_path / "demos"),
             "--components", "3", "--name", "G"]
-    hyper = {"ridge": 0.01, "min_phase": 1.0, "new_init": "order"}
+    hyper = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}
     r = subprocess.run(base + ["--out", str(tmp_path / "m"), "--hyper", json.dumps(hyper)], capture_output=True,
                        text=True)
     assert r.returncode == 0, r.stderr
     stored = read_model(tmp_path / "m" / "model.yaml").hyper
     assert {k: stored[k] for k in hyper} == hyper
-    r = subprocess.run(base + ["--out", str(tmp_path / "m2"), "--hyper", '{"new_init": "kmeans"}'],
+    r = subprocess.run(base + ["--out", str(tmp_path / "m2"), "--hyper", '{"ridge_typo": 1}'],
                        capture_output=True, text=True)
-    assert r.returncode == 2 and "new_init" in r.stderr and not (tmp_path / "m2").exists()
+    assert r.returncode == 2 and "ridge_typo" in r.stderr and not (tmp_path / "m2").exists()
