@@ -90,8 +90,12 @@ reproduce-pouring-ablation: $(STAMP)
 		--hyper ridge=0.01 --hyper offset=true
 	$(ABL) --label offset+min_phase0.5 --hyper min_phase=0.5 --hyper ridge=0.01 --hyper offset=true
 
-# Fresh demos (simulator seed 1, never used while choosing the method): results/pouring-fresh/<label>.json.
-FRESH := $(PY) -m itmcd_cli.pouring --out results/pouring-fresh --work $(OUT)/pouring-ds1 --data-seed 1 $(POUR_FLAGS)
+# Fresh demos (simulator seed 1, or FRESH_SEED; never used while choosing the method):
+# results/pouring-fresh[-seedN]/<label>.json.
+FRESH_SEED ?= 1
+FRESH_DIR := results/pouring-fresh$(if $(filter 1,$(FRESH_SEED)),,-seed$(FRESH_SEED))
+FRESH := $(PY) -m itmcd_cli.pouring --out $(FRESH_DIR) --work $(OUT)/pouring-ds$(FRESH_SEED) \
+	--data-seed $(FRESH_SEED) $(POUR_FLAGS)
 reproduce-pouring-fresh: $(STAMP)
 	$(FRESH) --label improved $(POUR_IMPROVED)
 	$(FRESH) --label min_phase0.5+margin+ridge --penalty refit --hyper min_phase=0.5 --hyper anomaly_margin=50 \

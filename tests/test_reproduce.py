@@ -40,7 +40,7 @@ def test_classify_edge_from_structure():
 def test_small_experiments_reproduce_fig6(tmp_path):
     out = tmp_path / "results"
     code = reproduce.main(["--seed", "0", "--out", str(out), "--pool", "3", "--max-new", "1", "--jobs", "1",
-                           "--hyper", json.dumps({"ridge": 0.01, "offset": True}), "--penalty", "refit",
+                           "--hyper", json.dumps({"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}), "--penalty", "refit",
                            "--no-pictures"])
     assert code == 0
     fig6 = json.loads((out / "fig6.json").read_text())
