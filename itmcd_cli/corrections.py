@@ -19,6 +19,7 @@ import numpy as np
 from itmcd_cli import classifiers, dynamics, fsa, mixture, starhmm
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.model import Model, Node
+from itmcd_cli.selection import NO_UPDATE
 
 
 @dataclass(frozen=True)
@@ -32,9 +33,6 @@ class Candidate:
         parts = (["mod"] if self.node_mod else []) + (["edge"] if self.edge_add else [])
         parts += [f"add{self.n_new}"] if self.n_new else []
         return "+".join(parts)
-
-
-NO_UPDATE = "no-update"
 
 
 def candidates(max_new: int) -> list[Candidate]:

@@ -244,8 +244,7 @@ def fsa_from_paths(base: Model, nodes, steps, paths) -> Model:
     """Merge the collapsed Viterbi paths into an FSA with no prior nodes; unused nodes dropped."""
     order = _order_of_use(paths)
     new_id = {q: i for i, q in enumerate(order)}
-    seqs = [[new_id[int(q)] for q in fsa.collapse(p)] for p in paths]
-    ids, edges, start = fsa.merge([], [], [], seqs)
+    ids, edges, start = fsa.merge([], [], [], model_sequences(paths))
     S = np.vstack([st.S for st in steps])
     A = np.vstack([st.A for st in steps])
     kept = []

@@ -187,6 +187,23 @@ def _shifted_sigmoids(x, st, logsig):
 
 
 @numba.njit(cache=True)
+def _start_scores(log_emit, logW, logsig, delta):
+    """``delta[j] = log Init_{START,j}(0) + log e_0(j)`` (step 0 of the forward pass and of Viterbi);
+    returns its max (-inf: no start possible, ``delta`` then left unfilled)."""
+    k = log_emit.shape[1]
+    logz = _row_logz(logW, k, logsig)
+    if logz == -np.inf:
+        return -np.inf
+    best = -np.inf
+    for j in range(k):
+        d = logW[k, j] + logsig[j] - logz + log_emit[0, j]
+        delta[j] = d
+        if d > best:
+            best = d
+    return best
+
+
+@numba.njit(cache=True)
 def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
     """Per-step log pieces for ``t >= 1`` (row 0 unused).
 
@@ -240,15 +257,7 @@ def _forward(log_emit, init_logit, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr
     ex = np.empty(k, dtype=np.bool_)
     ls0 = np.empty(k)
     _fill_logsig(init_logit, 0, ls0)
-    logz = _row_logz(logW, k, ls0)
-    if logz == -np.inf:
-        return -np.inf
-    m = -np.inf
-    for j in range(k):
-        v = logW[k, j] + ls0[j] - logz + log_emit[0, j]
-        la[0, j] = v
-        if v > m:
-            m = v
+    m = _start_scores(log_emit, logW, ls0, la[0])
     if m == -np.inf:
         return -np.inf
     for j in range(k):
@@ -462,22 +471,6 @@ def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_p
 
 
 @numba.njit(cache=True)
-def _viterbi_start(log_emit, W, logW, logsig, delta):
-    """delta_0(j) = log Init_{START,j}(0) + log e_0(j); returns its max (-inf: no start possible)."""
-    k = log_emit.shape[1]
-    logz = _row_logz(logW, k, logsig)
-    if logz == -np.inf:
-        return -np.inf
-    best = -np.inf
-    for j in range(k):
-        d = logW[k, j] + logsig[j] - logz + log_emit[0, j]
-        delta[j] = d
-        if d > best:
-            best = d
-    return best
-
-
-@numba.njit(cache=True)
 def _leave_stay(init_logit_t, term_logit_t, W, logW, st, logsig, h, diag):
     """Per-step factors of ``log M_t``: ``log M_t[i, j] = h[i] + log W_ij + log sigma_j(t)`` for
     j != i (leave i for j) and ``log M_t[i, i] = diag[i]`` (stay, or terminate and re-enter i)."""
@@ -520,7 +513,7 @@ def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
     diag = np.empty(k)
     bp = np.empty((n, k), dtype=np.int32)
     _fill_logsig(init_logit, 0, logsig)
-    if _viterbi_start(log_emit, W, logW, logsig, delta) == -np.inf:
+    if _start_scores(log_emit, logW, logsig, delta) == -np.inf:
         return -np.inf
     for t in range(1, n):
         _leave_stay(init_logit[t], term_logit[t], W, logW, st, logsig, h, diag)
@@ -581,7 +574,7 @@ def _viterbi_min(log_emit, init_logit, term_logit, W, logW, d, path):
     bp = np.empty((n, k), dtype=np.int32)  # backpointer of (j, a = 0): the phase left
     _fill_logsig(init_logit, 0, logsig)
     d0 = np.empty(k)
-    if _viterbi_start(log_emit, W, logW, logsig, d0) == -np.inf:
+    if _start_scores(log_emit, logW, logsig, d0) == -np.inf:
         return -np.inf
     for j in range(k):
         delta[j, 0] = d0[j]

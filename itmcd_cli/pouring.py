@@ -229,8 +229,7 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
         t_init = time.perf_counter() - t0
         results = corrections.correct(base, initial, corrective, opts.max_new, seed=opts.seed, jobs=1)
         models = [base.with_(name=corrections.NO_UPDATE)] + [m for m, _ in results]
-        tables = {pen: selection.score_table(models, corrective, "corrective", penalty=pen)
-                  for pen in selection.PENALTIES}
+        tables = selection.score_tables(models, corrective, "corrective")
     table = tables[opts.penalty]
     chosen, margin, runner = table.decision(opts.criterion)
     entry = {e["name"]: e for _, e in results}

@@ -12,7 +12,7 @@ import csv
 import io
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from itmcd_cli import scoring
@@ -21,7 +21,7 @@ from itmcd_cli.formats import read_validated
 from itmcd_cli.model import Model, check_names, read_model
 
 CRITERIA = ("aic", "bic")
-NO_UPDATE = "no-update"  # as corrections.NO_UPDATE
+NO_UPDATE = "no-update"  # the name of the unchanged model among the candidates
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,12 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
     return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit)
 
 
+def score_tables(models: list[Model], ds, demos_where: str) -> dict[str, Table]:
+    """:func:`score_table` under every penalty (``PENALTIES``), from one Viterbi scoring of the models."""
+    refit = score_table(models, ds, demos_where, penalty="refit")
+    return {"paper": replace(refit, k_refit=None), "refit": refit}
+
+
 def load_candidates(folder: Path) -> list[Model]:
     """The ``no-update`` model and every candidate of a ``correct`` output, checked to share one base model."""
     folder = Path(folder)
@@ -153,10 +159,9 @@ def report(table: Table, criterion: str) -> dict:
     """Exactly the object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value, which
     under ``--penalty refit`` uses k + k_refit; k_refit itself is in scores.csv)."""
     selected, _, _ = table.decision(criterion)
-    out = {"criterion": criterion, "selected": selected,
-           "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
-                      for m in table.models]}
-    return out
+    return {"criterion": criterion, "selected": selected,
+            "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
+                       for m in table.models]}
 
 
 def decision_lines(table: Table, criterion: str) -> list[str]:

@@ -30,3 +30,18 @@ def one_error_line(r: subprocess.CompletedProcess, *needles: str) -> None:
     assert "Traceback" not in r.stderr and lines[0].startswith("itmcd: error: ")
     for n in needles:
         assert n in lines[0], (n, lines[0])
+
+
+def listing(root: Path) -> set:
+    """Every path under ``root``, relative to it (to check that a failed command wrote nothing)."""
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+def refuses_existing_out(root: Path, out: Path, run) -> None:
+    """``run(out)`` on an existing ``out`` without --force: one error line naming ``out`` and --force,
+    nothing under ``root`` written, removed or changed."""
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    before = listing(root)
+    one_error_line(run(out), str(out), "--force")
+    assert listing(root) == before and (out / "keep.txt").read_text() == "mine"

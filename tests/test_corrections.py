@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from cli_helpers import itmcd, one_error_line, write_set
+from cli_helpers import itmcd, listing, one_error_line, refuses_existing_out, write_set
 
 from itmcd_cli import corrections, selection, starhmm
 from itmcd_cli.errors import ItmcdError
@@ -370,9 +370,6 @@ def test_written_fixed_nodes_round_trip_bit_identical(files):
 # ---------------------------------------------------------------- CLI: bad input
 
 
-def _listing(root: Path) -> set:
-    return {str(p.relative_to(root)) for p in root.rglob("*")}
-
 
 def _correct(files, corr, out, *extra):
     return itmcd("correct", "--model", files["model"], "--prior", files["prior"], "--corrective", corr,
@@ -383,41 +380,35 @@ def test_bad_corrective_names(files, tmp_path):
     ds = DemoSet(("x", "z"), ("vx", "vy"), 20.0, (Demo("c0", np.arange(5) * 0.05, np.zeros((5, 2)),
                                                        np.zeros((5, 2))),))
     corr = write_set(tmp_path / "renamed", ds)
-    before = _listing(tmp_path)
+    before = listing(tmp_path)
     r = _correct(files, corr, tmp_path / "out", "--max-new", 1)
     one_error_line(r, str(corr / "manifest.yaml"), "$.state_names")
-    assert _listing(tmp_path) == before
+    assert listing(tmp_path) == before
     ds = DemoSet(("x", "y"), ("vx", "k"), 20.0, ds.demos)
     corr = write_set(tmp_path / "renamed-actions", ds)
-    before = _listing(tmp_path)
+    before = listing(tmp_path)
     r = _correct(files, corr, tmp_path / "out", "--max-new", 1)
     one_error_line(r, str(corr / "manifest.yaml"), "$.action_names")
-    assert _listing(tmp_path) == before
+    assert listing(tmp_path) == before
 
 
 def test_negative_max_new(files, tmp_path):
-    before = _listing(tmp_path)
+    before = listing(tmp_path)
     r = _correct(files, files["corr"], tmp_path / "out", "--max-new", -1)
     one_error_line(r, "--max-new")
-    assert _listing(tmp_path) == before
+    assert listing(tmp_path) == before
 
 
 def test_empty_corrective_set(files, tmp_path):
     corr = write_set(tmp_path / "empty", DemoSet(("x", "y"), ("vx", "vy"), 20.0, ()))
-    before = _listing(tmp_path)
+    before = listing(tmp_path)
     r = _correct(files, corr, tmp_path / "out", "--max-new", 1)
     one_error_line(r, str(corr / "manifest.yaml"), "$.demos")
-    assert _listing(tmp_path) == before
+    assert listing(tmp_path) == before
 
 
 def test_existing_out_without_force(files, tmp_path):
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "keep.txt").write_text("mine")
-    before = _listing(tmp_path)
-    r = _correct(files, files["corr"], out, "--max-new", 0)
-    one_error_line(r, str(out), "--force")
-    assert _listing(tmp_path) == before and (out / "keep.txt").read_text() == "mine"
+    refuses_existing_out(tmp_path, tmp_path / "out", lambda out: _correct(files, files["corr"], out, "--max-new", 0))
 
 
 

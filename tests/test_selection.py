@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from cli_helpers import itmcd, one_error_line, write_set
+from cli_helpers import itmcd, listing, one_error_line, refuses_existing_out, write_set
 from scipy.stats import multivariate_normal
 
 from itmcd_cli import selection
@@ -203,9 +203,6 @@ def cands(tmp_path_factory):
     return {"root": root, "cands": root / "cands", "corr": corr}
 
 
-def _listing(root: Path) -> set:
-    return {str(p.relative_to(root)) for p in root.rglob("*")}
-
 
 def test_candidates_from_another_model(cands, tmp_path):
     import shutil
@@ -218,20 +215,16 @@ def test_candidates_from_another_model(cands, tmp_path):
     doc = yaml.safe_load(target.read_text())
     doc["provenance"]["base_model"]["sha256"] = "0" * 64
     target.write_text(yaml.safe_dump(doc, sort_keys=False))
-    before = _listing(tmp_path)
+    before = listing(tmp_path)
     r = itmcd("select", "--candidates", folder, "--demos", cands["corr"], "--out", tmp_path / "sel")
     one_error_line(r, str(target), "$.provenance.base_model")
-    assert _listing(tmp_path) == before
+    assert listing(tmp_path) == before
 
 
 def test_select_existing_out_without_force(cands, tmp_path):
     out = tmp_path / "sel"
-    out.mkdir()
-    (out / "keep.txt").write_text("mine")
-    before = _listing(tmp_path)
-    r = itmcd("select", "--candidates", cands["cands"], "--demos", cands["corr"], "--out", out)
-    one_error_line(r, str(out), "--force")
-    assert _listing(tmp_path) == before and (out / "keep.txt").read_text() == "mine"
+    refuses_existing_out(tmp_path, out, lambda o: itmcd("select", "--candidates", cands["cands"], "--demos",
+                                                        cands["corr"], "--out", o))
     r = itmcd("select", "--candidates", cands["cands"], "--demos", cands["corr"], "--out", out, "--force")
     assert r.returncode == 0, r.stderr
     assert not (out / "keep.txt").exists() and (out / "report.json").exists()
@@ -241,7 +234,7 @@ def test_select_demos_with_other_names(cands, tmp_path):
     ds = DemoSet(("x", "z"), ("vx", "vy"), 20.0, (Demo("c0", np.arange(5) * 0.05, np.zeros((5, 2)),
                                                        np.zeros((5, 2))),))
     demos = write_set(tmp_path / "renamed", ds)
-    before = _listing(tmp_path)
+    before = listing(tmp_path)
     r = itmcd("select", "--candidates", cands["cands"], "--demos", demos, "--out", tmp_path / "sel")
     one_error_line(r, str(demos / "manifest.yaml"), "$.state_names")
-    assert _listing(tmp_path) == before
+    assert listing(tmp_path) == before
