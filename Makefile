@@ -6,11 +6,12 @@ STAMP := $(VENV)/.installed-stamp
 SEED  ?= 0
 OUT   ?= out
 
-# One configuration for every experiment and seed (see README, "Choices" 12, 14, 15): dynamics ridge,
-# minimum phase duration of FSA-building Viterbi paths, anomaly margin of new-node initialisation.
+# One configuration for every experiment and seed (see README, "Choices" 7, 12, 14, 15): dynamics ridge,
+# minimum phase duration of FSA-building Viterbi paths, anomaly margin of new-node initialisation;
+# selection counting refitted parameters, priced like BIC when learned from the scored demos.
 HYPER ?= {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}
 PENALTY ?= refit
-CRITERION ?= aic
+CRITERION ?= mixed
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
@@ -55,12 +56,13 @@ reproduce-selection: $(STAMP)
 
 # Seeds 0-4: results/seeds.md with every decision and margin.
 reproduce-seeds: $(STAMP)
-	$(PY) -m itmcd_cli.seeds --seeds 0 1 2 3 4 --out results/seeds --hyper '$(HYPER)' --penalty $(PENALTY) --jobs 2
+	$(PY) -m itmcd_cli.seeds --seeds 0 1 2 3 4 --out results/seeds --hyper '$(HYPER)' --penalty $(PENALTY) \
+	  --criterion $(CRITERION) --jobs 2
 
 # Decisions for a range of covariance floors and classifier penalties: results/sensitivity/sensitivity.md
 reproduce-sensitivity: $(STAMP)
 	$(PY) -m itmcd_cli.seeds --sensitivity --seeds $(SEED) --out results/sensitivity --hyper '$(HYPER)' \
-	  --penalty $(PENALTY) --jobs 2
+	  --penalty $(PENALTY) --criterion $(CRITERION) --jobs 2
 
 # Regenerate the shipped data (seeded; see data/README.md).
 data: $(STAMP)
@@ -73,7 +75,7 @@ bench: $(STAMP)
 # Paper §V-B on the simulated pouring domain: 25 datasets -> results/pouring.json (+ results/pouring/).
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
 # The project's improvements (README, "Results: pouring"): minimum phase 1 s, anomaly margin 50 nats,
-# dynamics ridge 0.01, selection by AIC with --penalty refit.
+# dynamics ridge 0.01, --penalty refit; selected by CRITERION (mixed; every rule's counts are printed too).
 POUR_IMPROVED ?= --hyper min_phase=1.0 --hyper anomaly_margin=50 --hyper ridge=0.01 --penalty refit
 reproduce-pouring: $(STAMP)
 	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \

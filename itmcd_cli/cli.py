@@ -41,6 +41,7 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")
 class Criterion(str, Enum):
     aic = "aic"
     bic = "bic"
+    mixed = "mixed"
 
 
 class Penalty(str, Enum):
@@ -232,7 +233,9 @@ def select_cmd(
     out: OutOpt,
     candidates: Annotated[Path | None, typer.Option("--candidates", "-c", help="Output folder of `correct`.")] = None,
     models: Annotated[list[Path] | None, typer.Option("--model", "-m", help="Model file(s) to compare.")] = None,
-    criterion: Annotated[Criterion, typer.Option("--criterion", help="aic or bic.")] = Criterion.aic,
+    criterion: Annotated[Criterion, typer.Option(
+        "--criterion", help="aic, bic, or mixed (AIC for the parameters a model brought, BIC for those learned "
+                            "from these demos).")] = Criterion.aic,
     penalty: Annotated[Penalty, typer.Option("--penalty", help="paper: k of eq. 12; refit: also count existing "
                                              "nodes' parameters refitted on these demos.")] = Penalty.refit,
     force: Force = False,

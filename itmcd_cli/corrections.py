@@ -208,8 +208,8 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, c
     for ds in (prior, corrective):
         if ds.path and ds.ref() not in refs:
             refs.append(ds.ref())
-    updated = updated.with_(gmm=gmm, trained_on=tuple(refs), refit=_refit_share(model, cand, res, len(prior.demos),
-                                                                                   corrective))
+    updated = updated.with_(gmm=gmm, trained_on=tuple(refs), refit=_refit_share(model, updated, cand, res,
+                                                                                   len(prior.demos), corrective))
     entry = {
         "name": cand.name,
         "node_mod": cand.node_mod,
@@ -228,14 +228,19 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, c
     return updated, entry
 
 
-def _refit_share(model: Model, cand: Candidate, res, n_prior: int, corrective) -> dict:
-    """Per existing node refitted by EM, the share of its weight sum_t gamma_t(i) from the corrective demos."""
-    if not cand.node_mod:
+def _refit_share(model: Model, updated: Model, cand: Candidate, res, n_prior: int, corrective) -> dict:
+    """What the candidate learned from the corrective demos: per existing node refitted by EM, the share of
+    its weight sum_t gamma_t(i) from the corrective demos; the ids of the new nodes the FSA kept."""
+    old = {nd.id for nd in model.nodes}
+    new = [nd.id for nd in updated.nodes if nd.id not in old]
+    if not cand.node_mod and not new:
         return {}
-    weight = np.array([p.gamma[:, : model.kappa].sum(axis=0) for p in res.posteriors])
-    tot, corr = weight.sum(axis=0), weight[n_prior:].sum(axis=0)
-    share = {nd.id: float(corr[i] / tot[i]) if tot[i] > 0 else 0.0 for i, nd in enumerate(model.nodes)}
-    return {"demos": corrective.ref(), "share": share}
+    share = {}
+    if cand.node_mod:
+        weight = np.array([p.gamma[:, : model.kappa].sum(axis=0) for p in res.posteriors])
+        tot, corr = weight.sum(axis=0), weight[n_prior:].sum(axis=0)
+        share = {nd.id: float(corr[i] / tot[i]) if tot[i] > 0 else 0.0 for i, nd in enumerate(model.nodes)}
+    return {"demos": corrective.ref(), "share": share, **({"new": new} if new else {})}
 
 
 def candidate_seeds(seed: int, cands: list[Candidate]) -> list[int]:

@@ -30,6 +30,12 @@ def increment_floor(steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], frac
     return fraction * v
 
 
+def above_floor(Sigma: np.ndarray, floor: np.ndarray) -> bool:
+    """Whether Sigma (n, n) >= diag(floor (n,)): the floor-whitened covariance has eigenvalues >= 1 (to 1e-9)."""
+    f = np.sqrt(floor)
+    return bool(np.linalg.eigvalsh(Sigma / np.outer(f, f)).min() >= 1.0 - 1e-9)
+
+
 def floor_covariance(S: np.ndarray, floor: np.ndarray) -> np.ndarray:
     """argmax of the Gaussian likelihood over Sigma >= diag(floor) given the empirical covariance S (n, n)."""
     f = np.sqrt(floor)

@@ -107,7 +107,8 @@ class Model:
     trained_on: tuple[dict, ...] = ()
     hyper: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
-    refit: dict = field(default_factory=dict)  # {"demos": {path, sha256}, "share": {node id: float}}
+    # {"demos": {path, sha256}, "share": {node id: float}, "new": [node id]}: what ``correct`` learned from them
+    refit: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -167,6 +168,8 @@ def model_to_dict(model: Model) -> dict:
     if model.refit:
         doc["refit"] = {"demos": dict(model.refit["demos"]),
                         "share": [{"id": int(k), "share": float(v)} for k, v in model.refit["share"].items()]}
+        if model.refit.get("new"):
+            doc["refit"]["new"] = [int(i) for i in model.refit["new"]]
     doc["provenance"] = dict(model.provenance)
     return doc
 
@@ -273,7 +276,12 @@ def _refit(doc: dict, ids: set[int], where: str) -> dict:
     for j, e in enumerate(doc["refit"]["share"]):
         if e["id"] not in ids:
             raise ItmcdError(f"unknown node id {e['id']}", where=where, field=f"$.refit.share[{j}].id")
-    return {"demos": dict(doc["refit"]["demos"]), "share": share}
+    new = [int(i) for i in doc["refit"].get("new", [])]
+    for j, i in enumerate(new):
+        if i not in ids or i in share:
+            what = "unknown node id" if i not in ids else "a refitted existing node listed as new:"
+            raise ItmcdError(f"{what} {i}", where=where, field=f"$.refit.new[{j}]")
+    return {"demos": dict(doc["refit"]["demos"]), "share": share, **({"new": new} if new else {})}
 
 
 def read_model(path: Path) -> Model:

@@ -30,8 +30,8 @@ the method: hyper ``min_phase`` 0.5, ``anomaly_margin`` 50, ``ridge`` 0.01, ``--
 (README, "Results: pouring"; ``make reproduce-pouring-faithful`` runs the paper's method).
 
 Every dataset's record also holds, as diagnostics never used to decide anything, the class each
-candidate would have had (``candidate_classes``) and what each selection rule (AIC/BIC x paper/refit
-k) would have chosen from the same candidates (``selection_rules``).
+candidate would have had (``candidate_classes``) and what each selection rule (criterion x penalty)
+would have chosen from the same candidates (``selection_rules``; counted in the summary's ``by_rule``).
 """
 
 from __future__ import annotations
@@ -349,6 +349,13 @@ def counts(records: list[dict]) -> dict[str, int]:
     return {c: sum(r["class"] == c for r in records) for c in CLASSES}
 
 
+def by_rule(records: list[dict]) -> dict[str, dict[str, int]]:
+    """Per selection rule ("criterion/penalty"), the classes of what it would have selected."""
+    rules = records[0]["selection_rules"] if records else {}
+    return {rule: {c: sum(r["selection_rules"][rule]["class"] == c for r in records) for c in CLASSES}
+            for rule in rules}
+
+
 def write_results(out: Path, records: list[dict], opts: Options, *, runtime_s: float, label: str = "pouring") -> dict:
     """``out/<label>/<dataset>/`` (selected FSA dot/svg + model.yaml, sequences.json, class) and ``out/<label>.json``;
     ``out/<label>/correct.svg`` and ``incorrect.svg`` (first dataset of each class, for the README)."""
@@ -383,7 +390,8 @@ def write_results(out: Path, records: list[dict], opts: Options, *, runtime_s: f
             if src.exists():
                 shutil.copy(src, folder / f"{cls}.svg")
     doc = {"datasets": len(records), **counts(records), "paper": {"correct": 4, "partial": 9, "incorrect": 12},
-           "options": opts.to_json(), "runtime_s": round(runtime_s, 1), "per_dataset": per}
+           "by_rule": by_rule(records), "options": opts.to_json(), "runtime_s": round(runtime_s, 1),
+           "per_dataset": per}
     (out / f"{label}.json").write_text(json.dumps(doc, indent=1) + "\n")
     return doc
 
@@ -439,6 +447,8 @@ def main(argv: list[str] | None = None) -> int:
     doc = write_results(a.out, records, opts, runtime_s=time.perf_counter() - t0, label=a.label)
     print(f"pouring: {doc['correct']} correct / {doc['partial']} partial / {doc['incorrect']} incorrect of "
           f"{doc['datasets']} (paper: 4 / 9 / 12) in {doc['runtime_s']:.0f} s -> {a.out / (a.label + '.json')}")
+    print("the same candidates selected by every rule (criterion/penalty; diagnostic): " + ", ".join(
+        f"{rule} {c[CORRECT]}/{c[PARTIAL]}/{c[INCORRECT]}" for rule, c in doc["by_rule"].items()))
     return 0
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import yaml
 
 from itmcd_cli.formats import dump_yaml
+from itmcd_cli.selection import CRITERIA
 
 COLOURS = ("red", "green", "blue")
 POOL = 4          # demos per scenario in a training pool
@@ -209,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results"))
     ap.add_argument("--work", type=Path, default=None, help="intermediate files (default OUT/work/seedS)")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--criterion", default="aic", choices=["aic", "bic"])
+    ap.add_argument("--criterion", default="aic", choices=CRITERIA)
     ap.add_argument("--penalty", default="refit", choices=["paper", "refit"])
     ap.add_argument("--hyper", default="{}", help="JSON of model hyper-parameters, the same for every init")
     ap.add_argument("--refine", action="store_true", help="EM fine-tuning after user init (default: off)")
@@ -246,8 +247,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def _margins(na_rows, nm_rows, ea_rows) -> dict:
     """Per decision: the selected model and the gaps (AIC and BIC) to the runner-up."""
-    from itmcd_cli.selection import CRITERIA
-
     out = {}
     for rows in (na_rows, nm_rows, ea_rows):
         for row in rows:
@@ -263,20 +262,23 @@ def _margins(na_rows, nm_rows, ea_rows) -> dict:
 
 
 def _table_from_csv(path: Path) -> dict:
-    """model -> summed loglik, k, and AIC/BIC over the demos of a scores.csv (as select scored them)."""
+    """model -> summed loglik, k, and each criterion's score over the demos of a scores.csv (as select scored
+    them: k is eq. 12's k plus k_refit, which is 0 unless --penalty refit)."""
     import csv
-    import math
 
-    rows = list(csv.DictReader(path.open()))
+    from itmcd_cli import scoring
+
     out: dict = {}
-    for row in rows:  # the k a score used: eq. 12's k plus k_refit (0 unless --penalty refit)
-        m = out.setdefault(row["model"], {"loglik": 0.0, "k": int(row["k"]) + float(row["k_refit"]), "steps": 0})
+    for row in csv.DictReader(path.open()):
+        m = out.setdefault(row["model"], {"loglik": 0.0, "k": int(row["k"]) + float(row["k_refit"]), "steps": 0,
+                                          "k_new": int(row.get("k_new", 0)), "k_refit": float(row["k_refit"])})
         m["loglik"] += float(row["loglik"])
         m["steps"] += int(row["steps"])
     for m in out.values():
         ll = m["loglik"]
-        m["aic"] = 2 * m["k"] - 2 * ll if math.isfinite(ll) else math.inf
-        m["bic"] = m["k"] * math.log(m["steps"]) - 2 * ll if math.isfinite(ll) else math.inf
+        m["aic"] = scoring.aic(ll, m["k"])
+        m["bic"] = scoring.bic(ll, m["k"], m["steps"])
+        m["mixed"] = scoring.mixed(ll, m["k"] - m["k_refit"] - m["k_new"], m["k_new"] + m["k_refit"], m["steps"])
     return out
 
 

@@ -1,4 +1,4 @@
-"""Scoring a model on demos: log-likelihoods, Viterbi paths, the parameter count k, AIC and BIC.
+"""Scoring a model on demos: log-likelihoods, Viterbi paths, the parameter count k, AIC, BIC and mixed.
 
 k = sum_i eta_i (|w_i^init| + |w_i^term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|)   (eqs. 12-13)
 with eta_i = |parent(i)| + 1(|children(i)| >= 1), START a parent of the start nodes and
@@ -41,6 +41,14 @@ def refit_params(model: Model, demos_sha256: str | None) -> float:
     return float(sum(share * per_node[i] for i, share in model.refit["share"].items() if i in per_node))
 
 
+def new_params(model: Model, demos_sha256: str | None) -> int:
+    """Parameters of the nodes ``correct`` added (``model.refit["new"]``), learned on the evaluated demos."""
+    if not model.refit or model.refit["demos"].get("sha256") != demos_sha256:
+        return 0
+    per_node = node_params(model)
+    return int(sum(per_node[i] for i in model.refit.get("new", ()) if i in per_node))
+
+
 def aic(loglik: float, k: int) -> float:
     """2k - 2 ln L; +inf when L = 0."""
     return math.inf if not np.isfinite(loglik) else 2 * k - 2 * loglik
@@ -49,6 +57,14 @@ def aic(loglik: float, k: int) -> float:
 def bic(loglik: float, k: int, n_steps: int) -> float:
     """k ln(#steps) - 2 ln L; +inf when L = 0."""
     return math.inf if not np.isfinite(loglik) else k * math.log(n_steps) - 2 * loglik
+
+
+def mixed(loglik: float, k_known: float, k_learned: float, n_steps: int) -> float:
+    """2 k_known + k_learned ln(#steps) - 2 ln L: AIC's cost for the parameters a model brought, BIC's for
+    those it learned from the evaluated demos; +inf when L = 0."""
+    if not np.isfinite(loglik):
+        return math.inf
+    return 2 * k_known + k_learned * math.log(n_steps) - 2 * loglik
 
 
 @dataclass(frozen=True)

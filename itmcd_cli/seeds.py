@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from itmcd_cli import reproduce
+from itmcd_cli.selection import CRITERIA
 
 PAPER = {"node_addition": {"red": "R", "green": "RG", "blue": "RGB"},
          "node_modification": {"left_model_right_demo": "LR", "right_model_left_demo": "LR"},
@@ -50,9 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--out", type=Path, default=Path("results/seeds"))
-    ap.add_argument("--hyper", default='{"ridge": 0.01, "offset": true}')
+    ap.add_argument("--hyper", default='{"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}')
     ap.add_argument("--penalty", default="refit")
-    ap.add_argument("--criterion", default="aic")
+    ap.add_argument("--criterion", default="aic", choices=CRITERIA)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--sensitivity", action="store_true", help="vary cov_floor and l2 around --hyper")
     a = ap.parse_args(argv)
@@ -68,9 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     text = (f"# {title}\n\nconfiguration: hyper {json.dumps(base)}, penalty {a.penalty}, criterion {a.criterion}; "
             f"cells: outcome (selected candidate, {a.criterion.upper()} margin to the runner-up); "
             f"**bold** = differs from the paper.\n\n" + table(rows, a.criterion))
-    other = "bic" if a.criterion == "aic" else "aic"
-    text += f"\nThe same runs decided by {other.upper()} (margins in {other.upper()}):\n\n" + table(
-        [(n, {**s, "fig6": _refig(s, other)}) for n, s in rows], other)
+    for other in (c for c in CRITERIA if c != a.criterion):
+        text += f"\nThe same runs decided by {other.upper()} (margins in {other.upper()}):\n\n" + table(
+            [(n, {**s, "fig6": _refig(s, other)}) for n, s in rows], other)
     text += "\nrun time per seed (s): " + ", ".join(f"{n}: {s['seconds']}" for n, s in rows) + "\n"
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / ("sensitivity.md" if a.sensitivity else "seeds.md")).write_text(text)

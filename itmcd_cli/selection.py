@@ -1,7 +1,9 @@
 """Model selection (paper §IV-D): Viterbi under T(i) = {i} ∪ children(i), k by eqs. 12-13, AIC or BIC.
 
 For each model, L is the product over the evaluated demos of the Viterbi path probabilities;
-AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L); the lowest wins, ties going to the smaller k, then
+AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L; mixed = 2 k_known + k_learned ln(#steps) - 2 ln L, where
+k_learned counts the parameters a correction learned from the evaluated demos: its new nodes and, under
+the "refit" penalty, the refitted share of existing nodes); the lowest wins, ties going to the smaller k, then
 to ``no-update``.
 A model that cannot explain a demo (ln L = -inf) scores +inf, printed ``inf``.
 """
@@ -20,7 +22,7 @@ from itmcd_cli.errors import ItmcdError
 from itmcd_cli.formats import read_validated
 from itmcd_cli.model import Model, check_names, read_model
 
-CRITERIA = ("aic", "bic")
+CRITERIA = ("aic", "bic", "mixed")
 NO_UPDATE = "no-update"  # the name of the unchanged model among the candidates
 
 
@@ -34,10 +36,15 @@ class Table:
     loglik: dict[str, dict[str, float]]
     steps: dict[str, int]
     k_refit: dict[str, float] | None = None  # parameters refitted on the evaluated demos (penalty "refit")
+    k_new: dict[str, int] | None = None  # parameters of the nodes a correction added (part of k)
 
     def k_eff(self, model: str) -> float:
         """The k a score uses: eq. 12's k, plus the refitted parameters under the "refit" penalty."""
         return self.k[model] + (self.k_refit[model] if self.k_refit else 0.0)
+
+    def k_learned(self, model: str) -> float:
+        """Parameters learned from the evaluated demos: new nodes', plus the refitted ones under "refit"."""
+        return (self.k_new[model] if self.k_new else 0) + (self.k_refit[model] if self.k_refit else 0.0)
 
     def total(self, model: str) -> float:
         return float(sum(self.loglik[model][d] for d in self.demos))
@@ -47,6 +54,9 @@ class Table:
         if criterion == "aic":
             return scoring.aic(ll, self.k_eff(model))
         n = sum(self.steps.values()) if demo is None else self.steps[demo]
+        if criterion == "mixed":
+            known = self.k[model] - (self.k_new[model] if self.k_new else 0)
+            return scoring.mixed(ll, known, self.k_learned(model), n)
         return scoring.bic(ll, self.k_eff(model), n)
 
     def ranking(self, criterion: str) -> list[str]:
@@ -86,7 +96,8 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
         loglik[m.name] = {d.id: d.viterbi_loglik for d in sc.demos}
         k[m.name] = sc.k
     k_refit = {m.name: scoring.refit_params(m, ds.sha256) for m in models} if penalty == "refit" else None
-    return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit)
+    k_new = {m.name: scoring.new_params(m, ds.sha256) for m in models}
+    return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit, k_new)
 
 
 def score_tables(models: list[Model], ds, demos_where: str) -> dict[str, Table]:
@@ -142,12 +153,12 @@ def markdown(table: Table, criterion: str) -> str:
 def scores_csv(table: Table, criterion: str) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["model", "demo", "loglik", "k", "score", "aic", "bic", "steps", "k_refit"])
+    w.writerow(["model", "demo", "loglik", "k", "score", *CRITERIA, "steps", "k_refit", "k_new"])
     for m in table.models:
         for d in table.demos:
             w.writerow([m, d, repr(table.loglik[m][d]), table.k[m], _fmt_csv(table.score(m, criterion, d)),
-                        _fmt_csv(table.score(m, "aic", d)), _fmt_csv(table.score(m, "bic", d)), table.steps[d],
-                        repr(table.k_refit[m]) if table.k_refit else "0.0"])
+                        *(_fmt_csv(table.score(m, c, d)) for c in CRITERIA), table.steps[d],
+                        repr(table.k_refit[m]) if table.k_refit else "0.0", table.k_new[m] if table.k_new else 0])
     return buf.getvalue()
 
 

@@ -205,6 +205,22 @@ class EMResult:
     posteriors: list = field(default_factory=list, repr=False)
 
 
+def project_onto_floor(nodes: Sequence[Node], free: np.ndarray, floor: np.ndarray) -> tuple[Node, ...]:
+    """Free nodes' Sigma moved onto {Sigma >= diag(floor)} (the M-step's feasible set), others unchanged.
+
+    The floor comes from this run's data, so a node fitted earlier on other data (``correct`` refitting
+    an existing node on prior + corrective demos) can start below it; without this, the first M-step
+    would make that move and EM's objective could drop at iteration 1.
+    """
+    out = []
+    for nd, f in zip(nodes, np.asarray(free, bool), strict=True):
+        if f and not dynamics.above_floor(nd.dynamics.Sigma, floor):
+            Sig = dynamics.floor_covariance(nd.dynamics.Sigma, floor)
+            nd = replace(nd, dynamics=replace(nd.dynamics, Sigma=Sig))
+        out.append(nd)
+    return tuple(out)
+
+
 def fit_em(
     nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], hyper: dict, *,
     callback: Callable[[int, float], None] | None = None,
@@ -229,7 +245,7 @@ def _fit_em(
     """
     scales = Scales.of(steps, hyper)
     n_steps = max(1, sum(st.N for st in steps))
-    nodes = tuple(nodes)
+    nodes = project_onto_floor(nodes, structure.free, scales.floor)
     posts = e_step(nodes, structure, steps)
     ll = float(sum(p.loglik for p in posts))
     # each node's ridge is fixed for the run at ridge x its weight in the first E-step

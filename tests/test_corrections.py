@@ -15,7 +15,7 @@ import pytest
 import yaml
 from cli_helpers import itmcd, listing, one_error_line, refuses_existing_out, write_set
 
-from itmcd_cli import corrections, selection, starhmm
+from itmcd_cli import corrections, scoring, selection, starhmm
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.formats import Demo, DemoSet
 from itmcd_cli.model import Dynamics, Features, Model, Node, write_model
@@ -182,6 +182,24 @@ def test_new_primitive_selects_one_new_node_after_up(new_primitive):
         assert table.score(name, "aic") > table.score(selected, "aic") + 50, margins(table, selected)
 
 
+def test_new_nodes_are_recorded_and_priced_as_learned(new_primitive):
+    base, _, corr, res, models, _ = new_primitive
+    old = {nd.id for nd in base.nodes}
+    refit = selection.score_table(models, corr, "corrective", penalty="refit")
+    for m in models[1:]:
+        added = [nd.id for nd in m.nodes if nd.id not in old]
+        assert m.refit.get("new", []) == added, m.name
+        per_node = scoring.node_params(m)
+        assert refit.k_new[m.name] == sum(per_node[i] for i in added), m.name
+        if added:  # what correct learned is tied to the corrective demos it learned it from
+            assert m.refit["demos"]["sha256"] == corr.sha256
+    assert refit.k_new["no-update"] == 0
+    # the one new node after `up` is still what the corrections call for when learned parameters cost ln N
+    selected = refit.decision("mixed")[0]
+    chosen = next(m for m in models if m.name == selected)
+    assert len(chosen.refit["new"]) == 1 and (UP, chosen.refit["new"][0]) in chosen.edges
+
+
 @pytest.fixture(scope="module")
 def new_edge():
     """Base = right -> up -> left; corrective demos go right -> left directly (same primitives, new order).
@@ -216,6 +234,7 @@ def test_new_edge_selects_edge_with_refit_penalty(new_edge):
     chosen = next(m for m in models if m.name == selected)
     assert set(chosen.edges) == {(RIGHT, UP), (UP, LEFT), (RIGHT, LEFT)}
     assert table.k_refit["edge"] == 0.0 and table.k_refit["mod"] > 0
+    assert table.decision("mixed")[0] == "edge", margins(table, "edge")
 
 
 def test_new_edge_candidates_find_the_edge(new_edge):
@@ -249,6 +268,7 @@ def test_explained_demos_select_no_update_with_refit_penalty(explained):
     table = selection.score_table(models, corr, "corrective", penalty="refit")
     assert table.decision("aic")[0] == "no-update", margins(table, "no-update")
     assert table.decision("bic")[0] == "no-update", margins(table, "no-update")
+    assert table.decision("mixed")[0] == "no-update", margins(table, "no-update")
 
 
 def test_refit_share_is_the_corrective_fraction_of_each_nodes_weight(explained):

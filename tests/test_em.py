@@ -104,6 +104,40 @@ def test_fixed_nodes_stay_bit_identical():
     assert not np.array_equal(moved.init, start[0].init)
 
 
+def below_floor_start(seed: int = 5):
+    """The true model under a covariance floor (cov_floor 1: the increments' variance) far above its
+    Sigma: how ``correct`` refits a node on data whose increments vary more than its training data's."""
+    model, structure, demos, _ = sampled(seed=seed, n_demos=4)
+    steps = starhmm.prepare(model, demos)
+    hyper = {**starhmm.hyper_of(model), "cov_floor": 1.0}
+    floor = starhmm.Scales.of(steps, hyper).floor
+    return structure, steps, hyper, floor, tuple(model.nodes)
+
+
+def test_project_onto_floor_moves_only_free_nodes_below_it():
+    structure, steps, hyper, floor, start = below_floor_start()
+    from itmcd_cli import dynamics
+    assert not any(dynamics.above_floor(nd.dynamics.Sigma, floor) for nd in start)
+    out = starhmm.project_onto_floor(start, np.array([True, True, False]), floor)
+    assert dynamics.above_floor(out[0].dynamics.Sigma, floor) and dynamics.above_floor(out[1].dynamics.Sigma, floor)
+    # a diagonal Sigma below the floor in every direction lands on the floor
+    assert np.allclose(np.diag(np.diag(start[1].dynamics.Sigma)), start[1].dynamics.Sigma)
+    np.testing.assert_allclose(np.diag(out[1].dynamics.Sigma), floor, rtol=1e-9)
+    assert out[2] is start[2]  # fixed nodes are never touched
+    same = starhmm.project_onto_floor(out, np.ones(3, bool), floor)
+    assert same[0] is out[0]  # already feasible: the very same node
+
+
+def test_em_from_below_the_floor_never_lowers_objective():
+    structure, steps, hyper, _, start = below_floor_start()
+    free = replace(structure, free=np.ones(3, bool))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = starhmm.fit_em(start, free, steps, hyper)
+    h = np.array(res.history)
+    assert res.n_iter >= 1 and np.all(h[:-1] - h[1:] <= 1e-6 * np.abs(h[:-1])), h
+
+
 def test_nothing_free_means_no_iterations():
     model, structure, demos, _ = sampled(seed=4, n_demos=2)
     steps = starhmm.prepare(model, demos)

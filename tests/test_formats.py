@@ -31,7 +31,8 @@ def rich_model():
     nodes[1] = replace(nodes[1], dynamics=replace(nodes[1].dynamics, c=np.array([1 / 3, -2e-17])),
                        init=nodes[1].init + rng.normal(size=3) * 1e-7)
     m = m.with_(nodes=tuple(nodes), trained_on=({"path": "demos", "sha256": "ab" * 32},),
-                provenance={"tool": "itmcd", "seed": 7})
+                provenance={"tool": "itmcd", "seed": 7},
+                refit={"demos": {"path": "corr", "sha256": "cd" * 32}, "share": {0: 0.25, 1: 1 / 3}, "new": [2]})
     # the GMM goes in through the file format (its dataclass may carry more fields than these three)
     doc = model_to_dict(m)
     doc["gmm"] = {"weights": [0.3, 0.7], "means": rng.normal(size=(C, p)).tolist(), "covariances": covs.tolist()}
@@ -53,6 +54,17 @@ def test_model_round_trip_byte_identical(tmp_path):
     np.testing.assert_array_equal(m2.nodes[2].policy.k, m.nodes[2].policy.k)
     assert m2.edges == m.edges and m2.start == m.start
     assert m2.trained_on == m.trained_on and m2.provenance == m.provenance
+    assert m2.refit == m.refit
+
+
+@pytest.mark.parametrize(("new", "message"), [([7], "unknown node id 7"),
+                                               ([1], "a refitted existing node listed as new: 1")])
+def test_model_refit_new_must_name_added_nodes(new, message):
+    doc = model_to_dict(rich_model())
+    doc["refit"]["new"] = new
+    with pytest.raises(ItmcdError) as e:
+        model_from_dict(doc, "m.yaml")
+    assert message in str(e.value) and "$.refit.new[0]" in str(e.value)
 
 
 def test_shipped_model_round_trip_byte_identical(tmp_path):

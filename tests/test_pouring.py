@@ -92,6 +92,10 @@ def test_reduced_protocol(tmp_path):
     saved = json.loads((tmp_path / "results" / "pouring.json").read_text())
     assert saved["datasets"] == 2 and saved["correct"] + saved["partial"] + saved["incorrect"] == 2
     assert {r["dataset"] for r in doc["per_dataset"]} == {"i0-c0", "i0-c1"}
+    # every rule's counts add up to the datasets, and the run's own rule counts as the run does
+    assert set(saved["by_rule"]) == {f"{c}/{p}" for c in ("aic", "bic", "mixed") for p in ("paper", "refit")}
+    assert all(sum(c.values()) == 2 for c in saved["by_rule"].values())
+    assert saved["by_rule"]["aic/paper"] == {c: saved[c] for c in pouring.CLASSES}
     d = tmp_path / "results" / "pouring" / "i0-c0"
     assert (d / "selected.dot").exists() and (d / "class").read_text().strip() == records[0]["class"]
     assert "merge_sequences" in json.loads((d / "sequences.json").read_text())

@@ -39,9 +39,10 @@ def test_classify_edge_from_structure():
 @pytest.mark.filterwarnings("ignore")
 def test_small_experiments_reproduce_fig6(tmp_path):
     out = tmp_path / "results"
-    hyper = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}  # the Makefile's HYPER
+    hyper = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}  # the Makefile's HYPER and CRITERION
     code = reproduce.main(["--seed", "0", "--out", str(out), "--pool", "3", "--max-new", "1", "--jobs", "1",
-                           "--hyper", json.dumps(hyper), "--penalty", "refit", "--no-pictures"])
+                           "--hyper", json.dumps(hyper), "--penalty", "refit", "--criterion", "mixed",
+                           "--no-pictures"])
     assert code == 0
     fig6 = json.loads((out / "fig6.json").read_text())
     assert fig6 == PAPER

@@ -90,7 +90,7 @@ def test_rigid_model_cannot_explain_the_demos(hand):
     assert all(math.isfinite(v) for name in ("good", "half") for v in hand["ll"][name].values())
 
 
-@pytest.mark.parametrize("criterion", ["aic", "bic"])
+@pytest.mark.parametrize("criterion", ["aic", "bic", "mixed"])
 def test_select_reproduces_hand_computed_scores(hand, criterion):
     out = hand["root"] / f"sel-{criterion}"
     r = _select(hand, out, "--criterion", criterion)
@@ -99,7 +99,8 @@ def test_select_reproduces_hand_computed_scores(hand, criterion):
     def crit(ll: float, steps: int) -> float:
         if ll == -math.inf:
             return math.inf
-        pen = 2 * K_ONE_NODE if criterion == "aic" else K_ONE_NODE * math.log(steps)
+        # hand-made models learned nothing from these demos: mixed is AIC
+        pen = K_ONE_NODE * math.log(steps) if criterion == "bic" else 2 * K_ONE_NODE
         return pen - 2 * ll
 
     report = json.loads((out / "report.json").read_text())
@@ -135,6 +136,21 @@ def test_select_reproduces_hand_computed_scores(hand, criterion):
     gap = crit(sum(hand["ll"]["half"].values()), hand["steps"]) - crit(sum(hand["ll"]["good"].values()),
                                                                        hand["steps"])
     assert f"selected: good ({criterion.upper()} margin {gap:.2f} over half)" in r.stdout
+
+
+def test_mixed_criterion_prices_learned_parameters_at_log_steps():
+    # k = 100 of which 30 in new nodes, 10 more refitted on these demos; 50 + 70 steps
+    t = selection.Table(["m"], ["a", "b"], {"m": 100}, {"m": {"a": -5.0, "b": 2.0}}, {"a": 50, "b": 70},
+                        {"m": 10.0}, {"m": 30})
+    assert t.score("m", "mixed") == pytest.approx(2 * 70 + 40 * math.log(120) + 6.0, rel=1e-12)
+    assert t.score("m", "mixed", "a") == pytest.approx(2 * 70 + 40 * math.log(50) + 10.0, rel=1e-12)
+    assert t.score("m", "aic") == pytest.approx(2 * 110 + 6.0, rel=1e-12)
+    assert t.score("m", "bic") == pytest.approx(110 * math.log(120) + 6.0, rel=1e-12)
+    # under the paper's penalty only the new nodes count as learned
+    paper = selection.Table(t.models, t.demos, t.k, t.loglik, t.steps, None, t.k_new)
+    assert paper.score("m", "mixed") == pytest.approx(2 * 70 + 30 * math.log(120) + 6.0, rel=1e-12)
+    inf = selection.Table(["m"], ["a"], {"m": 1}, {"m": {"a": -math.inf}}, {"a": 5}, None, {"m": 1})
+    assert inf.score("m", "mixed") == math.inf
 
 
 def test_scores_md_shows_inf_and_never_bolds_it(hand):
