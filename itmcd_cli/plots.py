@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def aic_bars(scores_csv: Path, out_png: Path, title: str) -> None:
+def score_bars(scores_csv: Path, out_png: Path, title: str) -> None:
     """Per model, the summed score over the demos of a select's scores.csv (inf drawn as a hatched bar)."""
     totals: dict[str, float] = {}
     for row in csv.DictReader(Path(scores_csv).open()):
@@ -68,14 +68,14 @@ def timeline(model, demo, path_ids: list[int], out_png: Path, title: str) -> Non
 
 
 def experiment_pictures(rows: list[dict]) -> None:
-    """For each selection: ``aic.png`` and, per demo, ``timeline_<demo>.png`` under the selected model."""
+    """For each selection: ``scores.png`` and, per demo, ``timeline_<demo>.png`` under the selected model."""
     from itmcd_cli.formats import read_demoset
     from itmcd_cli.model import read_model
     from itmcd_cli.scoring import score_model
 
     for row in rows:
         d = Path(row["dir"])
-        aic_bars(d / "scores.csv", d / "aic.png", f"{d.parent.name}: {row['key']}")
+        score_bars(d / "scores.csv", d / "scores.png", f"{d.parent.name}: {row['key']}")
         model = read_model(d / "selected" / "model.yaml")
         ds = read_demoset(row["demos"])
         sc = score_model(model, ds)

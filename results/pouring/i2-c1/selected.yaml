@@ -158,4 +158,10 @@ hyper:
   max_iter: 50
   min_phase: 1.0
   anomaly_margin: 50
+refit:
+  demos:
+    path: out/pouring/demos/corrective
+    sha256: 7affa432c1bb059832a53a8fb4d4c6701acf8e82f8c58a3ce5903794b0737b40
+  share: []
+  new: [9]
 provenance: {}
