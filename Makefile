@@ -76,10 +76,10 @@ bench: $(STAMP)
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
 # The project's improvements (README, "Results: pouring"): minimum phase 1 s, anomaly margin 50 nats,
 # dynamics ridge 0.01, --penalty refit; selected by CRITERION (mixed; every rule's counts are printed too).
-POUR_IMPROVED ?= --hyper min_phase=1.0 --hyper anomaly_margin=50 --hyper ridge=0.01 --penalty refit
+POUR_IMPROVED ?= --hyper min_phase=1.0 --hyper anomaly_margin=50 --hyper ridge=0.01 --penalty refit \
+	--criterion $(CRITERION)
 reproduce-pouring: $(STAMP)
-	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
-		$(POUR_IMPROVED) --criterion $(CRITERION)
+	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) $(POUR_IMPROVED)
 
 # The improvements one at a time, and the variants tried (results/pouring-ablation/<label>.json; ~4 min each).
 ABL := $(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring $(POUR_FLAGS) --penalty refit

@@ -26,8 +26,9 @@ Options that change the method are ``hyper`` keys (:data:`itmcd_cli.starhmm.DEFA
 fields of :class:`Options` (init: ``components``, ``min_duration``, ``structure``, ``unrolled``;
 select: ``criterion``, ``penalty``). Protocol settings used by ``make reproduce-pouring``: K = 2 new
 nodes at most (4K+3 = 11 candidates), EM tolerance 1e-4 nats per step (the 10-minute budget), seed 0;
-the method: hyper ``min_phase`` 0.5, ``anomaly_margin`` 50, ``ridge`` 0.01, ``--penalty refit``, AIC
-(README, "Results: pouring"; ``make reproduce-pouring-faithful`` runs the paper's method).
+the method: hyper ``min_phase`` 1.0, ``anomaly_margin`` 50, ``ridge`` 0.01, ``--penalty refit``,
+``--criterion mixed`` (README, "Results: pouring"; ``make reproduce-pouring-faithful`` runs the paper's
+method).
 
 Every dataset's record also holds, as diagnostics never used to decide anything, the class each
 candidate would have had (``candidate_classes``) and what each selection rule (criterion x penalty)
@@ -262,9 +263,23 @@ def run_dataset(name: str, initial: DemoSet, corrective: DemoSet, opts: Options)
         "candidate_classes": per_candidate,
         "selection_rules": rules,
         "init": {k: summary[k] for k in ("components", "nodes", "iterations", "converged")},
+        "em_drops": em_drops(entry),
         "runtime_s": {"init": round(t_init, 2), "total": round(time.perf_counter() - t0, 2)},
         "_models": (base, chosen_model),
     }
+
+
+def em_drops(entries: dict[str, dict]) -> dict[str, float]:
+    """Per candidate whose EM objective ever dropped (beyond EM's own warning tolerance): the largest drop
+    (nats). Warnings are silenced inside a protocol run, so this is where a drop would show."""
+    out = {}
+    for name, e in entries.items():
+        h = np.asarray(e["em"]["objective_trace"], float)
+        drops = h[:-1] - h[1:]
+        bad = drops > 1e-6 * np.maximum(1.0, np.abs(h[:-1]))
+        if bad.any():
+            out[name] = float(drops[bad].max())
+    return out
 
 
 def _graph_json(model: Model) -> dict:
@@ -449,6 +464,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{doc['datasets']} (paper: 4 / 9 / 12) in {doc['runtime_s']:.0f} s -> {a.out / (a.label + '.json')}")
     print("the same candidates selected by every rule (criterion/penalty; diagnostic): " + ", ".join(
         f"{rule} {c[CORRECT]}/{c[PARTIAL]}/{c[INCORRECT]}" for rule, c in doc["by_rule"].items()))
+    drops = {r["dataset"]: r["em_drops"] for r in doc["per_dataset"] if r.get("em_drops")}
+    print(f"EM objective drops: {json.dumps(drops) if drops else 'none'}")
     return 0
 
 

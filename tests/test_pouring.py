@@ -67,6 +67,13 @@ def test_loopy_original_kept_is_fine():
     assert classify(orig, merged(orig, seqs), seqs)[0] == CORRECT
 
 
+def test_em_drops_reports_only_real_drops():
+    entries = {"a": {"em": {"objective_trace": [-10.0, -5.0, -5.0, -4.0]}},
+               "b": {"em": {"objective_trace": [-10.0, -5.0, -7.5, -4.0, -4.5]}},
+               "c": {"em": {"objective_trace": [-1e6, -1e6 - 0.5]}}}  # within 1e-6 relative: not a drop
+    assert pouring.em_drops(entries) == {"b": 2.5}
+
+
 def test_25_datasets():
     ds = pouring.datasets()
     assert len(ds) == 25 and len({nm for nm, _, _ in ds}) == 25
