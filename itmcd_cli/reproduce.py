@@ -246,39 +246,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _margins(na_rows, nm_rows, ea_rows) -> dict:
-    """Per decision: the selected model and the gaps (AIC and BIC) to the runner-up."""
+    """Per decision and criterion: the selected model and its margin to the runner-up (from scores.csv)."""
+    from itmcd_cli.selection import read_scores_csv
+
     out = {}
     for rows in (na_rows, nm_rows, ea_rows):
         for row in rows:
-            key = row["key"]
-            table = _table_from_csv(row["dir"] / "scores.csv")
-            out[key] = {}
+            table = read_scores_csv(row["dir"] / "scores.csv")
+            out[row["key"]] = {}
             for crit in CRITERIA:
-                ranked = sorted(table, key=lambda m: (table[m][crit], table[m]["k"], m))
-                gap = table[ranked[1]][crit] - table[ranked[0]][crit] if len(ranked) > 1 else None
-                out[key][crit] = {"selected": ranked[0], "runner_up": ranked[1] if len(ranked) > 1 else None,
-                                  "margin": None if gap is None or gap != gap else round(gap, 2)}
-    return out
-
-
-def _table_from_csv(path: Path) -> dict:
-    """model -> summed loglik, k, and each criterion's score over the demos of a scores.csv (as select scored
-    them: k is eq. 12's k plus k_refit, which is 0 unless --penalty refit)."""
-    import csv
-
-    from itmcd_cli import scoring
-
-    out: dict = {}
-    for row in csv.DictReader(path.open()):
-        m = out.setdefault(row["model"], {"loglik": 0.0, "k": int(row["k"]) + float(row["k_refit"]), "steps": 0,
-                                          "k_new": int(row.get("k_new", 0)), "k_refit": float(row["k_refit"])})
-        m["loglik"] += float(row["loglik"])
-        m["steps"] += int(row["steps"])
-    for m in out.values():
-        ll = m["loglik"]
-        m["aic"] = scoring.aic(ll, m["k"])
-        m["bic"] = scoring.bic(ll, m["k"], m["steps"])
-        m["mixed"] = scoring.mixed(ll, m["k"] - m["k_refit"] - m["k_new"], m["k_new"] + m["k_refit"], m["steps"])
+                selected, gap, runner = table.decision(crit)
+                out[row["key"]][crit] = {"selected": selected, "runner_up": runner,
+                                         "margin": None if runner is None or gap != gap else round(gap, 2)}
     return out
 
 

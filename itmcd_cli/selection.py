@@ -162,6 +162,19 @@ def scores_csv(table: Table, criterion: str) -> str:
     return buf.getvalue()
 
 
+def read_scores_csv(path: Path) -> Table:
+    """The :class:`Table` a ``scores.csv`` was written from (its scores recomputed from loglik, k, steps)."""
+    loglik: dict[str, dict[str, float]] = {}
+    k, k_refit, k_new, steps = {}, {}, {}, {}
+    with Path(path).open() as f:
+        for row in csv.DictReader(f):
+            m, d = row["model"], row["demo"]
+            loglik.setdefault(m, {})[d] = float(row["loglik"])
+            k[m], k_refit[m], k_new[m] = int(row["k"]), float(row["k_refit"]), int(row.get("k_new") or 0)
+            steps[d] = int(row["steps"])
+    return Table(list(loglik), list(steps), k, loglik, steps, k_refit, k_new)
+
+
 def _fmt_csv(x: float) -> str:
     return "inf" if x == math.inf else repr(float(x))
 

@@ -153,6 +153,17 @@ def test_mixed_criterion_prices_learned_parameters_at_log_steps():
     assert inf.score("m", "mixed") == math.inf
 
 
+def test_scores_csv_reads_back_into_the_same_table(tmp_path):
+    t = selection.Table(["no-update", "add1"], ["a", "b"], {"no-update": 40, "add1": 71},
+                        {"no-update": {"a": -5.25, "b": -math.inf}, "add1": {"a": 1 / 3, "b": 2.0}},
+                        {"a": 50, "b": 70}, {"no-update": 0.0, "add1": 12.5}, {"no-update": 0, "add1": 31})
+    (tmp_path / "scores.csv").write_text(selection.scores_csv(t, "mixed"))
+    back = selection.read_scores_csv(tmp_path / "scores.csv")
+    assert back == t
+    for c in selection.CRITERIA:
+        assert back.decision(c) == t.decision(c)
+
+
 def test_scores_md_shows_inf_and_never_bolds_it(hand):
     out = hand["root"] / "sel-md"
     r = _select(hand, out)

@@ -119,5 +119,10 @@ hyper:
   max_iter: 50
   min_phase: 1.0
   anomaly_margin: 50
-  new_init: gmm
+refit:
+  demos:
+    path: out/pouring-ds2/demos/corrective
+    sha256: d6d849e6acc32ba227679db342248047cefbf01e341937d353eca7e1fec321db
+  share: []
+  new: [6]
 provenance: {}

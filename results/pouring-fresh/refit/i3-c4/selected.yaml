@@ -132,4 +132,10 @@ hyper:
   max_iter: 50
   min_phase: 0.0
   anomaly_margin: 0.0
+refit:
+  demos:
+    path: out/pouring-ds1/demos/corrective
+    sha256: 7c4f45de8be170b4b9d60febd3231dc787ba2d1ba19170a5c54e65f3263313b6
+  share: []
+  new: [7]
 provenance: {}
