@@ -15,7 +15,7 @@ CRITERION ?= mixed
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh pouring-heldout
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout
 
 setup: $(STAMP)
 
@@ -103,6 +103,12 @@ reproduce-pouring-fresh: $(STAMP)
 	$(FRESH) --label min_phase0.5+margin+ridge --penalty refit --hyper min_phase=0.5 --hyper anomaly_margin=50 \
 		--hyper ridge=0.01
 	$(FRESH) --label refit --penalty refit
+
+# The project's configuration with another method seed (GMM init, new-node init) on the development demos.
+METHOD_SEED ?= 1
+reproduce-pouring-method-seed: $(STAMP)
+	$(PY) -m itmcd_cli.pouring --out results/pouring-method-seed$(METHOD_SEED) --work $(OUT)/pouring --label improved \
+		$(POUR_FLAGS) --seed $(METHOD_SEED) $(POUR_IMPROVED)
 
 # Leave-one-demo-out likelihood of the initial model (initial demos only) for candidate ridges
 # (min_phase as in POUR_IMPROVED; the margin plays no part in the initial model).
