@@ -92,8 +92,8 @@ reproduce-pouring-ablation: $(STAMP)
 		--hyper ridge=0.01 --hyper offset=true
 	$(ABL) --label offset+min_phase0.5 --hyper min_phase=0.5 --hyper ridge=0.01 --hyper offset=true
 
-# Fresh demos (simulator seed 1, or FRESH_SEED; never used while choosing the method):
-# results/pouring-fresh[-seedN]/<label>.json.
+# Other demo sets (simulator seed 1, or FRESH_SEED): results/pouring-fresh[-seedN]/<label>.json. Seeds 1 and 2
+# were seen while choosing the method (README, "Results: pouring"); seed 3 was run once, after every choice.
 FRESH_SEED ?= 1
 FRESH_DIR := results/pouring-fresh$(if $(filter 1,$(FRESH_SEED)),,-seed$(FRESH_SEED))
 FRESH := $(PY) -m itmcd_cli.pouring --out $(FRESH_DIR) --work $(OUT)/pouring-ds$(FRESH_SEED) \

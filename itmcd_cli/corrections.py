@@ -208,7 +208,7 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, c
     for ds in (prior, corrective):
         if ds.path and ds.ref() not in refs:
             refs.append(ds.ref())
-    updated = updated.with_(gmm=gmm, trained_on=tuple(refs), refit=_refit_share(model, updated, cand, res,
+    updated = updated.with_(gmm=gmm, trained_on=tuple(refs), refit=_learned_record(model, updated, cand, res,
                                                                                    len(prior.demos), corrective))
     entry = {
         "name": cand.name,
@@ -228,7 +228,7 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, c
     return updated, entry
 
 
-def _refit_share(model: Model, updated: Model, cand: Candidate, res, n_prior: int, corrective) -> dict:
+def _learned_record(model: Model, updated: Model, cand: Candidate, res, n_prior: int, corrective) -> dict:
     """What the candidate learned from the corrective demos: per existing node refitted by EM, the share of
     its weight sum_t gamma_t(i) from the corrective demos; the ids of the new nodes the FSA kept."""
     old = {nd.id for nd in model.nodes}

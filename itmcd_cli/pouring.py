@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from itmcd_cli import corrections, fsa, selection
+from itmcd_cli import corrections, fsa, selection, starhmm
 from itmcd_cli.formats import DemoSet
 from itmcd_cli.model import Model
 
@@ -274,11 +274,10 @@ def em_drops(entries: dict[str, dict]) -> dict[str, float]:
     (nats). Warnings are silenced inside a protocol run, so this is where a drop would show."""
     out = {}
     for name, e in entries.items():
-        h = np.asarray(e["em"]["objective_trace"], float)
-        drops = h[:-1] - h[1:]
-        bad = drops > 1e-6 * np.maximum(1.0, np.abs(h[:-1]))
-        if bad.any():
-            out[name] = float(drops[bad].max())
+        h = e["em"]["objective_trace"]
+        worst = max((starhmm.objective_drop(a, b) for a, b in zip(h[:-1], h[1:], strict=True)), default=0.0)
+        if worst:
+            out[name] = worst
     return out
 
 
@@ -289,8 +288,6 @@ def _graph_json(model: Model) -> dict:
 
 def _fsa_sequences(model: Model, ds: DemoSet) -> dict[str, list[int]]:
     """Collapsed Viterbi node-id sequences of each demo under the model's FSA (as select scores them)."""
-    from itmcd_cli import starhmm
-
     ids = np.array([nd.id for nd in model.nodes])
     paths = starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), starhmm.prepare(model, ds.demos))
     return {d.id: ([int(x) for x in fsa.collapse(ids[p])] if p.size and p[0] >= 0 else [])
@@ -323,8 +320,6 @@ def heldout(initial: DemoSet, hyper: dict, *, seed: int = 0, components: int | s
 
 def _viterbi_per_step(model: Model, demos) -> float:
     """Viterbi log-likelihood of ``demos`` under the model's FSA, per step (nats)."""
-    from itmcd_cli import starhmm
-
     steps = starhmm.prepare(model, demos)
     paths = starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), steps)
     return sum(lp for _, lp in paths) / sum(x.N for x in steps)

@@ -1,4 +1,4 @@
-"""Model selection (paper §IV-D): Viterbi under T(i) = {i} ∪ children(i), k by eqs. 12-13, AIC or BIC.
+"""Model selection (paper §IV-D): Viterbi under T(i) = {i} ∪ children(i), k by eqs. 12-13, AIC, BIC or mixed.
 
 For each model, L is the product over the evaluated demos of the Viterbi path probabilities;
 AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L; mixed = 2 k_known + k_learned ln(#steps) - 2 ln L, where
@@ -42,9 +42,13 @@ class Table:
         """The k a score uses: eq. 12's k, plus the refitted parameters under the "refit" penalty."""
         return self.k[model] + (self.k_refit[model] if self.k_refit else 0.0)
 
+    def k_added(self, model: str) -> int:
+        """Parameters of the nodes a correction added (0 without ``k_new``)."""
+        return self.k_new[model] if self.k_new else 0
+
     def k_learned(self, model: str) -> float:
         """Parameters learned from the evaluated demos: new nodes', plus the refitted ones under "refit"."""
-        return (self.k_new[model] if self.k_new else 0) + (self.k_refit[model] if self.k_refit else 0.0)
+        return self.k_added(model) + (self.k_refit[model] if self.k_refit else 0.0)
 
     def total(self, model: str) -> float:
         return float(sum(self.loglik[model][d] for d in self.demos))
@@ -55,8 +59,7 @@ class Table:
             return scoring.aic(ll, self.k_eff(model))
         n = sum(self.steps.values()) if demo is None else self.steps[demo]
         if criterion == "mixed":
-            known = self.k[model] - (self.k_new[model] if self.k_new else 0)
-            return scoring.mixed(ll, known, self.k_learned(model), n)
+            return scoring.mixed(ll, self.k[model] - self.k_added(model), self.k_learned(model), n)
         return scoring.bic(ll, self.k_eff(model), n)
 
     def ranking(self, criterion: str) -> list[str]:
@@ -158,7 +161,7 @@ def scores_csv(table: Table, criterion: str) -> str:
         for d in table.demos:
             w.writerow([m, d, repr(table.loglik[m][d]), table.k[m], _fmt_csv(table.score(m, criterion, d)),
                         *(_fmt_csv(table.score(m, c, d)) for c in CRITERIA), table.steps[d],
-                        repr(table.k_refit[m]) if table.k_refit else "0.0", table.k_new[m] if table.k_new else 0])
+                        repr(table.k_refit[m]) if table.k_refit else "0.0", table.k_added(m)])
     return buf.getvalue()
 
 

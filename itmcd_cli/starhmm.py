@@ -205,6 +205,13 @@ class EMResult:
     posteriors: list = field(default_factory=list, repr=False)
 
 
+def objective_drop(before: float, after: float) -> float:
+    """How much EM's objective fell from ``before`` to ``after`` (nats), 0 within the optimiser's tolerance
+    (1e-6 relative): what EM warns about."""
+    drop = before - after
+    return float(drop) if drop > 1e-6 * max(1.0, abs(before)) else 0.0
+
+
 def project_onto_floor(nodes: Sequence[Node], free: np.ndarray, floor: np.ndarray) -> tuple[Node, ...]:
     """Free nodes' Sigma moved onto {Sigma >= diag(floor)} (the M-step's feasible set), others unchanged.
 
@@ -269,8 +276,8 @@ def _fit_em(
             warnings.warn("EM: M-step gave a non-finite likelihood; keeping the previous parameters",
                           stacklevel=2)
             break
-        drop = obj - cobj
-        if drop > 1e-6 * max(1.0, abs(obj)):
+        drop = objective_drop(obj, cobj)
+        if drop:
             warnings.warn(f"EM: objective dropped by {drop:.3g} at iteration {it}", stacklevel=2)
         nodes, posts, ll = cand, cposts, cll
         history.append(cobj)

@@ -318,8 +318,6 @@ def test_existing_nodes_fixed_without_node_modification(scenario, request):
 # ---------------------------------------------------------------- CLI: --jobs 1 / 2 / --dask local
 
 
-
-
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     root = tmp_path_factory.mktemp("correct")
@@ -390,7 +388,6 @@ def test_written_fixed_nodes_round_trip_bit_identical(files):
 # ---------------------------------------------------------------- CLI: bad input
 
 
-
 def _correct(files, corr, out, *extra):
     return itmcd("correct", "--model", files["model"], "--prior", files["prior"], "--corrective", corr,
                  "--out", out, "--quiet", *extra, cwd=files["root"])
@@ -429,7 +426,6 @@ def test_empty_corrective_set(files, tmp_path):
 
 def test_existing_out_without_force(files, tmp_path):
     refuses_existing_out(tmp_path, tmp_path / "out", lambda out: _correct(files, files["corr"], out, "--max-new", 0))
-
 
 
 # ---------------------------------------------------------------- minimum phase duration, anomaly margin

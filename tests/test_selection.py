@@ -54,8 +54,6 @@ def make_demos(rng, lengths=(30, 45)) -> DemoSet:
     return DemoSet(("x", "y"), ("vx", "vy"), 10.0, tuple(demos))
 
 
-
-
 pytestmark = pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
 
 B_GOOD, S_GOOD = np.eye(2), 0.02**2 * np.eye(2)
@@ -228,7 +226,6 @@ def cands(tmp_path_factory):
               "--quiet", "--out", root / "cands", cwd=root)
     assert r.returncode == 0, r.stderr
     return {"root": root, "cands": root / "cands", "corr": corr}
-
 
 
 def test_candidates_from_another_model(cands, tmp_path):
