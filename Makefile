@@ -2,7 +2,10 @@
 VENV  ?= .venv
 PY    := $(VENV)/bin/python
 ITMCD := $(VENV)/bin/itmcd
-STAMP := $(VENV)/.installed-stamp
+# what each target installs: the tool alone (demo), + matplotlib (experiments, pictures), + test tools
+BASE  := $(VENV)/.stamp-base
+PLOTS := $(VENV)/.stamp-plots
+STAMP := $(VENV)/.stamp-test
 SEED  ?= 0
 OUT   ?= out
 
@@ -19,11 +22,22 @@ MAP   := $(BS)/pool/mapping.yaml
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(VENV)/.stamp-venv:
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	touch $@
+
+$(BASE): pyproject.toml $(VENV)/.stamp-venv
+	$(PY) -m pip install -q -e .
+	touch $@
+
+$(PLOTS): pyproject.toml $(BASE)
+	$(PY) -m pip install -q -e '.[plots]'
+	touch $@
+
+$(STAMP): pyproject.toml $(PLOTS)
 	$(PY) -m pip install -q -e '.[test]'
-	touch $(STAMP)
+	touch $@
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check itmcd_cli tests benchmarks data
@@ -32,7 +46,7 @@ test: lint
 	$(PY) -m pytest
 
 # The main job on shipped data: the node-addition experiment (paper Fig. 6a) on recordings in data/.
-demo: $(STAMP)
+demo: $(BASE)
 	rm -rf $(OUT)/demo
 	$(ITMCD) inspect data/sample/mcap/red_000.mcap
 	$(ITMCD) ingest data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml --out $(OUT)/demo/sample_mcap --quiet
@@ -50,22 +64,22 @@ demo: $(STAMP)
 	@echo "outputs in $(OUT)/demo"
 
 # The paper's three model-selection experiments (Fig. 6) for one seed, through the whole pipeline.
-reproduce-selection: $(STAMP)
-	$(PY) -m itmcd_cli.reproduce --seed $(SEED) --out results --hyper '$(HYPER)' --penalty $(PENALTY) \
+reproduce-selection: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.reproduce --seed $(SEED) --out results --hyper '$(HYPER)' --penalty $(PENALTY) \
 	  --criterion $(CRITERION) --jobs 2
 
 # Seeds 0-4: results/seeds.md with every decision and margin.
-reproduce-seeds: $(STAMP)
-	$(PY) -m itmcd_cli.seeds --seeds 0 1 2 3 4 --out results/seeds --hyper '$(HYPER)' --penalty $(PENALTY) \
+reproduce-seeds: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.seeds --seeds 0 1 2 3 4 --out results/seeds --hyper '$(HYPER)' --penalty $(PENALTY) \
 	  --criterion $(CRITERION) --jobs 2
 
 # Decisions for a range of covariance floors and classifier penalties: results/sensitivity/sensitivity.md
-reproduce-sensitivity: $(STAMP)
-	$(PY) -m itmcd_cli.seeds --sensitivity --seeds $(SEED) --out results/sensitivity --hyper '$(HYPER)' \
+reproduce-sensitivity: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.seeds --sensitivity --seeds $(SEED) --out results/sensitivity --hyper '$(HYPER)' \
 	  --penalty $(PENALTY) --criterion $(CRITERION) --jobs 2
 
 # Regenerate the shipped data (seeded; see data/README.md).
-data: $(STAMP)
+data: $(PLOTS)
 	$(PY) data/make_example.py
 	$(PY) data/make_samples.py
 
@@ -76,14 +90,13 @@ bench: $(STAMP)
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
 # The project's improvements (README, "Results: pouring"): minimum phase 1 s, anomaly margin 50 nats,
 # dynamics ridge 0.01, --penalty refit; selected by CRITERION (mixed; every rule's counts are printed too).
-POUR_IMPROVED ?= --hyper min_phase=1.0 --hyper anomaly_margin=50 --hyper ridge=0.01 --penalty refit \
-	--criterion $(CRITERION)
-reproduce-pouring: $(STAMP)
-	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) $(POUR_IMPROVED)
+POUR_IMPROVED ?= --hyper '$(HYPER)' --penalty refit --criterion $(CRITERION)
+reproduce-pouring: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) $(POUR_IMPROVED)
 
 # The improvements one at a time, and the variants tried (results/pouring-ablation/<label>.json; ~4 min each).
-ABL := $(PY) -m itmcd_cli.pouring --out results/pouring-ablation --work $(OUT)/pouring $(POUR_FLAGS) --penalty refit
-reproduce-pouring-ablation: $(STAMP)
+ABL := $(PY) -m itmcd_cli.experiments.pouring --out results/pouring-ablation --work $(OUT)/pouring $(POUR_FLAGS) --penalty refit
+reproduce-pouring-ablation: $(PLOTS)
 	$(ABL) --label refit
 	$(ABL) --label min_phase0.5 --hyper min_phase=0.5
 	$(ABL) --label min_phase0.5+margin --hyper min_phase=0.5 --hyper anomaly_margin=50
@@ -96,9 +109,9 @@ reproduce-pouring-ablation: $(STAMP)
 # were seen while choosing the method (README, "Results: pouring"); seed 3 was run once, after every choice.
 FRESH_SEED ?= 1
 FRESH_DIR := results/pouring-fresh$(if $(filter 1,$(FRESH_SEED)),,-seed$(FRESH_SEED))
-FRESH := $(PY) -m itmcd_cli.pouring --out $(FRESH_DIR) --work $(OUT)/pouring-ds$(FRESH_SEED) \
+FRESH := $(PY) -m itmcd_cli.experiments.pouring --out $(FRESH_DIR) --work $(OUT)/pouring-ds$(FRESH_SEED) \
 	--data-seed $(FRESH_SEED) $(POUR_FLAGS)
-reproduce-pouring-fresh: $(STAMP)
+reproduce-pouring-fresh: $(PLOTS)
 	$(FRESH) --label improved $(POUR_IMPROVED)
 	$(FRESH) --label min_phase0.5+margin+ridge --penalty refit --hyper min_phase=0.5 --hyper anomaly_margin=50 \
 		--hyper ridge=0.01
@@ -106,20 +119,20 @@ reproduce-pouring-fresh: $(STAMP)
 
 # The project's configuration with another method seed (GMM init, new-node init) on the development demos.
 METHOD_SEED ?= 1
-reproduce-pouring-method-seed: $(STAMP)
-	$(PY) -m itmcd_cli.pouring --out results/pouring-method-seed$(METHOD_SEED) --work $(OUT)/pouring --label improved \
+reproduce-pouring-method-seed: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.pouring --out results/pouring-method-seed$(METHOD_SEED) --work $(OUT)/pouring --label improved \
 		$(POUR_FLAGS) --seed $(METHOD_SEED) $(POUR_IMPROVED)
 
 # Leave-one-demo-out likelihood of the initial model (initial demos only) for candidate ridges
 # (min_phase as in POUR_IMPROVED; the margin plays no part in the initial model).
-pouring-heldout: $(STAMP)
-	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
+pouring-heldout: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
 		--hyper min_phase=1.0 --heldout '{}' --heldout '{"ridge": 0.001}' --heldout '{"ridge": 0.01}' --heldout '{"ridge": 0.1}' \
 		--heldout '{"ridge": 1.0}' --heldout '{"ridge": 0.01, "offset": true}'
 
 # The same with the paper's selection unchanged (AIC, k of eq. 12).
-reproduce-pouring-faithful: $(STAMP)
-	$(PY) -m itmcd_cli.pouring --out results --work $(OUT)/pouring --label pouring-faithful $(POUR_FLAGS)
+reproduce-pouring-faithful: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring-faithful $(POUR_FLAGS)
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -1,7 +1,7 @@
 """`correct` wall time with --jobs 1 and 2, and one EM iteration against one forward-backward.
 
 Data: a 3-node chain right -> up -> left on a 2-D point (the primitives of
-:func:`itmcd_cli.sample.example_chain`, slowed down so a demo lasts about 300 steps). Four prior demos
+:func:`itmcd_cli.model.sample.example_chain`, slowed down so a demo lasts about 300 steps). Four prior demos
 of the chain and four corrective demos of the chain followed by a fourth primitive (`down`), so K = 2
 (11 candidates) has something to find: 8 demos of about 300 steps.
 
@@ -26,10 +26,11 @@ from dataclasses import replace
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from itmcd_cli import corrections, kernels, starhmm
-from itmcd_cli.formats import Demo, DemoSet
-from itmcd_cli.model import Node, Policy
-from itmcd_cli.sample import example_chain, sample_demo
+from itmcd_cli.learn import corrections
+from itmcd_cli.model import kernels, starhmm
+from itmcd_cli.model.demos import Demo, DemoSet
+from itmcd_cli.model.sample import example_chain, sample_demo
+from itmcd_cli.model.task import Node, Policy
 
 STEPS = 300
 

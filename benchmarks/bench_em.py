@@ -19,9 +19,9 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from itmcd_cli import kernels, starhmm  # noqa: E402
-from itmcd_cli.formats import Demo  # noqa: E402
-from itmcd_cli.model import Dynamics, Features, Model, Node  # noqa: E402
+from itmcd_cli.model import kernels, starhmm  # noqa: E402
+from itmcd_cli.model.demos import Demo  # noqa: E402
+from itmcd_cli.model.task import Dynamics, Features, Model, Node  # noqa: E402
 
 
 def random_model(kappa: int, n: int, m: int, rng: np.random.Generator) -> Model:

@@ -118,7 +118,7 @@ print(json.dumps({"seconds": dt, "messages": n, "rss_mb": rss}))
 ITMCD = """
 import json, resource, sys, time
 from pathlib import Path
-from itmcd_cli.ingest import ingest
+from itmcd_cli.ingest.source import ingest
 t = time.perf_counter()
 r = ingest([Path(sys.argv[1])], Path(sys.argv[2]), Path(sys.argv[3]), strict=True, quiet=True, force=True)
 dt = time.perf_counter() - t

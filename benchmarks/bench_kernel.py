@@ -19,7 +19,7 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from itmcd_cli import kernels  # noqa: E402
+from itmcd_cli.model import kernels  # noqa: E402
 
 
 def _model(T: int, K: int, seed: int = 0):

@@ -12,9 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from itmcd_cli.formats import DemoSet, output_dir, write_demoset
-from itmcd_cli.model import write_model
-from itmcd_cli.sample import example_chain, example_demos
+from itmcd_cli.io.demoset import write_demoset
+from itmcd_cli.io.files import output_dir
+from itmcd_cli.io.model_file import write_model
+from itmcd_cli.model.demos import DemoSet
+from itmcd_cli.model.sample import example_chain, example_demos
 
 SEED = 20180521
 HERE = Path(__file__).resolve().parent / "example"

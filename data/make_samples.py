@@ -13,8 +13,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from itmcd_cli.formats import dump_yaml
-from itmcd_cli.reproduce import task_spec
+from itmcd_cli.experiments.reproduce import task_spec
+from itmcd_cli.io.files import dump_yaml
 from itmcd_cli.sim import blocksort, write_dataset
 
 HERE = Path(__file__).resolve().parent

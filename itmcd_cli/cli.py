@@ -1,4 +1,4 @@
-"""The command line: parses options, calls the library, prints, maps errors to exit codes.
+"""The command line (typer only): parses options, calls :mod:`itmcd_cli.api`, prints, maps errors to exit codes.
 
 Exit codes: 0 success, 2 bad input or usage (one line naming the file and field), 1 internal failure.
 """
@@ -15,17 +15,23 @@ from typing import Annotated
 
 import typer
 
+from itmcd_cli import api
 from itmcd_cli.errors import ItmcdError
 
+
+class _PipelineOrder(typer.core.TyperGroup):
+    """``itmcd --help`` lists the commands in pipeline order, not alphabetically."""
+
+    def list_commands(self, ctx):
+        return list(self.commands)
+
+
 app = typer.Typer(
+    cls=_PipelineOrder,
     no_args_is_help=True,
     add_completion=False,
     context_settings={"help_option_names": ["-h", "--help"]},
-    help="ITMCD: correct a learned task model (an FSA of motion primitives) from a few corrective "
-    "demonstrations. Stages: ingest -> init -> correct -> select -> export.",
 )
-sim_app = typer.Typer(no_args_is_help=True, help="Simulated domains of the paper's experiments.")
-app.add_typer(sim_app, name="sim")
 
 # ---------------------------------------------------------------- shared option types
 
@@ -36,6 +42,8 @@ ModelOpt = Annotated[Path, typer.Option("--model", "-m", help="Model file (model
 DemosOpt = Annotated[Path, typer.Option("--demos", "-d", help="Demo set folder.")]
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder (written atomically).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")]
+HyperOpt = Annotated[list[str] | None, typer.Option(
+    "--hyper", help='Hyper-parameters: a JSON object (\'{"ridge": 0.01}\') or KEY=VALUE, repeatable.')]
 
 
 class Criterion(str, Enum):
@@ -75,70 +83,36 @@ def guarded(fn):
     return wrapper
 
 
-def parse_hyper(text: str) -> dict:
-    """``--hyper`` JSON: keys of the model's hyper-parameters (starhmm.DEFAULT_HYPER)."""
-    from itmcd_cli.starhmm import DEFAULT_HYPER
+def command_line() -> str:
+    """The command as typed, for provenance."""
+    return " ".join(["itmcd", *sys.argv[1:]])
 
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ItmcdError(f"not valid JSON ({exc.msg})", where="--hyper") from None
-    if not isinstance(doc, dict):
-        raise ItmcdError("expected a JSON object", where="--hyper")
-    unknown = sorted(set(doc) - set(DEFAULT_HYPER))
-    if unknown:
-        raise ItmcdError(f"unknown key {unknown[0]!r}; known: {', '.join(DEFAULT_HYPER)}", where="--hyper")
-    return doc
+
+def version_callback(value: bool) -> None:
+    if value:
+        from itmcd_cli import __version__
+
+        typer.echo(f"itmcd {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(version: Annotated[bool, typer.Option("--version", "-V", callback=version_callback, is_eager=True,
+                                               help="Print the version and exit.")] = False) -> None:
+    """ITMCD: correct a learned task model (an FSA of motion primitives) from a few corrective
+    demonstrations. Stages: ingest -> init -> correct -> select -> export."""
+
+
+def warn(lines) -> None:
+    for line in lines:
+        typer.echo(f"itmcd: warning: {line}", err=True)
 
 
 def echo_json(obj: object) -> None:
     typer.echo(json.dumps(obj, indent=2, allow_nan=True))
 
 
-# ---------------------------------------------------------------- commands
-
-
-@app.command("score")
-@guarded
-def score_cmd(model: ModelOpt, demos: DemosOpt, json_out: JsonOpt = False) -> None:
-    """Log-likelihoods, Viterbi paths, k and AIC of a model on a demo set.
-
-    Example: itmcd score --model data/example/model.yaml --demos data/example/demos
-    """
-    from itmcd_cli import scoring
-    from itmcd_cli.formats import read_demoset
-    from itmcd_cli.model import read_model
-
-    m = read_model(model)
-    ds = read_demoset(demos)
-    result = scoring.score_model(m, ds, model_path=str(model), demos_path=str(demos))
-    if json_out:
-        echo_json(result.to_json())
-    else:
-        typer.echo(result.to_text())
-
-
-@app.command("export")
-@guarded
-def export_cmd(
-    model: ModelOpt,
-    out: OutOpt,
-    fmt: Annotated[str, typer.Option("--format", help="Comma-separated: yaml,dot,svg,png.")] = "yaml,dot,svg",
-    force: Force = False,
-) -> None:
-    """Write the FSA's structure as YAML and Graphviz dot (svg/png when Graphviz is installed).
-
-    Example: itmcd export --model data/example/model.yaml --out out/export --format yaml,dot,svg
-    """
-    from itmcd_cli import export
-    from itmcd_cli.model import read_model
-
-    formats = [f.strip() for f in fmt.split(",") if f.strip()]
-    m = read_model(model)
-    notes = export.export_model(m, out, formats, force=force)
-    for line in notes:
-        typer.echo(line, err=True)
-    typer.echo(f"wrote {out}")
+# ---------------------------------------------------------------- commands, in pipeline order
 
 
 @app.command("inspect")
@@ -149,15 +123,13 @@ def inspect_cmd(
 ) -> None:
     """Channels, schemas, counts, rates and numeric field paths of a recording (columns of a CSV).
 
-    Example: itmcd inspect data/sample/red_000.mcap
+    Example: itmcd inspect data/sample/mcap/red_000.mcap
     """
-    from itmcd_cli import ingest
-
-    info = ingest.inspect_source(src)
+    info = api.inspect(src)
     if json_out:
         echo_json(info)
     else:
-        typer.echo(ingest.format_inspect(info))
+        typer.echo(api.format_inspect(info))
 
 
 @app.command("ingest")
@@ -172,100 +144,12 @@ def ingest_cmd(
 ) -> None:
     """Turn recordings into a demo set, one demo per source, resampled onto the mapping's clock.
 
-    Example: itmcd ingest data/sample/red_000.mcap --mapping data/sample/mapping.yaml --out out/demos
+    Example: itmcd ingest data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml --out out/demos
     """
-    from itmcd_cli import ingest
-
-    result = ingest.ingest(sources, mapping, out, strict=strict, quiet=quiet, force=force)
-    for line in result.warnings:
-        typer.echo(f"itmcd: warning: {line}", err=True)
-    typer.echo(f"wrote {out}: {len(result.demoset.demos)} demos")
-
-
-@app.command("correct")
-@guarded
-def correct_cmd(
-    model: ModelOpt,
-    prior: Annotated[Path, typer.Option("--prior", help="Demo set the model was trained on.")],
-    corrective: Annotated[Path, typer.Option("--corrective", help="Demo set of corrective demonstrations.")],
-    max_new: Annotated[int, typer.Option("--max-new", "-K", help="Largest number of new nodes K (4K+3 candidates).")],
-    out: OutOpt,
-    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Candidates fitted in parallel processes.")] = 1,
-    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler ADDRESS, or 'local'.")] = None,
-    seed: Seed = 0,
-    quiet: Quiet = False,
-    force: Force = False,
-) -> None:
-    """Fit every candidate correction (node modification, K new nodes, edge addition) with EM.
-
-    Example: itmcd correct --model M/model.yaml --prior prior --corrective corr --max-new 2 --out cands -j 2
-    """
-    from itmcd_cli import corrections
-    from itmcd_cli.formats import output_dir, provenance, read_demoset, sha256_file
-    from itmcd_cli.model import read_model
-    from itmcd_cli.progress import Progress
-
-    if jobs < 1:
-        raise ItmcdError(f"must be >= 1, got {jobs}", where="--jobs")
-    cands = corrections.candidates(max_new)
-    m = read_model(model)
-    p, c = read_demoset(prior), read_demoset(corrective)
-    corrections.check_inputs(m, p, c)
-    if out.exists() and not force:
-        raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
-    mpath = model / "model.yaml" if model.is_dir() else model
-    prog = Progress(len(cands), quiet=quiet)
-    results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=prog)
-    prov = provenance([mpath, prior, corrective], seed=seed)
-    with output_dir(out, force=force) as tmp:
-        corrections.write_candidates(tmp, m, {"path": str(mpath), "sha256": sha256_file(mpath)}, p, c, results,
-                                     max_new=max_new, seed=seed, prov=prov)
-    for _, entry in results:
-        typer.echo(f"{entry['name']:<16} nodes {len(entry['nodes']):>2}  edges {len(entry['edges']):>2}  "
-                   f"EM {entry['em']['iterations']:>3} it  loglik {entry['em']['loglik']:.2f}")
-    typer.echo(f"wrote {out}: {len(results)} candidates + no-update")
-
-
-@app.command("select")
-@guarded
-def select_cmd(
-    demos: DemosOpt,
-    out: OutOpt,
-    candidates: Annotated[Path | None, typer.Option("--candidates", "-c", help="Output folder of `correct`.")] = None,
-    models: Annotated[list[Path] | None, typer.Option("--model", "-m", help="Model file(s) to compare.")] = None,
-    criterion: Annotated[Criterion, typer.Option(
-        "--criterion", help="aic, bic, or mixed (AIC for the parameters a model brought, BIC for those learned "
-                            "from these demos).")] = Criterion.aic,
-    penalty: Annotated[Penalty, typer.Option("--penalty", help="paper: k of eq. 12; refit: also count existing "
-                                             "nodes' parameters refitted on these demos.")] = Penalty.refit,
-    force: Force = False,
-) -> None:
-    """Score models with Viterbi under their FSA and pick the lowest AIC (or BIC).
-
-    Example: itmcd select --candidates cands --demos corr --out sel
-    """
-    from itmcd_cli import selection
-    from itmcd_cli.formats import output_dir, provenance, read_demoset
-    from itmcd_cli.model import read_model
-
-    all_models = selection.load_candidates(candidates) if candidates else []
-    all_models += [read_model(p) for p in (models or [])]
-    if not all_models:
-        raise ItmcdError("give --candidates DIR and/or --model FILE", where="select")
-    ds = read_demoset(demos)
-    if not ds.demos:
-        raise ItmcdError("no demos", where=f"{demos}/manifest.yaml", field="$.demos")
-    table = selection.score_table(all_models, ds, f"{demos}/manifest.yaml", penalty=penalty.value)
-    if out.exists() and not force:
-        raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
-    with output_dir(out, force=force) as tmp:
-        selection.write_selection(tmp, table, all_models, criterion.value)
-        inputs = [demos, *([candidates] if candidates else []), *(models or [])]
-        (tmp / "provenance.json").write_text(json.dumps(
-            provenance(inputs, criterion=criterion.value, penalty=penalty.value), indent=2) + "\n")
-    typer.echo(selection.markdown(table, criterion.value), nl=False)
-    for line in selection.decision_lines(table, criterion.value):
-        typer.echo(line)
+    res = api.ingest(sources, mapping=mapping, out=out, strict=strict, quiet=quiet, force=force,
+                     command=command_line())
+    warn(res.warnings)
+    typer.echo(f"wrote {out}: {len(res.demoset.demos)} demos")
 
 
 class Method(str, Enum):
@@ -291,45 +175,111 @@ def init_cmd(
     unrolled: Annotated[bool, typer.Option("--unrolled", help="gmm: each occurrence of a GMM component in a demo "
                                            "is its own segment type.")] = False,
     no_refine: Annotated[bool, typer.Option("--no-refine", help="Skip the EM fine-tuning.")] = False,
-    hyper: Annotated[str, typer.Option("--hyper", help='JSON of hyper-parameters, e.g. \'{"ridge": 0.01}\'.')] = "{}",
+    hyper: HyperOpt = None,
     seed: Seed = 0,
     force: Force = False,
 ) -> None:
     """Build an initial model from demonstrations (writes OUT/model.yaml).
 
-    Example: itmcd init --method user --demos demos --task task.yaml --name R --out models/R
+    Example: itmcd init --method user --demos out/demos --task data/blocksort/tasks/R.yaml --name R --out out/R
 
-    Example: itmcd init --method gmm --demos demos --components auto --name G --out models/G
+    Example: itmcd init --method gmm --demos out/demos --components 3 --name G --out out/G
     """
-    import numpy as np
-
-    from itmcd_cli.formats import output_dir, provenance, read_demoset
-    from itmcd_cli.model import write_model
-
+    res = api.init(demos, out=out, name=name, method=method.value, task=task, hyper=hyper, seed=seed,
+                   refine=not no_refine, components=components, min_duration=min_duration, structure=structure,
+                   unrolled=unrolled, force=force, command=command_line())
+    warn(res.warnings)
+    m, s = res.model, res.summary
+    tail = ""
     if method == Method.gmm:
-        from itmcd_cli.init_gmm import parse_components, run_init
+        tail = f" (GMM {s['components']} components, EM {s['iterations']} iterations)"
+    elif s:
+        tail = f", EM {s['iterations']} iterations"
+    typer.echo(f"wrote {res.path}: {m.kappa} nodes, {len(m.edges)} edges{tail}")
 
-        run_init(demos, name, out, parse_components(components), min_duration, seed=seed, force=force, echo=typer.echo,
-                 hyper=parse_hyper(hyper), structure=structure, unrolled=unrolled)
-        return
-    if task is None:
-        raise ItmcdError("--method user needs --task SPEC", where="--task")
-    from itmcd_cli.init_user import init_user, read_task
 
-    spec = read_task(task)
-    ds = read_demoset(demos)
-    if out.exists() and not force:
-        raise ItmcdError("already exists (use --force to overwrite)", where=str(out))
-    model, notes, summary = init_user(ds, spec, name, rng=np.random.default_rng(seed), refine=not no_refine,
-                                      hyper=parse_hyper(hyper), where=f"{demos}/manifest.yaml")
-    model = model.with_(provenance=provenance([demos, task], seed=seed, method=method.value,
-                                              refine=summary or None))
-    for line in notes:
-        typer.echo(f"itmcd: warning: {line}", err=True)
-    with output_dir(out, force=force) as tmp:
-        write_model(tmp / "model.yaml", model)
-    typer.echo(f"wrote {out}/model.yaml: {model.kappa} nodes, {len(model.edges)} edges"
-               + (f", EM {summary['iterations']} iterations" if summary else ""))
+@app.command("score")
+@guarded
+def score_cmd(model: ModelOpt, demos: DemosOpt, json_out: JsonOpt = False) -> None:
+    """Log-likelihoods, Viterbi paths, k and AIC of a model on a demo set.
+
+    Example: itmcd score --model data/example/model.yaml --demos data/example/demos
+    """
+    result = api.score(model, demos)
+    if json_out:
+        echo_json(result.to_json())
+    else:
+        typer.echo(result.to_text())
+
+
+@app.command("correct")
+@guarded
+def correct_cmd(
+    model: ModelOpt,
+    prior: Annotated[Path, typer.Option("--prior", help="Demo set the model was trained on.")],
+    corrective: Annotated[Path, typer.Option("--corrective", help="Demo set of corrective demonstrations.")],
+    max_new: Annotated[int, typer.Option("--max-new", "-K", help="Largest number of new nodes K (4K+3 candidates).")],
+    out: OutOpt,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Candidates fitted in parallel processes.")] = 1,
+    dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler ADDRESS, or 'local'.")] = None,
+    seed: Seed = 0,
+    quiet: Quiet = False,
+    force: Force = False,
+) -> None:
+    """Fit every candidate correction (node modification, K new nodes, edge addition) with EM.
+
+    Example: itmcd correct -m data/example/model.yaml --prior data/example/demos
+    --corrective data/example/demos -K 1 -o out/cands -j 2
+    """
+    res = api.correct(model, prior=prior, corrective=corrective, out=out, max_new=max_new, jobs=jobs, dask=dask,
+                      seed=seed, quiet=quiet, force=force, command=command_line())
+    for entry in res.candidates:
+        typer.echo(f"{entry['name']:<16} nodes {len(entry['nodes']):>2}  edges {len(entry['edges']):>2}  "
+                   f"EM {entry['em']['iterations']:>3} it  loglik {entry['em']['loglik']:.2f}")
+    typer.echo(f"wrote {out}: {len(res.candidates)} candidates + no-update")
+
+
+@app.command("select")
+@guarded
+def select_cmd(
+    demos: DemosOpt,
+    out: OutOpt,
+    candidates: Annotated[Path | None, typer.Option("--candidates", "-c", help="Output folder of `correct`.")] = None,
+    models: Annotated[list[Path] | None, typer.Option("--model", "-m", help="Model file(s) to compare.")] = None,
+    criterion: Annotated[Criterion, typer.Option(
+        "--criterion", help="aic, bic, or mixed (AIC for the parameters a model brought, BIC for those learned "
+                            "from these demos).")] = Criterion.aic,
+    penalty: Annotated[Penalty, typer.Option("--penalty", help="paper: k of eq. 12; refit: also count existing "
+                                             "nodes' parameters refitted on these demos.")] = Penalty.refit,
+    force: Force = False,
+) -> None:
+    """Score models with Viterbi under their FSA and pick the lowest AIC (or BIC, or mixed).
+
+    Example: itmcd select --candidates out/cands --demos data/example/demos --out out/sel
+    """
+    res = api.select(demos, out=out, candidates=candidates, models=models or (), criterion=criterion.value,
+                     penalty=penalty.value, force=force, command=command_line())
+    typer.echo(res.markdown(), nl=False)
+    for line in res.decision_lines():
+        typer.echo(line)
+
+
+@app.command("export")
+@guarded
+def export_cmd(
+    model: ModelOpt,
+    out: OutOpt,
+    fmt: Annotated[str, typer.Option("--format", help="Comma-separated: yaml,dot,svg,png.")] = "yaml,dot,svg",
+    force: Force = False,
+) -> None:
+    """Write the FSA's structure as YAML and Graphviz dot (svg/png when Graphviz is installed).
+
+    Example: itmcd export --model data/example/model.yaml --out out/export --format yaml,dot,svg
+    """
+    res = api.export(model, out=out, formats=fmt, force=force, command=command_line())
+    for line in res.notes:
+        typer.echo(line, err=True)
+    typer.echo(f"wrote {out}")
 
 
 class SimFormat(str, Enum):
@@ -337,19 +287,13 @@ class SimFormat(str, Enum):
     csv = "csv"
 
 
-def _sim(domain: str, variant: str, where: str, n: int, seed: int, out: Path, fmt: SimFormat, force: bool) -> None:
-    """Generate ``n`` demos of a simulated domain and write them (with their mapping) atomically."""
-    from itmcd_cli.formats import output_dir
-    from itmcd_cli.sim import DOMAINS, write_dataset
+def _sim(domain: str, variant: str, n: int, seed: int, out: Path, fmt: SimFormat, force: bool) -> None:
+    api.simulate(domain, variant, n=n, seed=seed, out=out, fmt=fmt.value, force=force)
+    typer.echo(f"wrote {out}: {n} {domain} recordings ({fmt.value}) and mapping.yaml")
 
-    try:
-        episodes = DOMAINS[domain].generate(variant, n, seed)
-    except ValueError as exc:
-        raise ItmcdError(str(exc), where=where) from None
-    with output_dir(out, force=force) as tmp:
-        write_dataset(tmp, episodes, domain=domain, fmt=fmt.value)
-    typer.echo(f"wrote {out}: {len(episodes)} {domain} recordings ({fmt.value}) and mapping.yaml")
 
+sim_app = typer.Typer(no_args_is_help=True, help="Simulated domains of the paper's experiments.")
+app.add_typer(sim_app, name="sim")
 
 SimN = Annotated[int, typer.Option("--n", "-n", min=1, help="Number of demonstrations.")]
 SimFmt = Annotated[SimFormat, typer.Option("--format", help="mcap (ROS 2) or csv.")]
@@ -367,9 +311,9 @@ def sim_blocksort_cmd(
 ) -> None:
     """Block sorting (paper §V-A): a scripted mouse demonstrator sorts blocks into bins.
 
-    Example: itmcd sim blocksort --scenario red --n 4 --seed 0 --out rec/red
+    Example: itmcd sim blocksort --scenario red --n 4 --seed 0 --out out/rec/red
     """
-    _sim("blocksort", scenario, "--scenario", n, seed, out, fmt, force)
+    _sim("blocksort", scenario, n, seed, out, fmt, force)
 
 
 @sim_app.command("pour")
@@ -384,9 +328,9 @@ def sim_pour_cmd(
 ) -> None:
     """Pouring (paper §V-B): a kinesthetic demonstrator (removes the lid, then) pours into a mug.
 
-    Example: itmcd sim pour --lid closed --n 5 --seed 0 --out rec/closed
+    Example: itmcd sim pour --lid closed --n 2 --seed 0 --out out/rec/closed
     """
-    _sim("pour", lid, "--lid", n, seed, out, fmt, force)
+    _sim("pour", lid, n, seed, out, fmt, force)
 
 
 def main() -> None:

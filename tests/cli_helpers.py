@@ -6,7 +6,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from itmcd_cli.formats import DemoSet, output_dir, write_demoset
+from itmcd_cli.io.demoset import write_demoset
+from itmcd_cli.io.files import output_dir
+from itmcd_cli.model.demos import DemoSet
 
 
 def itmcd(*args, cwd=None) -> subprocess.CompletedProcess:

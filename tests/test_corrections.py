@@ -1,7 +1,7 @@
 """`correct`: the 4K+3 candidates and their T / free masks (DESIGN §5), known-STARHMM scenarios,
 fixed parameters staying bit-identical, identical results for --jobs 1 / 2 / --dask local, bad input.
 
-Scenario data are sampled from the known chain of :func:`itmcd_cli.sample.example_chain`
+Scenario data are sampled from the known chain of :func:`itmcd_cli.model.sample.example_chain`
 (right -> up -> left on a 2-D point). Expectations are written from the design, never from a run.
 """
 
@@ -15,11 +15,14 @@ import pytest
 import yaml
 from cli_helpers import itmcd, listing, one_error_line, refuses_existing_out, write_set
 
-from itmcd_cli import corrections, scoring, selection, starhmm
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import Demo, DemoSet
-from itmcd_cli.model import Dynamics, Features, Model, Node, write_model
-from itmcd_cli.sample import example_chain, sample_demo
+from itmcd_cli.io.model_file import write_model
+from itmcd_cli.learn import corrections
+from itmcd_cli.model import starhmm
+from itmcd_cli.model.demos import Demo, DemoSet
+from itmcd_cli.model.sample import example_chain, sample_demo
+from itmcd_cli.model.task import Dynamics, Features, Model, Node
+from itmcd_cli.select import scoring, selection
 
 FULL = example_chain()
 RIGHT, UP, LEFT = (nd.id for nd in FULL.nodes)  # 0, 1, 2
@@ -371,7 +374,7 @@ def test_jobs_and_dask_give_identical_results(files):
 
 def test_written_fixed_nodes_round_trip_bit_identical(files):
     # the same property through the files: model.yaml of a candidate without node_mod vs the base model's
-    from itmcd_cli.model import read_model
+    from itmcd_cli.io.model_file import read_model
 
     root = files["root"]
     out = root / "k0"
@@ -459,7 +462,7 @@ def test_min_phase_keeps_every_phase_of_the_fsa_update_that_long():
 
 
 def test_anomaly_margin_keeps_only_points_far_below_the_training_scores():
-    from itmcd_cli import mixture
+    from itmcd_cli.model import mixture
 
     rng = np.random.default_rng(0)
     X = rng.normal(size=(2000, 2))

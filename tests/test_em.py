@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.special import expit
 
-from itmcd_cli import classifiers, starhmm
-from itmcd_cli.sample import example_chain, example_demos
+from itmcd_cli.model import classifiers, starhmm
+from itmcd_cli.model.sample import example_chain, example_demos
 
 
 def sampled(seed: int = 0, n_demos: int = 6):
@@ -116,7 +116,7 @@ def below_floor_start(seed: int = 5):
 
 def test_project_onto_floor_moves_only_free_nodes_below_it():
     structure, steps, hyper, floor, start = below_floor_start()
-    from itmcd_cli import dynamics
+    from itmcd_cli.model import dynamics
     assert not any(dynamics.above_floor(nd.dynamics.Sigma, floor) for nd in start)
     out = starhmm.project_onto_floor(start, np.array([True, True, False]), floor)
     assert dynamics.above_floor(out[0].dynamics.Sigma, floor) and dynamics.above_floor(out[1].dynamics.Sigma, floor)

@@ -13,9 +13,11 @@ import pytest
 import yaml
 
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import Demo, DemoSet, dump_yaml, load_yaml, output_dir, read_demoset, write_demoset
-from itmcd_cli.model import model_from_dict, model_to_dict, read_model, write_model
-from itmcd_cli.sample import example_chain
+from itmcd_cli.io.demoset import read_demoset, write_demoset
+from itmcd_cli.io.files import dump_yaml, load_yaml, output_dir
+from itmcd_cli.io.model_file import model_from_dict, model_to_dict, read_model, write_model
+from itmcd_cli.model.demos import Demo, DemoSet
+from itmcd_cli.model.sample import example_chain
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE_MODEL = ROOT / "data" / "example" / "model.yaml"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from itmcd_cli.fsa import START, allowed_fsa, children, collapse, eta, graph, merge, parents
+from itmcd_cli.model.fsa import START, allowed_fsa, children, collapse, eta, graph, merge, parents
 
 
 def test_collapse_paper_example():

@@ -7,8 +7,9 @@ import pytest
 from test_ingest_support import CORPUS, write_mapping
 
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import read_demoset
-from itmcd_cli.ingest import ingest, inspect_source
+from itmcd_cli.ingest.inspect import inspect_source
+from itmcd_cli.ingest.source import ingest
+from itmcd_cli.io.demoset import read_demoset
 
 MAL = CORPUS / "malformed"
 CONTROLLED = CORPUS / "mcap_bag_parser" / "controlled_data_0.mcap"

@@ -7,8 +7,9 @@ import pytest
 from test_ingest_support import write_mapping
 
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import read_demoset
-from itmcd_cli.ingest import format_inspect, ingest, inspect_source
+from itmcd_cli.ingest.inspect import format_inspect, inspect_source
+from itmcd_cli.ingest.source import ingest
+from itmcd_cli.io.demoset import read_demoset
 
 
 def _csv(path, rows, header="t,x,k,step"):

@@ -7,8 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from itmcd_cli.message_path import PathError, compile_getter, evaluate, list_paths, parse, parse_steps
-from itmcd_cli.resample import find_gap, grid, hold, linear, shared_range, sort_dedupe
+from itmcd_cli.ingest.message_path import PathError, compile_getter, evaluate, list_paths, parse, parse_steps
+from itmcd_cli.ingest.resample import find_gap, grid, hold, linear, shared_range, sort_dedupe
 
 
 class Msg(SimpleNamespace):
@@ -97,15 +97,31 @@ def test_ranges_and_gaps():
     assert find_gap(t, 950_000_000, int(t[-1]), 0.5) is None  # outside the shared range
 
 
-def test_progress_line_only_when_enabled(capsys):
-    from itmcd_cli.ingest import Progress
+class _Tty:
+    def __init__(self, tty: bool):
+        self.text, self.tty = "", tty
 
-    p = Progress("big.mcap", 10_000_000, enabled=True)
-    p.update(5_000_000)
-    p.close()
-    err = capsys.readouterr().err
-    assert "\ritmcd: reading big.mcap  50.0%" in err
-    q = Progress("big.mcap", 10_000_000, enabled=False)
-    q.update(5_000_000)
-    q.close()
-    assert capsys.readouterr().err == ""
+    def isatty(self) -> bool:
+        return self.tty
+
+    def write(self, s: str) -> None:
+        self.text += s
+
+    def flush(self) -> None:
+        pass
+
+
+def test_progress_line_only_on_a_terminal_and_unless_quiet():
+    from itmcd_cli.progress import Progress
+
+    for tty, quiet, shown in ((True, False, True), (False, False, False), (True, True, False)):
+        stream = _Tty(tty)
+        p = Progress(quiet=quiet, stream=stream, interval=0.0)
+        reader = p.bytes_reader("big.mcap", 10_000_000)
+        reader(5_000_000)
+        cands = p.candidates(3)
+        cands.done("mod", {"em": {"loglik": -1.5, "iterations": 4}, "runtime_s": 0.5})
+        p.close()
+        assert ("\r\033[Kitmcd: reading big.mcap  50.0% (5.0 / 10.0 MB)" in stream.text) == shown
+        assert ("[1/3] mod: loglik -1.50, 4 iterations, 0.5s\n" in stream.text) == shown
+        assert shown or stream.text == ""

@@ -11,8 +11,8 @@ import pytest
 from test_ingest_support import T0, header, stamp, write_mapping, write_ros2
 
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import read_demoset
-from itmcd_cli.ingest import ingest
+from itmcd_cli.ingest.source import ingest
+from itmcd_cli.io.demoset import read_demoset
 
 MS = 1_000_000
 

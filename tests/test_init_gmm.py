@@ -1,6 +1,6 @@
 """`init --method gmm` (paper §IV-E-2): a GMM over (s, a) segments demos sampled from a known STARHMM.
 
-The known chain is :func:`itmcd_cli.sample.example_chain` (right -> up -> left on a 2-D point); its
+The known chain is :func:`itmcd_cli.model.sample.example_chain` (right -> up -> left on a 2-D point); its
 demos end when `left` terminates. Expectations come from that model, never from a run.
 """
 
@@ -13,12 +13,14 @@ import sys
 import numpy as np
 import pytest
 
-from itmcd_cli import starhmm
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.formats import Demo, DemoSet, output_dir, write_demoset
-from itmcd_cli.init_gmm import init_gmm, parse_components, per_step_nodes, smooth_labels, unroll
-from itmcd_cli.model import read_model
-from itmcd_cli.sample import example_chain, sample_demo
+from itmcd_cli.io.demoset import write_demoset
+from itmcd_cli.io.files import output_dir
+from itmcd_cli.io.model_file import read_model
+from itmcd_cli.learn.init_gmm import init_gmm, parse_components, per_step_nodes, smooth_labels, unroll
+from itmcd_cli.model import starhmm
+from itmcd_cli.model.demos import Demo, DemoSet
+from itmcd_cli.model.sample import example_chain, sample_demo
 
 CHAIN = example_chain()
 
@@ -83,7 +85,7 @@ def test_over_segmenting_gmm_still_gives_a_loop_free_fsa(chain_demos):
     model, _, _ = init_gmm(ds, "g", rng=np.random.default_rng(0), components=6)
     import networkx as nx
 
-    from itmcd_cli.fsa import graph
+    from itmcd_cli.model.fsa import graph
 
     g = graph([nd.id for nd in model.nodes], model.edges, model.start)
     assert nx.is_directed_acyclic_graph(g)

@@ -1,4 +1,4 @@
-"""Tests for itmcd_cli.kernels: brute force, hmmlearn equivalence, scale, exact zeros, validation."""
+"""Tests for itmcd_cli.model.kernels: brute force, hmmlearn equivalence, scale, exact zeros, validation."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from itmcd_cli.kernels import forward_backward, log_likelihood, viterbi
+from itmcd_cli.model.kernels import forward_backward, log_likelihood, viterbi
 
 NEG_INF = -np.inf
 

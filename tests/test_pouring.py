@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from itmcd_cli import pouring
-from itmcd_cli.pouring import CORRECT, INCORRECT, PARTIAL, Graph, classify, is_correct, merged
+from itmcd_cli.experiments import pouring
+from itmcd_cli.experiments.pouring import CORRECT, INCORRECT, PARTIAL, Graph, classify, is_correct, merged
 
 # the original FSA: START -> 0 -> 1 -> 2
 ORIG = Graph.make([0, 1, 2], [(0, 1), (1, 2)], [0])
@@ -83,18 +83,28 @@ def test_25_datasets():
 
 
 def test_reduced_protocol(tmp_path):
-    """2 datasets of shortened demos, through MCAP recordings and ingest; results written."""
-    initial, corrective = pouring.make_demo_sets(tmp_path / "work", n=5, seed=3, max_samples=45)
-    assert len(initial.demos) == 5 and len(corrective.demos) == 5
-    assert (tmp_path / "work" / "recordings" / "corrective" / "closed_000.mcap").exists()
-    for a, b in zip(initial.demos, corrective.demos, strict=True):
+    """2 datasets of shortened demos, through MCAP recordings, ingest, init, correct and select; results written."""
+    from itmcd_cli import api
+
+    work = tmp_path / "work"
+    recs = pouring.make_demo_sets(work, n=5, seed=3, max_samples=45)
+    assert len(recs.initial) == 5 and len(recs.corrective) == 5
+    assert (work / "recordings" / "corrective" / "closed_000.mcap").exists()
+    ini = api.read_demoset(pouring.demo_set(recs, "initial", list(range(5)), tmp_path / "ini"))
+    cor = api.read_demoset(pouring.demo_set(recs, "corrective", list(range(5)), tmp_path / "cor"))
+    for a, b in zip(ini.demos, cor.demos, strict=True):
         assert a.steps < b.steps
     opts = pouring.Options(max_new=1, components=4, seed=0)
-    records = pouring.run(initial, corrective, opts, jobs=1, only=["i0-c0", "i0-c1"])
+    records = pouring.run(recs, opts, work, jobs=1, only=["i0-c0", "i0-c1"])
     assert sorted(r["dataset"] for r in records) == ["i0-c0", "i0-c1"]
     for r in records:
         assert r["class"] in pouring.CLASSES
         assert len(r["corrective"]) == 4
+    # every stage wrote its files (the pipeline, not library internals)
+    d = work / "datasets" / "i0-c1"
+    for f in ("initial/manifest.yaml", "model/model.yaml", "candidates/manifest.yaml", "select/report.json"):
+        assert (d / f).exists(), f
+    assert json.loads((d / "select" / "report.json").read_text())["selected"] == records[1]["selected"]
     doc = pouring.write_results(tmp_path / "results", records, opts, runtime_s=1.0)
     saved = json.loads((tmp_path / "results" / "pouring.json").read_text())
     assert saved["datasets"] == 2 and saved["correct"] + saved["partial"] + saved["incorrect"] == 2
@@ -111,17 +121,18 @@ def test_reduced_protocol(tmp_path):
 def test_heldout_leaves_each_initial_demo_out_in_turn(tmp_path):
     import numpy as np
 
-    from itmcd_cli import starhmm
-    from itmcd_cli.init_gmm import init_gmm
+    from itmcd_cli.io.demoset import read_demoset
+    from itmcd_cli.learn.init_gmm import init_gmm
+    from itmcd_cli.model import starhmm
 
-    initial, _ = pouring.make_demo_sets(tmp_path / "work", n=5, seed=3, max_samples=30)
-    three = pouring.subset(initial, [0, 1, 2])
-    rep = pouring.heldout(three, {"tol": 1e-3}, components=3)
+    recs = pouring.make_demo_sets(tmp_path / "work", n=5, seed=3, max_samples=30)
+    rep = pouring.heldout(recs, {"tol": 1e-3}, tmp_path / "work", components=3, keep=[0, 1, 2])
     assert len(rep["per_split"]["heldout"]) == 3 and rep["hyper"] == {"tol": 1e-3}
-    # split 1: the model of demos 0 and 2 scores demo 1
+    # split 1: the model of demos 0 and 2 scores demo 1 (computed here with the library, not the runner)
     hyper = {"tol": 1e-3}
-    base, _, _ = init_gmm(pouring.subset(three, [0, 2]), "initial", rng=np.random.default_rng(0), components=3,
-                          hyper=hyper)
+    three = read_demoset(pouring.demo_set(recs, "initial", [0, 1, 2], tmp_path / "three"))
+    two = read_demoset(pouring.demo_set(recs, "initial", [0, 2], tmp_path / "two"))
+    base, _, _ = init_gmm(two, "initial", rng=np.random.default_rng(0), components=3, hyper=hyper)
     steps = starhmm.prepare(base, [three.demos[1]])
     (_, lp), = starhmm.viterbi(base.nodes, starhmm.fsa_structure(base), steps)
     np.testing.assert_allclose(rep["per_split"]["heldout"][1], lp / steps[0].N, rtol=1e-9)

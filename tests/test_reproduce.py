@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from itmcd_cli import reproduce
-from itmcd_cli.seeds import PAPER
+from itmcd_cli.experiments import reproduce
+from itmcd_cli.experiments.seeds import PAPER
 
 BASE_MOD = {"nodes": ["grasp", "return", "sort_red"], "edges": ["grasp->sort_red", "sort_red->return"],
             "start": ["grasp"]}

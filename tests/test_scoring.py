@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from itmcd_cli.model import Dynamics, Features, Model, Node
-from itmcd_cli.sample import example_chain
-from itmcd_cli.scoring import DemoScore, ModelScore, aic, bic, n_params
+from itmcd_cli.model.sample import example_chain
+from itmcd_cli.model.task import Dynamics, Features, Model, Node, n_params
+from itmcd_cli.select.scoring import DemoScore, ModelScore, aic, bic
 
 
 def make_model(n: int, m: int, ids, edges, start, offset_on=()) -> Model:

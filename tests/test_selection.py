@@ -19,11 +19,12 @@ import yaml
 from cli_helpers import itmcd, listing, one_error_line, refuses_existing_out, write_set
 from scipy.stats import multivariate_normal
 
-from itmcd_cli import selection
-from itmcd_cli.formats import Demo, DemoSet
-from itmcd_cli.model import Dynamics, Features, Model, Node, Policy, write_model
-from itmcd_cli.sample import example_chain, sample_demo
-from itmcd_cli.starhmm import fsa_structure
+from itmcd_cli.io.model_file import write_model
+from itmcd_cli.model.demos import Demo, DemoSet
+from itmcd_cli.model.sample import example_chain, sample_demo
+from itmcd_cli.model.starhmm import fsa_structure
+from itmcd_cli.model.task import Dynamics, Features, Model, Node, Policy
+from itmcd_cli.select import selection
 
 N, M = 2, 2
 K_ONE_NODE = 1 * (3 + 3) + N * N + N * M + N * (N + 1) // 2  # eta = 1; d = 3: 6 + 4 + 4 + 3 = 17

@@ -15,9 +15,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from itmcd_cli import dynamics, starhmm
-from itmcd_cli.sample import example_chain, example_demos
-from itmcd_cli.scoring import aic, n_params
+from itmcd_cli.model import dynamics, starhmm
+from itmcd_cli.model.sample import example_chain, example_demos
+from itmcd_cli.model.task import n_params
+from itmcd_cli.select.scoring import aic
 
 F = 1000.0
 D = np.diag([F, 1.0])

@@ -1,0 +1,376 @@
+"""The public Python API: one keyword-only function per pipeline stage, files in, small result objects out.
+
+    from itmcd_cli import api
+
+    api.simulate("blocksort", "red", n=4, seed=1, out="rec/red")
+    demos = api.ingest(sorted(Path("rec/red").glob("*.mcap")), mapping="rec/red/mapping.yaml", out="demos/red")
+    model = api.init("demos/red", out="models/R", method="user", name="R", task="data/blocksort/tasks/R.yaml")
+    cands = api.correct(model.path, prior="demos/red", corrective="demos/right", out="cands", max_new=2)
+    sel = api.select("demos/right", out="sel", candidates=cands.out)
+    print(sel.selected, sel.margin, sel.runner_up)
+    api.export(sel.model_path, out="views")
+
+Every function raises :class:`ItmcdError` (one line naming the file and field) on bad input, writes its
+outputs to a temporary folder renamed into place (an existing output needs ``force=True``), and records its
+provenance: ``command`` (the command line, when called from it) or the API call's name. The command line
+and the experiment runners call these functions and nothing below them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.io.demoset import read_demoset
+from itmcd_cli.io.export import write_views
+from itmcd_cli.io.files import check_output, output_dir, provenance, sha256_file
+from itmcd_cli.io.model_file import model_to_dict, read_model, write_model
+from itmcd_cli.model import fsa
+from itmcd_cli.model.demos import Demo, DemoSet
+from itmcd_cli.model.starhmm import objective_drop
+from itmcd_cli.model.task import Model, Node
+from itmcd_cli.select.selection import CRITERIA, NO_UPDATE, PENALTIES
+
+__all__ = [
+    "ItmcdError", "Demo", "DemoSet", "Model", "Node", "read_model", "read_demoset", "model_to_dict",
+    "read_candidates", "read_scores", "parse_hyper", "CRITERIA", "PENALTIES", "NO_UPDATE", "plot_selection",
+    "fsa", "objective_drop", "write_model", "write_views",
+    "inspect", "ingest", "init", "score", "correct", "select", "export", "simulate",
+    "IngestResult", "InitResult", "CorrectResult", "SelectResult", "ExportResult",
+]
+
+PathLike = str | Path
+
+
+def _cmd(command: str | None, name: str) -> str:
+    return command or f"itmcd_cli.api.{name}"
+
+
+def _model_file(path: PathLike) -> Path:
+    path = Path(path)
+    return path / "model.yaml" if path.is_dir() else path
+
+
+# ---------------------------------------------------------------- hyper-parameters
+
+
+def parse_hyper(items: str | Iterable[str] | dict | None) -> dict:
+    """Hyper-parameters from a JSON object (``'{"ridge": 0.01}'``), ``KEY=VALUE`` items (values in JSON:
+    ``ridge=0.01``, ``offset=true``), a list mixing both, or a dict; keys checked against
+    :data:`itmcd_cli.model.starhmm.DEFAULT_HYPER`."""
+    from itmcd_cli.model.starhmm import DEFAULT_HYPER
+
+    if items is None:
+        return {}
+    if isinstance(items, dict):
+        doc = dict(items)
+    else:
+        doc = {}
+        for item in [items] if isinstance(items, str) else list(items):
+            text = item.strip()
+            if text.startswith("{"):
+                try:
+                    part = json.loads(text)
+                except json.JSONDecodeError as exc:
+                    raise ItmcdError(f"not valid JSON ({exc.msg})", where="--hyper") from None
+                if not isinstance(part, dict):
+                    raise ItmcdError("expected a JSON object", where="--hyper")
+                doc.update(part)
+            elif "=" in text:
+                key, _, raw = text.partition("=")
+                raw = raw.strip()
+                try:
+                    doc[key.strip()] = json.loads(raw.lower() if raw in ("True", "False") else raw)
+                except json.JSONDecodeError:
+                    raise ItmcdError(f"{key.strip()}: value {raw!r} is not a number, true/false or a JSON "
+                                     "value", where="--hyper") from None
+            elif text:
+                raise ItmcdError(f"expected a JSON object or KEY=VALUE, got {text!r}", where="--hyper")
+    unknown = sorted(set(doc) - set(DEFAULT_HYPER))
+    if unknown:
+        raise ItmcdError(f"unknown key {unknown[0]!r}; known: {', '.join(DEFAULT_HYPER)}", where="--hyper")
+    return doc
+
+
+# ---------------------------------------------------------------- ingest
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    out: Path
+    demoset: DemoSet
+    warnings: list[str]
+
+
+def inspect(source: PathLike) -> dict:
+    """What a recording holds: channels, schemas, counts, rates and every numeric field path (MCAP,
+    rosbag2 folder), or the columns, rows and time range of a CSV. :func:`format_inspect` prints it."""
+    from itmcd_cli.ingest.inspect import inspect_source
+
+    return inspect_source(Path(source))
+
+
+def format_inspect(info: dict) -> str:
+    from itmcd_cli.ingest.inspect import format_inspect as fmt
+
+    return fmt(info)
+
+
+def ingest(sources: Sequence[PathLike], *, mapping: PathLike, out: PathLike, strict: bool = False,
+           force: bool = False, quiet: bool = True, command: str | None = None) -> IngestResult:
+    """Recordings -> a demo set at ``out``: one demo per source, resampled onto the mapping's clock."""
+    from itmcd_cli.ingest.source import ingest as run
+
+    res = run([Path(s) for s in sources], Path(mapping), Path(out), strict=strict, quiet=quiet, force=force,
+              command=_cmd(command, "ingest"))
+    return IngestResult(Path(out), res.demoset, res.warnings)
+
+
+# ---------------------------------------------------------------- init
+
+
+@dataclass(frozen=True)
+class InitResult:
+    path: Path            # OUT/model.yaml
+    model: Model
+    warnings: list[str]
+    summary: dict         # EM (and, for gmm, segmentation) summary
+
+
+def init(demos: PathLike, *, out: PathLike, name: str, method: str = "user", task: PathLike | None = None,
+         hyper: str | Iterable[str] | dict | None = None, seed: int = 0, refine: bool = True,
+         components: int | str = "auto", min_duration: float | None = None, structure: str = "all",
+         unrolled: bool = False, force: bool = False, command: str | None = None) -> InitResult:
+    """An initial model from a demo set, written to ``out/model.yaml``.
+
+    ``method="user"``: one node per step of the task spec ``task`` (demos need step labels), positive-
+    unlabeled classifiers, then EM (``refine=False`` skips it). ``method="gmm"``: an (s, a) GMM with
+    ``components`` (or ``"auto"``: BIC) segments the demos, EM with every transition allowed (``structure=
+    "forward"``: left to right only), Viterbi, merge into an FSA.
+    """
+    out = Path(out)
+    hyper = parse_hyper(hyper)
+    ds = read_demoset(Path(demos))
+    check_output(out, force=force)
+    rng = np.random.default_rng(seed)
+    where = f"{demos}/manifest.yaml"
+    if method == "gmm":
+        from itmcd_cli.learn.init_gmm import init_gmm, parse_components
+
+        comps = parse_components(components)
+        model, notes, summary = init_gmm(ds, name, rng=rng, components=comps, min_duration=min_duration,
+                                         hyper=hyper, structure=structure, unrolled=unrolled, where=where)
+        prov = provenance([Path(demos)], command=_cmd(command, "init"), seed=seed, method="gmm", components=comps,
+                          min_duration=min_duration, structure=structure, unrolled=unrolled, summary=summary)
+    elif method == "user":
+        from itmcd_cli.learn.init_user import init_user, read_task
+
+        if task is None:
+            raise ItmcdError("--method user needs --task SPEC", where="--task")
+        spec = read_task(Path(task))
+        model, notes, summary = init_user(ds, spec, name, rng=rng, refine=refine, hyper=hyper, where=where)
+        prov = provenance([Path(demos), Path(task)], command=_cmd(command, "init"), seed=seed, method="user",
+                          refine=summary or None)
+    else:
+        raise ItmcdError(f"expected user or gmm, got {method!r}", where="--method")
+    model = model.with_(provenance=prov)
+    with output_dir(out, force=force) as tmp:
+        write_model(tmp / "model.yaml", model)
+    return InitResult(out / "model.yaml", model, notes, summary)
+
+
+# ---------------------------------------------------------------- score
+
+
+def score(model: PathLike | Model, demos: PathLike | DemoSet):
+    """Per demo: marginal and Viterbi log-likelihood and the Viterbi path under the model's FSA; k.
+    Returns a :class:`~itmcd_cli.select.scoring.ModelScore` (``.to_json()``, ``.to_text()``)."""
+    from itmcd_cli.select.scoring import score_model
+
+    m = model if isinstance(model, Model) else read_model(Path(model))
+    ds = demos if isinstance(demos, DemoSet) else read_demoset(Path(demos))
+    return score_model(m, ds, demos_path=str(ds.path or "demos"))
+
+
+# ---------------------------------------------------------------- correct
+
+
+@dataclass(frozen=True)
+class CorrectResult:
+    out: Path
+    candidates: list[dict] = field(default_factory=list)   # manifest entries: name, flags, nodes, edges, EM, ...
+
+
+def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: PathLike, max_new: int,
+            jobs: int = 1, dask: str | None = None, seed: int = 0, force: bool = False, quiet: bool = True,
+            command: str | None = None) -> CorrectResult:
+    """Fit all 4K+3 candidate corrections (node modification, up to K = ``max_new`` new nodes, edge addition)
+    with EM on prior + corrective demos, update each FSA, write ``out/manifest.yaml`` and ``out/NAME/model.yaml``.
+
+    Identical results for any ``jobs`` (one seed per candidate derived from ``seed``); ``dask`` = a scheduler
+    address or ``"local"`` runs the same fan-out on a Dask cluster.
+    """
+    from itmcd_cli.learn import corrections
+    from itmcd_cli.progress import Progress
+
+    if jobs < 1:
+        raise ItmcdError(f"must be >= 1, got {jobs}", where="--jobs")
+    cands = corrections.candidates(max_new)
+    mpath = _model_file(model)
+    m = read_model(mpath)
+    p, c = read_demoset(Path(prior)), read_demoset(Path(corrective))
+    corrections.check_inputs(m, p, c)
+    check_output(Path(out), force=force)
+    progress = Progress(quiet=quiet).candidates(len(cands))
+    results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress)
+    prov = provenance([mpath, Path(prior), Path(corrective)], command=_cmd(command, "correct"), seed=seed)
+    with output_dir(Path(out), force=force) as tmp:
+        corrections.write_candidates(tmp, m, {"path": str(mpath), "sha256": sha256_file(mpath)}, p, c, results,
+                                     max_new=max_new, seed=seed, prov=prov)
+    return CorrectResult(Path(out), [entry for _, entry in results])
+
+
+# ---------------------------------------------------------------- select
+
+
+@dataclass(frozen=True)
+class SelectResult:
+    out: Path
+    criterion: str
+    selected: str
+    margin: float             # score of the runner-up minus the selected one's (inf with one model)
+    runner_up: str | None
+    table: object             # itmcd_cli.select.selection.Table: loglik, k, scores under every criterion
+    models: list[Model]
+    tables: dict = field(default_factory=dict)   # the same scores under every penalty ("paper", "refit")
+
+    @property
+    def model_path(self) -> Path:
+        return self.out / "selected" / "model.yaml"
+
+    @property
+    def model(self) -> Model:
+        return next(m for m in self.models if m.name == self.selected)
+
+    def markdown(self) -> str:
+        from itmcd_cli.select.selection import markdown
+
+        return markdown(self.table, self.criterion)
+
+    def decision_lines(self) -> list[str]:
+        from itmcd_cli.select.selection import decision_lines
+
+        return decision_lines(self.table, self.criterion)
+
+
+def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None, models: Sequence[PathLike] = (),
+           criterion: str = "aic", penalty: str = "refit", force: bool = False,
+           command: str | None = None) -> SelectResult:
+    """Score every model (the candidates of a ``correct`` output and/or model files) with Viterbi under its
+    FSA on ``demos``; write the tables and the selected model; the lowest ``criterion`` (aic | bic | mixed) wins.
+    ``penalty``: ``"paper"`` is eq. 12's k; ``"refit"`` also counts existing nodes' parameters refitted on
+    these demos."""
+    from itmcd_cli.select import selection
+
+    if criterion not in selection.CRITERIA:
+        raise ItmcdError(f"expected one of {', '.join(selection.CRITERIA)}, got {criterion!r}", where="--criterion")
+    if penalty not in selection.PENALTIES:
+        raise ItmcdError(f"expected one of {', '.join(selection.PENALTIES)}, got {penalty!r}", where="--penalty")
+    all_models = selection.load_candidates(Path(candidates)) if candidates else []
+    all_models += [read_model(_model_file(p)) for p in models]
+    if not all_models:
+        raise ItmcdError("give --candidates DIR and/or --model FILE", where="select")
+    ds = read_demoset(Path(demos))
+    if not ds.demos:
+        raise ItmcdError("no demos", where=f"{demos}/manifest.yaml", field="$.demos")
+    tables = selection.score_tables(all_models, ds, f"{demos}/manifest.yaml")
+    table = tables[penalty]
+    check_output(Path(out), force=force)
+    inputs = [Path(demos), *([Path(candidates)] if candidates else []), *map(Path, models)]
+    prov = provenance(inputs, command=_cmd(command, "select"), criterion=criterion, penalty=penalty)
+    with output_dir(Path(out), force=force) as tmp:
+        selection.write_selection(tmp, table, all_models, criterion)
+        (tmp / "provenance.json").write_text(json.dumps(prov, indent=2) + "\n")
+    chosen, margin, runner = table.decision(criterion)
+    return SelectResult(Path(out), criterion, chosen, margin, runner, table, all_models, tables)
+
+
+def read_candidates(folder: PathLike) -> list[Model]:
+    """The ``no-update`` model and every candidate of a ``correct`` output folder."""
+    from itmcd_cli.select.selection import load_candidates
+
+    return load_candidates(Path(folder))
+
+
+def read_scores(path: PathLike):
+    """The :class:`~itmcd_cli.select.selection.Table` a ``select`` wrote to ``scores.csv`` (``.decision(crit)``)."""
+    from itmcd_cli.select.selection import read_scores_csv
+
+    return read_scores_csv(Path(path))
+
+
+def plot_selection(select_dir: PathLike, *, demos: PathLike, title: str | None = None) -> list[Path]:
+    """Pictures of a ``select`` output (matplotlib, ``pip install 'itmcd[plots]'``): ``scores.png`` (the
+    summed score per model) and, per demo, ``timeline_<demo>.png`` (its segmentation under the selected model)."""
+    from itmcd_cli.io import plots
+    from itmcd_cli.select.scoring import score_model
+
+    d = Path(select_dir)
+    written = [d / "scores.png"]
+    plots.score_bars(d / "scores.csv", written[0], title or d.name)
+    model = read_model(d / "selected" / "model.yaml")
+    ds = read_demoset(Path(demos))
+    for demo, s in zip(ds.demos, score_model(model, ds).demos, strict=True):
+        png = d / f"timeline_{demo.id}.png"
+        plots.timeline(model, demo, s.path, png, f"{model.name} on {demo.id}")
+        written.append(png)
+    return written
+
+
+# ---------------------------------------------------------------- export
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    out: Path
+    files: list[Path]
+    notes: list[str]     # e.g. "svg skipped: Graphviz dot not found"
+
+
+def export(model: PathLike | Model, *, out: PathLike, formats: Sequence[str] | str = ("yaml", "dot", "svg"),
+           force: bool = False, command: str | None = None) -> ExportResult:
+    """The FSA's structure as YAML and Graphviz dot (svg/png rendered by Graphviz's ``dot`` when installed)."""
+    from itmcd_cli.io.export import export_model
+
+    if isinstance(formats, str):
+        formats = [f.strip() for f in formats.split(",") if f.strip()]
+    m = model if isinstance(model, Model) else read_model(_model_file(model))
+    notes = export_model(m, Path(out), list(formats), force=force, command=_cmd(command, "export"))
+    return ExportResult(Path(out), sorted(p for p in Path(out).iterdir()), notes)
+
+
+# ---------------------------------------------------------------- simulated domains
+
+
+def simulate(domain: str, variant: str, *, n: int, seed: int, out: PathLike, fmt: str = "mcap",
+             force: bool = False) -> Path:
+    """Record ``n`` demos of a simulated domain (``blocksort`` scenario such as ``red-left``, or ``pour`` lid
+    ``open``/``closed``) as ROS 2 MCAP (or CSV) files with the mapping that ingests them."""
+    from itmcd_cli.sim import DOMAINS, write_dataset
+
+    if domain not in DOMAINS:
+        raise ItmcdError(f"unknown domain {domain!r}; known: {', '.join(DOMAINS)}", where="sim")
+    if fmt not in ("mcap", "csv"):
+        raise ItmcdError(f"expected mcap or csv, got {fmt!r}", where="--format")
+    try:
+        episodes = DOMAINS[domain].generate(variant, n, seed)
+    except ValueError as exc:
+        raise ItmcdError(str(exc), where="--scenario" if domain == "blocksort" else "--lid") from None
+    with output_dir(Path(out), force=force) as tmp:
+        write_dataset(tmp, episodes, domain=domain, fmt=fmt)
+    return Path(out)

@@ -1,0 +1,1 @@
+"""Recordings -> demo sets: sources (MCAP, rosbag2, CSV), message paths, the mapping, resampling, inspect."""

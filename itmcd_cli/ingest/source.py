@@ -1,0 +1,171 @@
+"""``itmcd ingest`` and ``itmcd inspect``: recordings (MCAP, rosbag2 folders, CSV) -> a demo set.
+
+One source is one demo (id = the file stem, or the folder name of a bag). Every mapped signal is
+resampled onto ``clock.rate_hz`` over the time range all mapped state/action signals share (see
+:mod:`itmcd_cli.resample`: ``linear`` by default, ``hold`` never looks ahead, a gap longer than
+``clock.max_gap_s`` (default 0.5 s) inside that range is an error naming the topic and the time).
+Demo times ``t`` are seconds from the start of that range; its absolute start is in the demo's
+``source.range.start_ns``.
+
+Labels: the label topic's strings are held until the next label message; ``labels`` index
+``label_names``, -1 before the first label message. ``label_names`` lists every label string in
+the order first seen (time order within a source, sources in command-line order).
+
+``clock.time: header`` takes each message's ``header.stamp`` (or a top-level ``timestamp``, as in
+Foxglove schemas); a mapped state/action topic without one is an error, a label topic without one
+(std_msgs/String) uses log time. Only mapped topics are decoded; raw samples are kept as compact
+arrays (8 bytes per value and stamp) until resampling, so memory grows with the mapped samples,
+not with the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.ingest.csv_source import is_csv, read_csv_source
+from itmcd_cli.ingest.mapping import Entry, Mapping, load_mapping
+from itmcd_cli.ingest.mcap_source import read_mcap
+from itmcd_cli.ingest.resample import SourceData, find_gap, grid, hold, linear, shared_range
+from itmcd_cli.io.demoset import write_demoset
+from itmcd_cli.io.files import check_output, output_dir, provenance
+from itmcd_cli.model.demos import Demo, DemoSet
+
+
+def _fmt_time(ns: int, origin_ns: int) -> str:
+    return f"t={(ns - origin_ns) / 1e9:.3f} s after the first sample (stamp {ns} ns)"
+
+
+def build_demo(demo_id: str, data: SourceData, mapping: Mapping, label_names: list[str]) -> Demo:
+    """Resample a source's signals onto the mapping's clock; extends ``label_names`` in first-seen order."""
+    where = data.info["path"]
+    ranges: dict[str, tuple[int, int]] = {}
+    for topic, sig in data.signals.values():
+        if sig.t_ns.size == 0:
+            raise ItmcdError("no samples", where=where, field=topic)
+        ranges[topic] = (int(sig.t_ns[0]), int(sig.t_ns[-1]))
+    try:
+        lo, hi = shared_range(ranges)
+    except ValueError as exc:
+        raise ItmcdError(str(exc), where=where) from None
+    origin = min(r[0] for r in ranges.values())
+    for topic, sig in data.signals.values():
+        gap = find_gap(sig.t_ns, lo, hi, mapping.max_gap_s)
+        if gap is not None:
+            raise ItmcdError(
+                f"gap of {gap.length_s:.3f} s at {_fmt_time(gap.start_ns, origin)} is longer than "
+                f"clock.max_gap_s = {mapping.max_gap_s:g} s",
+                where=where,
+                field=topic,
+            )
+    at = grid(lo, hi, mapping.rate_hz)
+    if at.size < 2:
+        raise ItmcdError(
+            f"the mapped signals share only {(hi - lo) / 1e9:.3f} s: fewer than 2 samples at "
+            f"{mapping.rate_hz:g} Hz",
+            where=where,
+        )
+
+    def column(e: Entry) -> np.ndarray:
+        _topic, sig = data.signals[e.name]
+        return (hold(sig, at) if e.interpolate == "hold" else linear(sig, at))[:, 0]
+
+    states = np.column_stack([column(e) for e in mapping.state])
+    actions = (
+        np.column_stack([column(e) for e in mapping.action]) if mapping.action else np.zeros((at.size, 0))
+    )
+    labels = None
+    if mapping.labels is not None:
+        lt, strings = data.label if data.label is not None else (np.zeros(0, np.int64), [])
+        for s in strings:
+            if s not in label_names:
+                label_names.append(s)
+        codes = np.asarray([label_names.index(s) for s in strings], dtype=np.int64)
+        idx = np.searchsorted(lt, at, side="right") - 1
+        labels = np.where(idx >= 0, codes[np.clip(idx, 0, None)] if codes.size else -1, -1).astype(np.int64)
+    t = (at - lo) / 1e9
+    source = dict(data.info)
+    source["range"] = {"start_ns": int(lo), "end_ns": int(hi), "samples": int(at.size)}
+    return Demo(demo_id, t, states, actions, labels, source)
+
+
+# ---------------------------------------------------------------- entry points
+
+
+@dataclass
+class IngestResult:
+    demoset: DemoSet
+    warnings: list[str]
+
+
+def _demo_id(src: Path) -> str:
+    src = Path(src)
+    return src.name if src.is_dir() else src.stem
+
+
+def read_source(src: Path, mapping: Mapping, *, strict: bool = False, quiet: bool = True) -> SourceData:
+    """Read one source's mapped signals (no resampling)."""
+    src = Path(src)
+    if not src.exists():
+        raise ItmcdError("source not found", where=str(src))
+    if is_csv(src):
+        return read_csv_source(src, mapping)
+    return read_mcap(src, mapping, strict=strict, quiet=quiet)
+
+
+def ingest(
+    sources: list[Path],
+    mapping: Path,
+    out: Path,
+    *,
+    strict: bool = False,
+    quiet: bool = False,
+    force: bool = False,
+    command: str | None = None,
+) -> IngestResult:
+    """Read every source, resample each into a demo, write the demo set to ``out`` atomically."""
+    if not sources:
+        raise ItmcdError("no sources given", where="SRC")
+    m = load_mapping(mapping)
+    check_output(out, force=force)
+    ids: dict[str, Path] = {}
+    for src in sources:
+        if not Path(src).exists():
+            raise ItmcdError("source not found", where=str(src))
+        did = _demo_id(src)
+        if did in ids:
+            raise ItmcdError(
+                f"demo id {did!r} (from the file name) is also the id of {ids[did]}; rename one",
+                where=str(src),
+            )
+        ids[did] = Path(src)
+    demos, warnings, label_names = [], [], []
+    for did, src in ids.items():
+        data = read_source(src, m, strict=strict, quiet=quiet)
+        warnings.extend(data.warnings)
+        demos.append(build_demo(did, data, m, label_names))
+    prov = provenance(
+        None,
+        command=command,
+        mapping={"path": m.path, "sha256": m.sha256},
+        clock={"rate_hz": m.rate_hz, "time": m.time, "max_gap_s": m.max_gap_s},
+        sources=[
+            {"path": str(s), "sha256": d.source["sha256"]} for s, d in zip(ids.values(), demos, strict=True)
+        ],
+    )
+    ds = DemoSet(
+        tuple(e.name for e in m.state),
+        tuple(e.name for e in m.action),
+        m.rate_hz,
+        tuple(demos),
+        tuple(label_names) if m.labels is not None else None,
+        prov,
+    )
+    with output_dir(Path(out), force=force) as tmp:
+        write_demoset(tmp, ds)
+    return IngestResult(ds, warnings)
+
+

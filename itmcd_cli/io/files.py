@@ -1,0 +1,200 @@
+"""Files at the edge: YAML, JSON-Schema validation, hashes and provenance, atomic output folders.
+
+Every file carries ``format: NAME/VERSION`` and is validated against ``schemas/NAME.schema.json``
+on read; errors name the file and the field (``FILE: $.nodes[2].init: expected 12 numbers``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from functools import cache
+from importlib import resources
+from pathlib import Path
+
+import jsonschema
+import yaml
+
+from itmcd_cli import __version__
+from itmcd_cli.errors import ItmcdError
+
+# ---------------------------------------------------------------- YAML
+
+
+class _Dumper(yaml.SafeDumper):
+    """Block style for mappings, flow style for lists of scalars (vectors and matrix rows)."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list):
+    flow = all(not isinstance(x, dict | list) for x in data) or all(
+        isinstance(x, list) and all(not isinstance(y, dict | list) for y in x) for x in data
+    )
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow and len(data) > 0)
+
+
+_Dumper.add_representer(list, _represent_list)
+_Dumper.add_representer(tuple, _represent_list)
+
+
+_Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's C loader where available
+
+
+def dump_yaml(obj: dict) -> str:
+    """YAML text of plain data (dicts keep their order), deterministic."""
+    return yaml.dump(obj, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100000)
+
+
+def load_yaml(path: Path) -> object:
+    """Parse a YAML file; a missing/unreadable file or a syntax error is an ItmcdError naming it."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ItmcdError("file not found", where=str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ItmcdError(f"cannot read ({exc.__class__.__name__}: {exc})", where=str(path)) from None
+    try:
+        return yaml.load(text, Loader=_Loader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ItmcdError(f"not valid YAML{at}: {problem}", where=str(path)) from None
+
+
+# ---------------------------------------------------------------- schemas
+
+
+@cache
+def _validator(name: str) -> jsonschema.protocols.Validator:
+    schema = json.loads((resources.files("itmcd_cli.schemas") / f"{name}.schema.json").read_text())
+    return jsonschema.Draft202012Validator(schema)
+
+
+def json_path(parts) -> str:
+    """``['nodes', 2, 'init']`` -> ``$.nodes[2].init``."""
+    out = "$"
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else f".{p}"
+    return out
+
+
+def validate(doc: object, schema: str, where: str) -> dict:
+    """Validate ``doc`` against ``schemas/<schema>.schema.json``; return it, or raise naming the field."""
+    if not isinstance(doc, dict):
+        raise ItmcdError(f"expected a mapping with format: itmcd.{schema}/1", where=where, field="$")
+    fmt = doc.get("format")
+    expected = _validator(schema).schema["properties"]["format"]["const"]
+    if fmt != expected:
+        raise ItmcdError(f"unknown format tag {fmt!r}, expected {expected!r}", where=where, field="$.format")
+    errors = sorted(_validator(schema).iter_errors(doc), key=lambda e: [str(p) for p in e.absolute_path])
+    if errors:
+        err = errors[0]
+        raise ItmcdError(_schema_message(err), where=where, field=json_path(err.absolute_path))
+    _check_finite(doc, [], where)
+    return doc
+
+
+def _schema_message(err: jsonschema.ValidationError) -> str:
+    if err.validator == "required":
+        return err.message.replace("is a required property", "is required")
+    if err.validator == "type":
+        return f"expected {err.validator_value}, got {_short(err.instance)}"
+    if err.validator == "enum":
+        return f"expected one of {err.validator_value}, got {_short(err.instance)}"
+    return err.message if len(err.message) < 200 else err.message[:200] + "..."
+
+
+def _short(x: object) -> str:
+    s = repr(x)
+    return s if len(s) < 60 else s[:57] + "..."
+
+
+def _check_finite(x: object, path: list, where: str) -> None:
+    if isinstance(x, float) and not math.isfinite(x):
+        raise ItmcdError(f"expected a finite number, got {x}", where=where, field=json_path(path))
+    if isinstance(x, dict):
+        for k, v in x.items():
+            _check_finite(v, [*path, k], where)
+    elif isinstance(x, list):
+        for i, v in enumerate(x):
+            _check_finite(v, [*path, i], where)
+
+
+def read_validated(path: Path, schema: str) -> dict:
+    return validate(load_yaml(path), schema, str(path))
+
+
+# ---------------------------------------------------------------- hashes and provenance
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def sha256_tree(path: Path) -> str:
+    """Hash of a file, or of a folder's files (names and contents, sorted)."""
+    path = Path(path)
+    if path.is_file():
+        return sha256_file(path)
+    h = hashlib.sha256()
+    for p in sorted(q for q in path.rglob("*") if q.is_file()):
+        h.update(str(p.relative_to(path)).encode() + b"\0" + sha256_file(p).encode())
+    return h.hexdigest()
+
+
+def provenance(inputs: list[Path] | None = None, *, command: str | None = None, **params) -> dict:
+    """Tool version, the command that made the output (given by the caller: the command line, or the
+    API call), the inputs' sha256, and any parameters (seed, ...)."""
+    out = {"tool": "itmcd", "version": __version__, "command": command or "itmcd (Python API)"}
+    if inputs:
+        out["inputs"] = [{"path": str(p), "sha256": sha256_tree(p)} for p in inputs]
+    out.update({k: v for k, v in params.items() if v is not None})
+    return out
+
+
+# ---------------------------------------------------------------- atomic outputs
+
+
+def check_output(path: Path, *, force: bool = False) -> None:
+    """Refuse an existing output unless ``force`` (call it before long work; :func:`output_dir` calls it too)."""
+    if Path(path).exists() and not force:
+        raise ItmcdError("already exists (use --force to overwrite)", where=str(path))
+
+
+@contextlib.contextmanager
+def output_dir(path: Path, *, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; on success rename it into place.
+
+    An existing ``path`` is an error unless ``force``; on any failure nothing is left behind.
+    """
+    path = Path(path)
+    check_output(path, force=force)
+    parent = path.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ItmcdError(f"cannot create folder: {exc.strerror}", where=str(parent)) from None
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent))
+    try:
+        yield tmp
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=parent))
+            os.replace(path, old / "x")
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)

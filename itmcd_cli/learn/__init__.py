@@ -1,0 +1,1 @@
+"""Learning task models: user-defined and GMM initial models, and the candidate corrections of ITMCD."""

@@ -1,0 +1,355 @@
+"""Candidate corrections (paper §IV-B, C, F; DESIGN §5): every edit, its STARHMM, EM, the FSA update.
+
+A candidate is (node_mod, edge_add, n_new) minus the all-off one: 4K + 3 candidates for K >= 1.
+
+- node_mod: all existing node parameters free; otherwise fixed.
+- n_new > 0: new nodes with free parameters; transitions from every node and START to them and from
+  them to every node are allowed.
+- edge_add: transitions (and starts) between all existing nodes allowed.
+- T(i) = {i} ∪ children(i) ∪ the above; training data = prior ∪ corrective demos.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.model import classifiers, dynamics, fsa, mixture, starhmm
+from itmcd_cli.model.task import Model, Node
+from itmcd_cli.select.selection import NO_UPDATE
+
+
+@dataclass(frozen=True)
+class Candidate:
+    node_mod: bool
+    edge_add: bool
+    n_new: int
+
+    @property
+    def name(self) -> str:
+        parts = (["mod"] if self.node_mod else []) + (["edge"] if self.edge_add else [])
+        parts += [f"add{self.n_new}"] if self.n_new else []
+        return "+".join(parts)
+
+
+def candidates(max_new: int) -> list[Candidate]:
+    """All 4K+3 candidates (3 when K = 0), fewest new nodes first."""
+    if max_new < 0:
+        raise ItmcdError(f"must be >= 0, got {max_new}", where="--max-new")
+    return [Candidate(mod, edge, k) for k in range(max_new + 1) for mod in (False, True) for edge in (False, True)
+            if mod or edge or k]
+
+
+def candidate_structure(model: Model, cand: Candidate) -> starhmm.Structure:
+    """Allowed transitions over the model's nodes then ``cand.n_new`` new ones, and the free mask."""
+    kappa, K = model.kappa, cand.n_new
+    tot = kappa + K
+    base = fsa.allowed_fsa([nd.id for nd in model.nodes], model.edges, model.start)
+    allowed = np.zeros((tot + 1, tot), dtype=bool)
+    allowed[:kappa, :kappa] = base[:kappa]
+    allowed[tot, :kappa] = base[kappa]
+    if K:
+        allowed[:kappa, kappa:] = True
+        allowed[kappa:tot, :] = True
+        allowed[tot, kappa:] = True
+    if cand.edge_add:
+        allowed[:kappa, :kappa] = True
+        allowed[tot, :kappa] = True
+    free = np.r_[np.full(kappa, cand.node_mod), np.ones(K, bool)]
+    return starhmm.Structure(allowed, free)
+
+
+# ---------------------------------------------------------------- new-primitive initialisation
+
+
+def base_gmm(model: Model, prior_demos, rng: np.random.Generator):
+    """The model's (s, a) GMM; a model without one gets a GMM fitted on its prior demos (BIC over 1..8)."""
+    if model.gmm is not None:
+        return model.gmm, False
+    return mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
+
+
+def _runs(mask: np.ndarray) -> list[int]:
+    """Lengths of the runs of True in ``mask``."""
+    edges = np.diff(np.r_[0, mask.astype(int), 0])
+    return list(np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1))
+
+
+def init_new_nodes(
+    model: Model, prior_demos, corr_demos, n_new: int, rng: np.random.Generator, hyper: dict,
+    scales: starhmm.Scales,
+) -> tuple[list[Node], object, dict]:
+    """Initial parameters of ``n_new`` new nodes from the anomalous corrective points (§IV-F).
+
+    Corrective step pairs scoring ``anomaly_margin`` (hyper-parameter, nats; 0 by default) below the
+    ``ANOMALY_QUANTILE`` of the training points under the
+    model's GMM are anomalous (at least 2(n+m+1) per new node, the lowest-scoring, so a fit is
+    possible); a GMM with ``n_new`` components over them assigns each anomalous step to a new node.
+    Each new node gets dynamics fitted on its steps, an initiation classifier separating its steps from
+    the other corrective steps, and a bias-only termination with the mean duration of its runs.
+    Returns the nodes, the model's GMM joined with the new components, and notes for the manifest.
+    """
+    gmm, fitted = base_gmm(model, prior_demos, rng)
+    X_train = mixture.points(prior_demos)
+    X_corr = mixture.points(corr_demos)
+    n_min = 2 * (model.n + model.m + 1) * n_new
+    idx = mixture.anomalies(gmm, X_train, X_corr, n_min, margin=hyper["anomaly_margin"])
+    sub = mixture.fit_gmm(X_corr[idx], n_new, rng)
+    lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
+    steps = starhmm.prepare(model, corr_demos)
+    S = np.vstack([st.S for st in steps])
+    A = np.vstack([st.A for st in steps])
+    S1 = np.vstack([st.S1 for st in steps])
+    Phi = np.vstack([st.Phi for st in steps])
+    first_id = max(nd.id for nd in model.nodes) + 1
+    nodes = []
+    for j in range(n_new):
+        w = np.zeros(len(S))
+        w[idx[lab == j]] = 1.0
+        dyn = dynamics.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
+                                    col_scale=scales.col_scale)
+        if dyn is None:  # too few points in this component: fit on all anomalous points
+            w_all = np.zeros(len(S))
+            w_all[idx] = 1.0
+            dyn = dynamics.fit_dynamics(S, A, S1, w_all, floor=scales.floor, ridge=hyper["ridge"],
+                                        offset=hyper["offset"], col_scale=scales.col_scale)
+        init = classifiers.fit_logistic(Phi, w, 1 - w, l2=hyper["l2"])
+        runs = _runs(w > 0)
+        dur = max(1.0, float(np.mean(runs))) if runs else 1.0
+        p_end = min(0.5, 1.0 / dur)
+        term = np.zeros(model.n + 1)
+        term[0] = np.log(p_end / (1 - p_end))
+        nodes.append(Node(first_id + j, f"new_{j + 1}", init, term, dyn))
+    joined = mixture.join(gmm, sub, len(X_train), len(idx))
+    notes = {"gmm_fitted_on_prior": fitted, "anomalous_steps": int(len(idx)), "corrective_steps": int(len(X_corr)),
+             "new_node_steps": [int(np.sum(lab == j)) for j in range(n_new)]}
+    return nodes, joined, notes
+
+
+# ---------------------------------------------------------------- FSA update
+
+
+def _fresh_names(taken: set[str], count: int) -> list[str]:
+    out, k = [], 1
+    while len(out) < count:
+        if f"new_{k}" not in taken:
+            out.append(f"new_{k}")
+        k += 1
+    return out
+
+
+def update_fsa(
+    model: Model, nodes: tuple[Node, ...], structure: starhmm.Structure, corr_demos, name: str,
+) -> tuple[Model, dict[str, list[int]]]:
+    """Viterbi (the candidate's T) on each corrective demo, collapse, merge into the model's FSA.
+
+    With the hyper-parameter ``min_phase > 0`` (seconds) the Viterbi paths are the most probable ones
+    whose every phase lasts at least that long (:func:`itmcd_cli.model.kernels.viterbi`, ``min_steps``).
+
+    New nodes no sequence uses are dropped; kept new nodes get consecutive ids and fresh names
+    ``new_1``, ...; their policies are fitted on the steps Viterbi assigned to them.
+    Returns the updated model and each corrective demo's collapsed node-id sequence.
+    """
+    kappa = model.kappa
+    steps = starhmm.prepare(model, corr_demos)
+    mins = starhmm.phase_steps(corr_demos, starhmm.hyper_of(model)["min_phase"])
+    paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps, mins)]
+    if any(p.size and p[0] < 0 for p in paths):
+        raise ItmcdError("a corrective demo has zero likelihood under the candidate", where=name)
+    used_new = sorted({int(q) for p in paths for q in np.unique(p) if q >= kappa})
+    first_id = max(nd.id for nd in model.nodes) + 1
+    names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
+    ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
+    kept = list(nodes[:kappa])
+    for rank, q in enumerate(used_new):
+        ids[q] = first_id + rank
+        w = np.concatenate([(p == q).astype(float) for p in paths])
+        S = np.vstack([st.S for st in steps])
+        A = np.vstack([st.A for st in steps])
+        kept.append(replace(nodes[q], id=first_id + rank, name=names[rank], policy=dynamics.fit_policy(S, A, w)))
+    sequences = [[ids[int(q)] for q in fsa.collapse(p)] for p in paths]
+    node_ids, edges, start = fsa.merge([nd.id for nd in model.nodes], model.edges, model.start, sequences)
+    assert set(node_ids) == {nd.id for nd in kept}
+    updated = model.with_(name=name, nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
+    return updated, {d.id: seq for d, seq in zip(corr_demos, sequences, strict=True)}
+
+
+# ---------------------------------------------------------------- one candidate
+
+
+def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, callback=None) -> tuple[Model, dict]:
+    """Initialise, fit (EM) and FSA-update one candidate. Deterministic given ``seed``.
+
+    ``prior`` and ``corrective`` are DemoSets. Returns the candidate model and its manifest entry.
+    """
+    from threadpoolctl import threadpool_limits
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    hyper = starhmm.hyper_of(model)
+    train = list(prior.demos) + list(corrective.demos)
+    with threadpool_limits(1):  # identical arithmetic in any process layout (--jobs N, Dask)
+        steps = starhmm.prepare(model, train)
+        scales = starhmm.Scales.of(steps, hyper)
+        structure = candidate_structure(model, cand)
+        nodes0 = tuple(model.nodes)
+        notes: dict = {}
+        gmm = model.gmm
+        if cand.n_new:
+            new_nodes, gmm, notes = init_new_nodes(model, prior.demos, corrective.demos, cand.n_new, rng, hyper,
+                                                   scales)
+            nodes0 = nodes0 + tuple(new_nodes)
+        res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback)
+        updated, sequences = update_fsa(model, res.nodes, structure, corrective.demos, cand.name)
+    refs = [dict(r) for r in model.trained_on]
+    for ds in (prior, corrective):
+        if ds.path and ds.ref() not in refs:
+            refs.append(ds.ref())
+    updated = updated.with_(gmm=gmm, trained_on=tuple(refs), refit=_learned_record(model, updated, cand, res,
+                                                                                   len(prior.demos), corrective))
+    entry = {
+        "name": cand.name,
+        "node_mod": cand.node_mod,
+        "edge_add": cand.edge_add,
+        "n_new": cand.n_new,
+        "seed": int(seed),
+        "nodes": [{"id": nd.id, "name": nd.name} for nd in updated.nodes],
+        "edges": [list(e) for e in updated.edges],
+        "start": list(updated.start),
+        "em": {"iterations": res.n_iter, "converged": res.converged, "loglik": res.loglik,
+               "loglik_trace": res.loglik_history, "objective_trace": res.history},
+        "corrective_sequences": sequences,
+        "runtime_s": round(time.perf_counter() - t0, 3),
+        **({"new_node_init": notes} if notes else {}),
+    }
+    return updated, entry
+
+
+def _learned_record(model: Model, updated: Model, cand: Candidate, res, n_prior: int, corrective) -> dict:
+    """What the candidate learned from the corrective demos: per existing node refitted by EM, the share of
+    its weight sum_t gamma_t(i) from the corrective demos; the ids of the new nodes the FSA kept."""
+    old = {nd.id for nd in model.nodes}
+    new = [nd.id for nd in updated.nodes if nd.id not in old]
+    if not cand.node_mod and not new:
+        return {}
+    share = {}
+    if cand.node_mod:
+        weight = np.array([p.gamma[:, : model.kappa].sum(axis=0) for p in res.posteriors])
+        tot, corr = weight.sum(axis=0), weight[n_prior:].sum(axis=0)
+        share = {nd.id: float(corr[i] / tot[i]) if tot[i] > 0 else 0.0 for i, nd in enumerate(model.nodes)}
+    return {"demos": corrective.ref(), "share": share, **({"new": new} if new else {})}
+
+
+def candidate_seeds(seed: int, cands: list[Candidate]) -> list[int]:
+    """One seed per candidate, derived from ``seed`` and the candidate's position (any --jobs)."""
+    children = np.random.SeedSequence(seed).spawn(len(cands))
+    return [int(c.generate_state(1)[0]) for c in children]
+
+
+# ---------------------------------------------------------------- all candidates, and the folder they go to
+
+
+def check_inputs(model: Model, prior, corrective) -> None:
+    from itmcd_cli.model.task import check_names
+
+    for ds in (prior, corrective):
+        check_names(model, ds.state_names, ds.action_names, f"{ds.path}/manifest.yaml")
+    if not corrective.demos:
+        raise ItmcdError("no corrective demos", where=f"{corrective.path}/manifest.yaml", field="$.demos")
+
+
+def correct(
+    model: Model, prior, corrective, max_new: int, *, seed: int = 0, jobs: int = 1, dask: str | None = None,
+    progress=None,
+) -> list[tuple[Model, dict]]:
+    """Fit every candidate (in parallel with joblib, or on a Dask cluster); results in candidate order.
+
+    Results are identical for any ``jobs`` and with Dask for the same ``seed``.
+    """
+    import joblib
+
+    check_inputs(model, prior, corrective)
+    cands = candidates(max_new)
+    seeds = candidate_seeds(seed, cands)
+    tasks = [joblib.delayed(run_candidate)(model, prior, corrective, c, s) for c, s in zip(cands, seeds, strict=True)]
+    if jobs == 1 and dask is None:
+        out = []
+        for c, s in zip(cands, seeds, strict=True):
+            cb = progress.iteration(c.name) if progress else None
+            out.append(run_candidate(model, prior, corrective, c, s, callback=cb))
+            if progress:
+                progress.done(c.name, out[-1][1])
+        return out
+    if dask is not None:
+        return _run_dask(tasks, dask, jobs, progress)
+    # the largest candidates (most new nodes, most free parameters) first, so that the workers finish
+    # together; results go back into candidate order
+    order = sorted(range(len(cands)), key=lambda i: (-cands[i].n_new, not cands[i].node_mod, i))
+    results: list = [None] * len(cands)
+    for i, res in zip(order, joblib.Parallel(n_jobs=jobs, return_as="generator")(tasks[i] for i in order),
+                      strict=True):
+        results[i] = res
+        if progress:
+            progress.done(res[1]["name"], res[1])
+    return results
+
+
+def _run_dask(tasks, address: str, jobs: int, progress) -> list:
+    import joblib
+
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ItmcdError("Dask is not installed (pip install 'itmcd[dask]')", where="--dask") from None
+    if address == "local":
+        cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        cluster = None
+        try:
+            client = Client(address, timeout=10)
+        except OSError as exc:
+            raise ItmcdError(f"cannot reach the Dask scheduler ({exc})", where="--dask") from None
+    try:
+        with joblib.parallel_config(backend="dask"):
+            results = joblib.Parallel(n_jobs=-1)(tasks)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    if progress:
+        for _, entry in results:
+            progress.done(entry["name"], entry)
+    return results
+
+
+def write_candidates(folder, model: Model, model_ref: dict, prior, corrective, results, *, max_new: int,
+                     seed: int, prov: dict) -> None:
+    """Write ``manifest.yaml`` and ``NAME/model.yaml`` per candidate (plus ``no-update``) into ``folder``."""
+    from pathlib import Path
+
+    from itmcd_cli.io.files import dump_yaml
+    from itmcd_cli.io.model_file import write_model
+
+    folder = Path(folder)
+    base = {"name": model.name, **model_ref}
+    entries = [{"name": NO_UPDATE, "node_mod": False, "edge_add": False, "n_new": 0,
+                "nodes": [{"id": nd.id, "name": nd.name} for nd in model.nodes],
+                "edges": [list(e) for e in model.edges], "start": list(model.start)}]
+    (folder / NO_UPDATE).mkdir()
+    write_model(folder / NO_UPDATE / "model.yaml",
+                model.with_(name=NO_UPDATE, refit={},
+                            provenance={**prov, "base_model": base, "candidate": NO_UPDATE}))
+    for cand_model, entry in results:
+        (folder / entry["name"]).mkdir()
+        write_model(folder / entry["name"] / "model.yaml",
+                    cand_model.with_(provenance={**prov, "base_model": base, "candidate": entry["name"],
+                                                 "seed": entry["seed"]}))
+        entries.append(entry)
+    doc = {"format": "itmcd.candidates/1", "base_model": base, "prior": prior.ref(), "corrective": corrective.ref(),
+           "max_new": max_new, "seed": seed, "candidates": entries, "provenance": prov}
+    (folder / "manifest.yaml").write_text(dump_yaml(doc))

@@ -1,0 +1,284 @@
+"""Automated initial model (paper §IV-E-2; DESIGN §6): a GMM over (s, a) segments the demos.
+
+1. GMM over the standardised step pairs x_t = [s_t, a_t] of all demos (:mod:`itmcd_cli.model.mixture`):
+   ``components`` given, or chosen by BIC over ``AUTO_COMPONENTS``.
+2. Per-step labels: the most responsible component of each step.
+3. Smoothing into a segmentation: a run of one label shorter than ``min_steps`` steps is absorbed by a
+   neighbouring run (the shortest run first; it joins the neighbour whose component gives its points
+   the higher summed log-density), repeated until every run is at least ``min_steps`` long (or a demo
+   is a single run). ``min_steps`` defaults to ``MIN_DURATION_S`` seconds at the demo set's rate.
+   Components left with too few steps to fit dynamics (``n + m + 1``) are then absorbed the same way.
+4. Initial node parameters: one node per remaining component, from an M-step over the hard segmentation
+   (gamma = the labels, a termination where a run ends, an entry where one starts): dynamics by least
+   squares on the node's steps, termination and initiation classifiers as in EM's M-step.
+5. EM with every transition allowed (every node may follow every node and START), then Viterbi on each
+   demo, collapse, merge into an FSA (:func:`itmcd_cli.model.fsa.merge` with no prior nodes). Nodes no
+   sequence uses are dropped; node ids are renumbered 0.. in order of first use; policies are fitted on
+   the Viterbi segments.
+6. The GMM is stored in the model, for new-primitive initialisation in ``correct`` (§IV-F).
+
+Seeded: the same demos, options and seed give the same model.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.model import dynamics, fsa, kernels, mixture, starhmm
+from itmcd_cli.model.task import Dynamics, Features, Model, Node
+
+AUTO_COMPONENTS = range(2, 13)  # component counts tried by BIC with ``components="auto"``
+MIN_DURATION_S = 0.3            # default minimum segment duration (seconds)
+
+
+# ---------------------------------------------------------------- labels and smoothing
+
+
+def _runs(lab: np.ndarray) -> list[list[int]]:
+    """[label, start, stop) runs of ``lab``."""
+    out = []
+    t = 0
+    while t < len(lab):
+        u = t
+        while u + 1 < len(lab) and lab[u + 1] == lab[t]:
+            u += 1
+        out.append([int(lab[t]), t, u + 1])
+        t = u + 1
+    return out
+
+
+def smooth_labels(lab: np.ndarray, logp: np.ndarray, min_steps: int, banned: set[int] = frozenset()) -> np.ndarray:
+    """Absorb runs shorter than ``min_steps`` (and runs of ``banned`` labels) into a neighbouring run.
+
+    ``lab (N,)`` labels, ``logp (N, C)`` per-step component log-densities. The shortest offending run
+    goes first; it takes the label of the neighbour (previous or next run) under whose component its
+    points have the higher summed log-density. Returns the new labels (N,).
+    """
+    lab = np.asarray(lab, int).copy()
+    while True:  # every pass merges two runs, so this ends
+        runs = _runs(lab)
+        bad = [q for q, r in enumerate(runs) if r[2] - r[1] < min_steps or r[0] in banned]
+        if len(runs) <= 1 or not bad:
+            return lab
+        k = min(bad, key=lambda q: (runs[q][0] not in banned, runs[q][2] - runs[q][1], runs[q][1]))
+        _, a, b = runs[k]
+        options = [runs[q][0] for q in (k - 1, k + 1) if 0 <= q < len(runs)]
+        ok = [c for c in options if c not in banned] or options
+        best = max(ok, key=lambda c: float(logp[a:b, c].sum()))
+        lab[a:b] = best
+
+
+def _absorb_rare(labs, logps, min_steps: int, min_count: int, n_labels: int) -> list[np.ndarray]:
+    """Labels with fewer than ``min_count`` steps in all demos are absorbed by their neighbours."""
+    while True:
+        counts = np.bincount(np.concatenate(labs), minlength=n_labels)
+        banned = {int(c) for c in np.flatnonzero((counts > 0) & (counts < min_count))}
+        if not banned or len(banned) == int(np.sum(counts > 0)):
+            return labs
+        new = [smooth_labels(lab, lp, min_steps, banned) for lab, lp in zip(labs, logps, strict=True)]
+        if all(np.array_equal(a, b) for a, b in zip(new, labs, strict=True)):
+            return labs
+        labs = new
+
+
+def unroll(labs: list[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
+    """Label the k-th run of component c in a demo as its own segment type (c, k).
+
+    Returns the new labels and, per new label, its component (so a primitive a demo repeats, e.g.
+    carrying the pitcher up and back, becomes one node per occurrence instead of a loop).
+    """
+    pairs: dict[tuple[int, int], int] = {}
+    out = []
+    for lab in labs:
+        seen: dict[int, int] = {}
+        new = np.empty_like(lab)
+        for c, a, b in _runs(lab):
+            k = seen.get(c, 0)
+            seen[c] = k + 1
+            new[a:b] = pairs.setdefault((c, k), len(pairs))
+        out.append(new)
+    comp = np.array([c for (c, _k), _ in sorted(pairs.items(), key=lambda kv: kv[1])], dtype=np.int64)
+    return out, comp
+
+
+def segmentation(demos, gmm, min_steps: int, min_count: int, *, unrolled: bool = False) -> list[np.ndarray]:
+    """Smoothed per-step labels of each demo (N_d,), relabelled 0..K-1 by mean relative first use."""
+    logps = [mixture.component_logpdf(gmm, mixture.points([d])) for d in demos]
+    labs = [smooth_labels(np.argmax(lp, axis=1), lp, min_steps) for lp in logps]
+    labs = _absorb_rare(labs, logps, min_steps, min_count, len(gmm.weights))
+    if unrolled:
+        labs, comp = unroll(labs)
+        logps = [lp[:, comp] for lp in logps]
+        labs = _absorb_rare(labs, logps, min_steps, min_count, len(comp))
+    order = _order_of_use(labs)
+    remap = {c: i for i, c in enumerate(order)}
+    return [np.array([remap[int(c)] for c in lab], dtype=np.int64) for lab in labs]
+
+
+# ---------------------------------------------------------------- initial nodes from a segmentation
+
+
+def hard_posteriors(labels: list[np.ndarray], K: int) -> list[kernels.Posterior]:
+    """Posteriors of a hard segmentation: gamma = one-hot labels, terminations/entries at label changes."""
+    out = []
+    for lab in labels:
+        N = len(lab)
+        gamma = np.zeros((N, K))
+        gamma[np.arange(N), lab] = 1.0
+        change = np.r_[False, lab[1:] != lab[:-1]]
+        term = np.zeros((N, K))
+        enter = np.zeros((N, K))
+        idx = np.flatnonzero(change)
+        term[idx, lab[idx - 1]] = 1.0
+        enter[idx, lab[idx]] = 1.0
+        enter[0] = gamma[0]
+        trans = np.zeros((K + 1, K))
+        np.add.at(trans, (lab[idx - 1], lab[idx]), 1.0)
+        trans[K] = gamma[0]
+        out.append(kernels.Posterior(np.nan, gamma, term, enter, trans))
+    return out
+
+
+def _placeholder(i: int, n: int, m: int) -> Node:
+    return Node(i, f"p{i}", np.zeros(n + 1), np.zeros(n + 1), Dynamics(np.eye(n), np.zeros((n, m)), np.eye(n)))
+
+
+def all_transitions(K: int) -> starhmm.Structure:
+    """Every node may follow every node and START; every node free."""
+    return starhmm.Structure(np.ones((K + 1, K), bool), np.ones(K, bool))
+
+
+def forward_transitions(K: int) -> starhmm.Structure:
+    """Left to right: node i may be followed by any node j >= i (in order of first use); START by any."""
+    allowed = np.ones((K + 1, K), bool)
+    allowed[:K] = np.triu(np.ones((K, K), bool))
+    return starhmm.Structure(allowed, np.ones(K, bool))
+
+
+STRUCTURES = ("all", "forward")
+
+
+# ---------------------------------------------------------------- the method
+
+
+def min_steps_of(rate_hz: float, min_duration: float | None) -> int:
+    dur = MIN_DURATION_S if min_duration is None else float(min_duration)
+    return max(1, int(round(dur * float(rate_hz))))
+
+
+def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str = "auto",
+             min_duration: float | None = None, hyper: dict | None = None, structure: str = "all",
+             unrolled: bool = False, where: str = "demos") -> tuple[Model, list[str], dict]:
+    """Build the initial model from the demos of ``ds``; returns it, notes, and a summary for provenance.
+
+    ``structure="all"`` (the paper) lets EM use every transition; ``"forward"`` only left-to-right
+    ones (node order = first use in the segmentation), so the merged FSA has no loop. ``unrolled``
+    makes each occurrence of a component within a demo its own segment type (see :func:`unroll`).
+    """
+    if structure not in STRUCTURES:
+        raise ItmcdError(f"expected one of {', '.join(STRUCTURES)}, got {structure!r}", where="--structure")
+    hyper = {**starhmm.DEFAULT_HYPER, **(hyper or {})}
+    demos = [d for d in ds.demos if d.steps >= 2]
+    if not demos:
+        raise ItmcdError("no demo with at least 2 samples", where=where, field="$.demos")
+    n, m = len(ds.state_names), len(ds.action_names)
+    X = mixture.points(demos)
+    if components == "auto":
+        gmm = mixture.fit_gmm_bic(X, AUTO_COMPONENTS, rng)
+    else:
+        C = int(components)
+        if C < 1:
+            raise ItmcdError(f"must be >= 1 or 'auto', got {components}", where="--components")
+        if C > len(X):
+            raise ItmcdError(f"{C} components for only {len(X)} steps", where="--components")
+        gmm = mixture.fit_gmm(X, C, rng)
+    min_steps = min_steps_of(ds.rate_hz, min_duration)
+    labels = segmentation(demos, gmm, min_steps, n + m + 2, unrolled=unrolled)
+    K = int(max(int(lab.max()) for lab in labels)) + 1
+
+    feats = Features.fit(np.vstack([d.states for d in demos]))
+    base = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
+                 features=feats, nodes=tuple(_placeholder(i, n, m) for i in range(K)), edges=(), start=(),
+                 gmm=gmm, trained_on=(ds.ref(),) if ds.path else (), hyper=dict(hyper))
+    steps = starhmm.prepare(base, demos)
+    scales = starhmm.Scales.of(steps, hyper)
+    structure = all_transitions(K) if structure == "all" else forward_transitions(K)
+    nodes0 = starhmm.m_step(base.nodes, structure, steps, hard_posteriors(labels, K), hyper, scales)
+    notes: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = starhmm.fit_em(nodes0, structure, steps, hyper)
+    notes += [str(c.message) for c in caught]
+    mins = starhmm.phase_steps(demos, hyper["min_phase"])
+    paths = [p for p, _ in starhmm.viterbi(res.nodes, structure, steps, mins)]
+    if any(p.size and p[0] < 0 for p in paths):
+        raise ItmcdError("a demo has zero likelihood under the fitted STARHMM", where=where)
+    model = fsa_from_paths(base, res.nodes, steps, paths)
+    seqs = model_sequences(paths)
+    summary = {"components": int(len(gmm.weights)), "segments_nodes": K, "min_steps": min_steps,
+               "nodes": model.kappa, "iterations": res.n_iter, "converged": res.converged,
+               "loglik_trace": res.loglik_history,
+               "sequences": {d.id: seq for d, seq in zip(demos, seqs, strict=True)}}
+    return model, notes, summary
+
+
+def _order_of_use(paths: list[np.ndarray]) -> list[int]:
+    """Phases in order of (mean relative) first use over the demos."""
+    first: dict[int, list[float]] = {}
+    for p in paths:
+        N = max(1, len(p))
+        seen = set()
+        for t, q in enumerate(p):
+            q = int(q)
+            if q not in seen:
+                seen.add(q)
+                first.setdefault(q, []).append(t / N)
+    return sorted(first, key=lambda q: (float(np.mean(first[q])), q))
+
+
+def fsa_from_paths(base: Model, nodes, steps, paths) -> Model:
+    """Merge the collapsed Viterbi paths into an FSA with no prior nodes; unused nodes dropped."""
+    order = _order_of_use(paths)
+    new_id = {q: i for i, q in enumerate(order)}
+    ids, edges, start = fsa.merge([], [], [], model_sequences(paths))
+    S = np.vstack([st.S for st in steps])
+    A = np.vstack([st.A for st in steps])
+    kept = []
+    for q in order:
+        w = np.concatenate([(p == q).astype(float) for p in paths])
+        nd = nodes[q]
+        kept.append(replace(nd, id=new_id[q], name=f"p{new_id[q]}", policy=dynamics.fit_policy(S, A, w)))
+    assert ids == [nd.id for nd in kept]
+    return base.with_(nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
+
+
+def model_sequences(paths) -> list[list[int]]:
+    """The collapsed node-id sequence of each path (same numbering as :func:`fsa_from_paths`)."""
+    new_id = {q: i for i, q in enumerate(_order_of_use(paths))}
+    return [[new_id[int(q)] for q in fsa.collapse(p)] for p in paths]
+
+
+def per_step_nodes(model: Model, demos) -> list[np.ndarray]:
+    """Node ids of each step of each demo by Viterbi under the model's FSA."""
+    st = starhmm.fsa_structure(model)
+    ids = np.array([nd.id for nd in model.nodes])
+    return [ids[p] for p, _ in starhmm.viterbi(model.nodes, st, starhmm.prepare(model, demos))]
+
+
+# ---------------------------------------------------------------- command line (itmcd init --method gmm)
+
+
+def parse_components(text: str) -> int | str:
+    if str(text).strip().lower() == "auto":
+        return "auto"
+    try:
+        c = int(text)
+    except ValueError:
+        raise ItmcdError(f"expected a positive integer or 'auto', got {text!r}", where="--components") from None
+    if c < 1:
+        raise ItmcdError(f"expected a positive integer or 'auto', got {text!r}", where="--components")
+    return c

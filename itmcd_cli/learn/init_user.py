@@ -1,0 +1,159 @@
+"""User-defined initial model (paper §IV-E-1): one node per step of a task spec, from labelled demos.
+
+- Step data: time step t (s_t, a_t) -> s_{t+1} belongs to the step whose labels contain the demo's label
+  at t. Labels the spec does not list are left out of every node's training data (positives and
+  segments), so nested models built from one pool share identical primitives for common steps.
+- Termination classifier: positive-unlabeled (Elkan & Noto 2008) with the step's goal states (the state
+  each of its segments ends in) as positives and every state of the pool as unlabeled.
+- Initiation classifier: positives are the goal states of the step's parents; for a start node also the
+  states within ``START_RADIUS`` (standardised units) of the first state of each of its segments.
+- Dynamics and policy: fitted on the step's segments.
+- Then EM fine-tunes every node on the demos whose labels the spec covers entirely (unless no_refine).
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.io.files import read_validated
+from itmcd_cli.model import classifiers, dynamics, starhmm
+from itmcd_cli.model.task import Features, Model, Node
+
+START_RADIUS = 0.5  # standardised-state distance to a segment's first state that counts as a start state
+
+
+def read_task(path: Path) -> dict:
+    """Read and check a task spec: unique step names; edges and start refer to steps."""
+    doc = read_validated(path, "task")
+    names = [s["name"] for s in doc["steps"]]
+    where = str(path)
+    for i, nm in enumerate(names):
+        if names.index(nm) != i:
+            raise ItmcdError(f"duplicate step name {nm!r}", where=where, field=f"$.steps[{i}].name")
+    for j, e in enumerate(doc["edges"]):
+        for x in e:
+            if x not in names:
+                raise ItmcdError(f"unknown step {x!r}", where=where, field=f"$.edges[{j}]")
+    for j, s in enumerate(doc["start"]):
+        if s not in names:
+            raise ItmcdError(f"unknown step {s!r}", where=where, field=f"$.start[{j}]")
+    labels = [lab for s in doc["steps"] for lab in s["labels"]]
+    dup = {lab for lab in labels if labels.count(lab) > 1}
+    if dup:
+        raise ItmcdError(f"label {sorted(dup)[0]!r} belongs to two steps", where=where, field="$.steps")
+    return doc
+
+
+def step_of_time(ds, task: dict, where: str) -> tuple[list[np.ndarray], list[str]]:
+    """Per demo, the step index of each time step (-1: label not in the spec); and the unlisted labels."""
+    if ds.label_names is None or any(d.labels is None for d in ds.demos):
+        raise ItmcdError("user-defined init needs step labels in every demo", where=where, field="$.label_names")
+    lab_to_step = {lab: k for k, s in enumerate(task["steps"]) for lab in s["labels"]}
+    lut = np.array([lab_to_step.get(nm, -1) for nm in ds.label_names] + [-1])
+    unlisted = sorted({ds.label_names[i] for d in ds.demos for i in np.unique(d.labels) if i >= 0
+                       and ds.label_names[i] not in lab_to_step})
+    missing = [s["name"] for k, s in enumerate(task["steps"])
+               if not any(np.any(lut[d.labels] == k) for d in ds.demos)]
+    if missing:
+        raise ItmcdError(f"no demo has a label of step {missing[0]!r}", where=where, field="$.label_names")
+    return [lut[d.labels] for d in ds.demos], unlisted
+
+
+def _segments(steps: np.ndarray) -> list[tuple[int, int, int]]:
+    """Runs (step, first t, last t) of a per-time step array (T,), over time steps 0..T-2, skipping -1."""
+    out = []
+    T = len(steps)
+    t = 0
+    while t < T - 1:
+        k = steps[t]
+        u = t
+        while u + 1 < T - 1 and steps[u + 1] == k:
+            u += 1
+        if k >= 0:
+            out.append((int(k), t, u))
+        t = u + 1
+    return out
+
+
+def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dict | None = None,
+              refine: bool = True, where: str = "demos") -> tuple[Model, list[str], dict]:
+    """Build the model; returns it, warnings, and an EM summary (empty without refinement)."""
+    hyper = {**starhmm.DEFAULT_HYPER, **(hyper or {})}
+    per_demo, unlisted = step_of_time(ds, task, where)
+    notes = [f"labels not in the task spec, left out of every node's training data: {', '.join(unlisted)}"] \
+        if unlisted else []
+    all_states = np.vstack([d.states for d in ds.demos])
+    feats = Features.fit(all_states)
+    n = all_states.shape[1]
+    pool = [starhmm.Steps(d.states[:-1], d.actions[:-1], d.states[1:], feats.phi(d.states[:-1])) for d in ds.demos]
+    scales = starhmm.Scales.of(pool, hyper)
+    Phi_all = feats.phi(all_states)
+    names = [s["name"] for s in task["steps"]]
+    K = len(names)
+    segs = [(di, k, a, b) for di, st in enumerate(per_demo) for (k, a, b) in _segments(st)]
+    goal = {k: [] for k in range(K)}
+    first = {k: [] for k in range(K)}
+    for di, k, a, b in segs:
+        goal[k].append(feats.phi(ds.demos[di].states[b + 1][None])[0])
+        first[k].append(feats.phi(ds.demos[di].states[a][None])[0])
+    parents = {k: [names.index(a) for a, b in task["edges"] if b == names[k]] for k in range(K)}
+    start = [names.index(s) for s in task["start"]]
+    S = np.vstack([p.S for p in pool])
+    A = np.vstack([p.A for p in pool])
+    S1 = np.vstack([p.S1 for p in pool])
+    tstep = np.concatenate([st[:-1] for st in per_demo])
+    nodes = []
+    for k in range(K):
+        w = (tstep == k).astype(float)
+        dyn = dynamics.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
+                                    col_scale=scales.col_scale)
+        if dyn is None:
+            raise ItmcdError(f"step {names[k]!r} has only {int(w.sum())} time steps; too few to fit its dynamics",
+                             where=where)
+        term = classifiers.fit_pu(np.array(goal[k]), Phi_all, l2=hyper["l2"], rng=rng)
+        pos = [g for p in parents[k] for g in goal[p]]
+        if k in start:
+            F = np.array(first[k])
+            near = np.min(np.linalg.norm(Phi_all[:, None, 1:] - F[None, :, 1:], axis=2), axis=1) <= START_RADIUS
+            pos += list(Phi_all[near]) + list(F)
+        init = classifiers.fit_pu(np.array(pos), Phi_all, l2=hyper["l2"], rng=rng) if pos else np.zeros(n + 1)
+        nodes.append(Node(k, names[k], init, term, dyn, dynamics.fit_policy(S, A, w)))
+    model = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
+                  features=feats, nodes=tuple(nodes),
+                  edges=tuple(sorted((names.index(a), names.index(b)) for a, b in task["edges"])),
+                  start=tuple(sorted(start)), trained_on=(ds.ref(),) if ds.path else (), hyper=dict(hyper))
+    summary: dict = {}
+    if refine:
+        covered = [d for d, st in zip(ds.demos, per_demo, strict=True) if np.all(st >= 0)]
+        if not covered:
+            notes.append("no demo is covered entirely by the task spec: EM fine-tuning skipped")
+        else:
+            structure = starhmm.fsa_structure(model)
+            structure = starhmm.Structure(structure.allowed, np.ones(K, bool))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                res = starhmm.fit_em(model.nodes, structure, starhmm.prepare(model, covered), hyper)
+            notes += [str(c.message) for c in caught]
+            model = model.with_(nodes=_refit_policies(res.nodes, model, covered, structure))
+            summary = {"demos": [d.id for d in covered], "iterations": res.n_iter, "converged": res.converged,
+                       "loglik_trace": res.loglik_history}
+    return model, notes, summary
+
+
+def _refit_policies(nodes, model: Model, demos, structure) -> tuple[Node, ...]:
+    """Policies refitted on the Viterbi segments after EM (nodes without steps keep theirs)."""
+    from dataclasses import replace
+
+    steps = starhmm.prepare(model, demos)
+    paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps)]
+    S = np.vstack([st.S for st in steps])
+    A = np.vstack([st.A for st in steps])
+    out = []
+    for i, nd in enumerate(nodes):
+        pol = dynamics.fit_policy(S, A, np.concatenate([(p == i).astype(float) for p in paths]))
+        out.append(replace(nd, policy=pol or nd.policy))
+    return tuple(out)

@@ -1,0 +1,102 @@
+"""The (s, a) Gaussian mixture kept in a model: fitting, scoring, anomalies (paper §IV-E-2, §IV-F).
+
+Points are the step pairs x_t = [s_t, a_t], t = 1..N, standardised by the mixture's own center and
+scale. Fitting uses scikit-learn's GaussianMixture (full covariances, seeded); only plain arrays are
+stored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import logsumexp
+from sklearn.mixture import GaussianMixture
+
+from itmcd_cli.model.task import GMM
+
+REG_COVAR = 1e-4     # added to the diagonal of every component's covariance (standardised units)
+ANOMALY_QUANTILE = 0.01  # a corrective point is anomalous when it scores below this quantile of training points
+
+
+def points(demos) -> np.ndarray:
+    """Step pairs [s_t, a_t], t = 1..T-1, of all demos: (sum N, n + m)."""
+    return np.vstack([np.hstack([d.states[:-1], d.actions[:-1]]) for d in demos])
+
+
+def standardiser(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    center = X.mean(axis=0)
+    scale = X.std(axis=0)
+    return center, np.where(scale > 0, scale, 1.0)
+
+
+def fit_gmm(X: np.ndarray, n_components: int, rng: np.random.Generator, *, center=None, scale=None) -> GMM:
+    """GMM with ``n_components`` over the rows of ``X (P, n+m)`` (standardised by center/scale)."""
+    if center is None:
+        center, scale = standardiser(X)
+    Z = (X - center) / scale
+    gm = GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=REG_COVAR,
+                         n_init=3, random_state=int(rng.integers(2**31 - 1)))
+    gm.fit(Z)
+    return GMM(gm.weights_.copy(), gm.means_.copy(), gm.covariances_.copy(), np.asarray(center), np.asarray(scale))
+
+
+def fit_gmm_bic(X: np.ndarray, components: range, rng: np.random.Generator) -> GMM:
+    """The GMM whose component count (from ``components``) has the lowest BIC."""
+    center, scale = standardiser(X)
+    Z = (X - center) / scale
+    best, best_bic = None, np.inf
+    for c in components:
+        if c > len(Z):
+            break
+        gm = GaussianMixture(n_components=c, covariance_type="full", reg_covar=REG_COVAR, n_init=2,
+                             random_state=int(rng.integers(2**31 - 1))).fit(Z)
+        b = gm.bic(Z)
+        if b < best_bic:
+            best, best_bic = gm, b
+    return GMM(best.weights_.copy(), best.means_.copy(), best.covariances_.copy(), center, scale)
+
+
+def component_logpdf(gmm: GMM, X: np.ndarray) -> np.ndarray:
+    """log w_c + log N(z; mu_c, Sigma_c) for each row of ``X`` (raw units): (P, C)."""
+    Z = (X - gmm.center) / gmm.scale
+    out = np.empty((len(Z), len(gmm.weights)))
+    D = Z.shape[1]
+    for c in range(len(gmm.weights)):
+        L = np.linalg.cholesky(gmm.covariances[c])
+        R = np.linalg.solve(L, (Z - gmm.means[c]).T)
+        out[:, c] = (np.log(gmm.weights[c]) - 0.5 * np.sum(R * R, axis=0) - 0.5 * D * np.log(2 * np.pi)
+                     - np.sum(np.log(np.diag(L))))
+    return out
+
+
+def score_samples(gmm: GMM, X: np.ndarray) -> np.ndarray:
+    """Log-density of each row under the mixture (standardised space): (P,)."""
+    return logsumexp(component_logpdf(gmm, X), axis=1)
+
+
+def anomalies(gmm: GMM, X_train: np.ndarray, X_new: np.ndarray, min_points: int,
+              quantile: float = ANOMALY_QUANTILE, margin: float = 0.0) -> np.ndarray:
+    """Indices of rows of ``X_new`` that score more than ``margin`` nats below the ``quantile`` of the
+    training points' scores (log-densities; differences between them do not depend on units).
+
+    At least ``min_points`` rows are returned (the lowest-scoring ones), so a new-node GMM can be fitted.
+    """
+    thr = np.quantile(score_samples(gmm, X_train), quantile) - float(margin)
+    s = score_samples(gmm, X_new)
+    idx = np.flatnonzero(s < thr)
+    if len(idx) < min_points:
+        idx = np.sort(np.argsort(s, kind="stable")[: min(min_points, len(s))])
+    return idx
+
+
+def join(old: GMM, new: GMM, n_old: int, n_new: int) -> GMM:
+    """The components of ``new`` (fitted in its own standardisation) added to ``old``.
+
+    ``new``'s components are mapped into ``old``'s standardised space; weights by point counts.
+    """
+    a = new.scale / old.scale
+    b = (new.center - old.center) / old.scale
+    means = new.means * a + b
+    covs = new.covariances * np.outer(a, a)
+    tot = n_old + n_new
+    w = np.r_[old.weights * n_old / tot, new.weights * n_new / tot]
+    return GMM(w, np.vstack([old.means, means]), np.concatenate([old.covariances, covs]), old.center, old.scale)

@@ -1,0 +1,289 @@
+"""The STARHMM of a task model, and EM over a chosen set of free parameters.
+
+Phases index the model's nodes. For step t (s_t, a_t) -> s_{t+1} of a demo (N = T - 1 steps):
+
+    emission      log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i)
+    termination   beta_i(s_t) = sigmoid(w_i^term . phi(s_t))
+    initiation    Init_ij(s_t) = [j in T(i)] sigmoid(w_j^init . phi(s_t)) pi_ij / sum_k (same for k)
+    transition    M_t[i, j] = (1 - beta_i) [i = j] + beta_i Init_ij          (t >= 1)
+    first phase   Init_{START, j}(s_1)
+
+The allowed-transition function T and the prior pi are a :class:`Structure`; which nodes' parameters
+EM may move is its ``free`` mask. P(s_1) and P(a_t) are common to every model and left out.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from itmcd_cli.model import classifiers, dynamics, kernels
+from itmcd_cli.model.fsa import allowed_fsa
+from itmcd_cli.model.task import Model, Node
+
+DEFAULT_HYPER = {
+    "l2": 1.0,          # L2 penalty on standardised classifier weights (bias free)
+    "ridge": 1e-6,      # ridge on standardised dynamics coefficients, times the number of steps
+    "cov_floor": 0.01,  # Sigma_i >= cov_floor * diag(var of one-step increments)
+    "offset": False,    # dynamics offset c_i (eq. 6 has none); counted in k when used
+    "tol": 1e-5,        # EM stops when the objective changes by less than tol nats per step
+    "max_iter": 50,
+    "min_phase": 0.0,   # seconds: Viterbi paths that build an FSA keep every phase this long (0: the paper)
+    "anomaly_margin": 0.0,  # nats: new-node points score this far below the training points' 1% quantile
+}
+
+
+NEGLIGIBLE = 1e-12  # posterior weight below which a step is left out of a classifier's M-step
+
+
+def hyper_of(model: Model) -> dict:
+    return {**DEFAULT_HYPER, **{k: v for k, v in model.hyper.items() if k in DEFAULT_HYPER}}
+
+
+@dataclass(frozen=True)
+class Steps:
+    """One demo prepared for inference: ``S (N, n)``, ``A (N, m)``, ``S1 (N, n)``, ``Phi (N, d)``."""
+
+    S: np.ndarray
+    A: np.ndarray
+    S1: np.ndarray
+    Phi: np.ndarray
+
+    @property
+    def N(self) -> int:
+        return self.S.shape[0]
+
+
+def prepare(model: Model, demos) -> list[Steps]:
+    """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2."""
+    out = []
+    for d in demos:
+        s, a = np.asarray(d.states, float), np.asarray(d.actions, float)
+        out.append(Steps(s[:-1], a[:-1], s[1:], model.features.phi(s[:-1])))
+    return out
+
+
+@dataclass(frozen=True)
+class Structure:
+    """Allowed transitions ``allowed (kappa+1, kappa)`` (last row START), prior ``pi``, ``free (kappa,)``."""
+
+    allowed: np.ndarray
+    free: np.ndarray
+    prior: np.ndarray | None = None
+
+    @property
+    def W(self) -> np.ndarray:
+        p = np.ones(self.allowed.shape) if self.prior is None else self.prior
+        return self.allowed * p
+
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.allowed, (np.ones(self.allowed.shape) if self.prior is None else self.prior)
+
+
+def fsa_structure(model: Model) -> Structure:
+    """T(i) = {i} ∪ children(i) (eq. 10), nothing free: how a model is scored."""
+    allowed = allowed_fsa([nd.id for nd in model.nodes], model.edges, model.start)
+    return Structure(allowed, np.zeros(model.kappa, bool))
+
+
+def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(log_emit, init_logit, term_logit), each (N, kappa), for one demo."""
+    log_emit = dynamics.log_emission([nd.dynamics for nd in nodes], st.S, st.A, st.S1)
+    init_logit = st.Phi @ np.array([nd.init for nd in nodes]).T
+    term_logit = st.Phi @ np.array([nd.term for nd in nodes]).T
+    return log_emit, init_logit, term_logit
+
+
+def e_step(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[kernels.Posterior]:
+    allowed, prior = structure.kernel_args()
+    return [kernels.forward_backward(*phase_inputs(nodes, st), allowed, prior) for st in steps]
+
+
+def log_likelihoods(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> np.ndarray:
+    """Marginal log-likelihood of each demo: (D,)."""
+    allowed, prior = structure.kernel_args()
+    return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), allowed, prior) for st in steps])
+
+
+def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
+            min_steps: Sequence[int] | None = None) -> list[tuple[np.ndarray, float]]:
+    """Most probable phase path (N,) (phase indices) and its joint log-probability, per demo.
+
+    ``min_steps (D,)``: the shortest segment each demo's path may have (None: 1, any path).
+    """
+    allowed, prior = structure.kernel_args()
+    mins = [1] * len(steps) if min_steps is None else list(min_steps)
+    return [kernels.viterbi(*phase_inputs(nodes, st), allowed, prior, d) for st, d in zip(steps, mins, strict=True)]
+
+
+def phase_steps(demos, seconds: float) -> list[int]:
+    """Per demo (with times ``t (T,)`` in seconds), the number of steps lasting ``seconds`` (at least 1)."""
+    out = []
+    for d in demos:
+        dt = np.diff(np.asarray(d.t, float))
+        out.append(max(1, int(round(seconds / float(np.median(dt))))) if seconds > 0 and dt.size else 1)
+    return out
+
+
+def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None) -> float:
+    """What EM's M-step subtracts from the log-likelihood: the classifiers' L2 penalty and, given the
+    scales and each node's ridge ``lams (kappa,)``, the dynamics' ridge penalty (dynamics.ridge_penalty)."""
+    out = 0.5 * l2 * sum(float(nd.init[1:] @ nd.init[1:] + nd.term[1:] @ nd.term[1:]) for nd in nodes)
+    if scales is not None and lams is not None:
+        out += sum(dynamics.ridge_penalty(nd.dynamics, scales.col_scale, lam)
+                   for nd, lam in zip(nodes, lams, strict=True))
+    return out
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Data-derived scales fixed for one EM run: covariance floor (n,), regressor std (n+m(+1),)."""
+
+    floor: np.ndarray
+    col_scale: np.ndarray
+
+    @staticmethod
+    def of(steps: Sequence[Steps], hyper: dict) -> Scales:
+        S = np.vstack([st.S for st in steps])
+        A = np.vstack([st.A for st in steps])
+        floor = dynamics.increment_floor([(st.S, st.A, st.S1) for st in steps], hyper["cov_floor"])
+        return Scales(floor, dynamics.regressor_scale(S, A, hyper["offset"]))
+
+
+def m_step(
+    nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], posts: Sequence[kernels.Posterior],
+    hyper: dict, scales: Scales, ref_weight: np.ndarray | None = None,
+) -> tuple[Node, ...]:
+    """Maximise the expected complete-data log-likelihood (minus penalties) over the free nodes.
+
+    ``ref_weight (kappa,)`` fixes each node's ridge at ``ridge × ref_weight`` (EM passes the weights of
+    its first E-step, so the objective stays the same through a run); None uses the current weights.
+    """
+    free = np.asarray(structure.free, bool)
+    kappa = len(nodes)
+    S = np.vstack([st.S for st in steps])
+    A = np.vstack([st.A for st in steps])
+    S1 = np.vstack([st.S1 for st in steps])
+    Phi = np.vstack([st.Phi for st in steps])
+    gamma = np.vstack([p.gamma for p in posts])
+    enter = np.vstack([p.enter_post for p in posts])
+    rows = np.zeros((len(Phi), kappa + 1))
+    rows[:, :kappa] = np.vstack([p.term_post for p in posts])
+    firsts = np.cumsum([0] + [st.N for st in steps[:-1]])
+    rows[firsts, kappa] = 1.0
+    # termination pairs: features phi(s_t), t >= 1, label eps_{t-1} for phase rho_{t-1}
+    tX = np.vstack([st.Phi[1:] for st in steps])
+    tpos = np.vstack([p.term_post[1:] for p in posts])
+    tall = np.vstack([p.gamma[:-1] for p in posts])
+
+    new = list(nodes)
+    for i in np.flatnonzero(free):
+        nd = nodes[i]
+        dyn = dynamics.fit_dynamics(S, A, S1, gamma[:, i], floor=scales.floor, ridge=hyper["ridge"],
+                                    offset=hyper["offset"], col_scale=scales.col_scale,
+                                    ref_weight=None if ref_weight is None else float(ref_weight[i]))
+        on = tall[:, i] > NEGLIGIBLE  # steps where node i may be active: the others weigh nothing
+        term = classifiers.fit_logistic(tX[on], tpos[on, i], tall[on, i] - tpos[on, i], l2=hyper["l2"], w0=nd.term)
+        new[i] = replace(nd, dynamics=dyn if dyn is not None else nd.dynamics, term=term)
+    Wt0 = np.array([nd.init for nd in new])
+    on = (enter.sum(axis=1) + rows.sum(axis=1)) > NEGLIGIBLE  # steps where an initiation may happen
+    Wt = classifiers.fit_initiation(Wt0, Phi[on], enter[on], rows[on], structure.W, l2=hyper["l2"], free=free)
+    return tuple(replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(new))
+
+
+@dataclass(frozen=True)
+class EMResult:
+    nodes: tuple[Node, ...]
+    loglik: float                 # summed marginal log-likelihood of the final nodes
+    history: list[float]          # objective (loglik - penalty) after each E-step
+    loglik_history: list[float]
+    n_iter: int
+    converged: bool
+    posteriors: list = field(default_factory=list, repr=False)
+
+
+def objective_drop(before: float, after: float) -> float:
+    """How much EM's objective fell from ``before`` to ``after`` (nats), 0 within the optimiser's tolerance
+    (1e-6 relative): what EM warns about."""
+    drop = before - after
+    return float(drop) if drop > 1e-6 * max(1.0, abs(before)) else 0.0
+
+
+def project_onto_floor(nodes: Sequence[Node], free: np.ndarray, floor: np.ndarray) -> tuple[Node, ...]:
+    """Free nodes' Sigma moved onto {Sigma >= diag(floor)} (the M-step's feasible set), others unchanged.
+
+    The floor comes from this run's data, so a node fitted earlier on other data (``correct`` refitting
+    an existing node on prior + corrective demos) can start below it; without this, the first M-step
+    would make that move and EM's objective could drop at iteration 1.
+    """
+    out = []
+    for nd, f in zip(nodes, np.asarray(free, bool), strict=True):
+        if f and not dynamics.above_floor(nd.dynamics.Sigma, floor):
+            Sig = dynamics.floor_covariance(nd.dynamics.Sigma, floor)
+            nd = replace(nd, dynamics=replace(nd.dynamics, Sigma=Sig))
+        out.append(nd)
+    return tuple(out)
+
+
+def fit_em(
+    nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], hyper: dict, *,
+    callback: Callable[[int, float], None] | None = None,
+) -> EMResult:
+    """EM (see :func:`_fit_em`) with one BLAS thread: its matrices are small, and threads only add overhead
+    (and make results depend on the thread count)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return _fit_em(nodes, structure, steps, hyper, callback=callback)
+
+
+def _fit_em(
+    nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], hyper: dict, *,
+    callback: Callable[[int, float], None] | None = None,
+) -> EMResult:
+    """EM for the free nodes of ``structure``. Monitors loglik - penalty; a final E-step is included.
+
+    Stops when the objective changes by less than ``hyper['tol']`` per step (nats per step: unlike a
+    change relative to the objective, this does not depend on the units of the states) or after
+    ``max_iter`` M-steps; warns if the objective drops by more than the optimiser's tolerance.
+    """
+    scales = Scales.of(steps, hyper)
+    n_steps = max(1, sum(st.N for st in steps))
+    nodes = project_onto_floor(nodes, structure.free, scales.floor)
+    posts = e_step(nodes, structure, steps)
+    ll = float(sum(p.loglik for p in posts))
+    # each node's ridge is fixed for the run at ridge x its weight in the first E-step
+    ref_weight = np.sum([p.gamma.sum(axis=0) for p in posts], axis=0) if np.isfinite(ll) else None
+    lams = None if ref_weight is None else hyper["ridge"] * ref_weight
+
+    def objective(nodes_, ll_):
+        return ll_ - penalty(nodes_, hyper["l2"], scales, lams)
+
+    obj = objective(nodes, ll)
+    history, ll_hist = [obj], [ll]
+    converged = not np.any(structure.free)
+    it = 0
+    while not converged and it < int(hyper["max_iter"]) and np.isfinite(obj):
+        it += 1
+        cand = m_step(nodes, structure, steps, posts, hyper, scales, ref_weight)
+        cposts = e_step(cand, structure, steps)
+        cll = float(sum(p.loglik for p in cposts))
+        cobj = objective(cand, cll)
+        if not np.isfinite(cobj):
+            warnings.warn("EM: M-step gave a non-finite likelihood; keeping the previous parameters",
+                          stacklevel=2)
+            break
+        drop = objective_drop(obj, cobj)
+        if drop:
+            warnings.warn(f"EM: objective dropped by {drop:.3g} at iteration {it}", stacklevel=2)
+        nodes, posts, ll = cand, cposts, cll
+        history.append(cobj)
+        ll_hist.append(cll)
+        if callback is not None:
+            callback(it, cll)
+        converged = abs(cobj - obj) <= hyper["tol"] * n_steps
+        obj = cobj
+    return EMResult(nodes, ll, history, ll_hist, it, bool(converged), posts)

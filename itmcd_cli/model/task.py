@@ -1,0 +1,155 @@
+"""The task model: an FSA of motion primitives, as frozen data, and its parameter count k.
+
+A node (primitive) i has initiation and termination logistic classifiers over the feature map
+phi(s) = [1, (s - mean) / scale] (d = n + 1), linear-Gaussian dynamics
+s_{t+1} ~ N(A_i s_t + B_i a_t (+ c_i), Sigma_i) and optionally a linear-Gaussian policy
+a_t ~ N(K_i s_t + k_i, Sigma^pi_i).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.model.fsa import eta, graph
+
+
+@dataclass(frozen=True)
+class Features:
+    """Standardisation of the state: ``mean (n,)``, ``scale (n,)`` (> 0)."""
+
+    mean: np.ndarray
+    scale: np.ndarray
+
+    def phi(self, states: np.ndarray) -> np.ndarray:
+        """``states (T, n)`` -> ``(T, d)`` with a leading bias column."""
+        z = (np.asarray(states, float) - self.mean) / self.scale
+        return np.hstack([np.ones((z.shape[0], 1)), z])
+
+    @staticmethod
+    def fit(states: np.ndarray) -> Features:
+        """Mean and standard deviation of ``states (T, n)``; constant columns get scale 1."""
+        mean = states.mean(axis=0)
+        scale = states.std(axis=0)
+        scale = np.where(scale > 1e-12 * np.maximum(1.0, np.abs(mean)), scale, 1.0)
+        return Features(mean, scale)
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """``s' ~ N(A s + B a + c, Sigma)``: ``A (n, n)``, ``B (n, m)``, ``Sigma (n, n)``, ``c (n,)`` or None."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Sigma: np.ndarray
+    c: np.ndarray | None = None
+
+    def mean(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Predicted next states ``(N, n)`` from ``states (N, n)``, ``actions (N, m)``."""
+        out = states @ self.A.T + actions @ self.B.T
+        return out + self.c if self.c is not None else out
+
+    @property
+    def n_params(self) -> int:
+        n, m = self.B.shape
+        return n * n + n * m + n * (n + 1) // 2 + (n if self.c is not None else 0)
+
+
+@dataclass(frozen=True)
+class Policy:
+    """``a ~ N(K s + k, Sigma)``: ``K (m, n)``, ``k (m,)``, ``Sigma (m, m)``. Not counted in AIC."""
+
+    K: np.ndarray
+    k: np.ndarray
+    Sigma: np.ndarray
+
+
+@dataclass(frozen=True)
+class Node:
+    id: int
+    name: str
+    init: np.ndarray  # (d,) initiation weights, bias first
+    term: np.ndarray  # (d,) termination weights, bias first
+    dynamics: Dynamics
+    policy: Policy | None = None
+
+
+@dataclass(frozen=True)
+class GMM:
+    """Mixture over standardised (s, a): ``weights (C,)``, ``means (C, n+m)``, ``covariances (C, n+m, n+m)``.
+
+    ``center``/``scale`` (n+m,) standardise x = [s, a] as (x - center) / scale (a file without them
+    gets the model's state features and unscaled actions).
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    center: np.ndarray
+    scale: np.ndarray
+
+
+@dataclass(frozen=True)
+class Model:
+    """A task model. ``edges`` and ``start`` refer to node ids; node order is the phase order."""
+
+    name: str
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    features: Features
+    nodes: tuple[Node, ...]
+    edges: tuple[tuple[int, int], ...]
+    start: tuple[int, ...]
+    gmm: GMM | None = None
+    trained_on: tuple[dict, ...] = ()
+    hyper: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+    # {"demos": {path, sha256}, "share": {node id: float}, "new": [node id]}: what ``correct`` learned from them
+    refit: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def m(self) -> int:
+        return len(self.action_names)
+
+    @property
+    def kappa(self) -> int:
+        return len(self.nodes)
+
+    def index(self) -> dict[int, int]:
+        """Node id -> phase index."""
+        return {node.id: i for i, node in enumerate(self.nodes)}
+
+    def with_(self, **changes) -> Model:
+        return replace(self, **changes)
+
+
+def check_names(model: Model, state_names, action_names, where: str) -> None:
+    """A demo set must use the model's state and action names, in order."""
+    if tuple(state_names) != model.state_names:
+        raise ItmcdError(f"state names {list(state_names)} differ from the model's {list(model.state_names)}",
+                         where=where, field="$.state_names")
+    if tuple(action_names) != model.action_names:
+        raise ItmcdError(f"action names {list(action_names)} differ from the model's {list(model.action_names)}",
+                         where=where, field="$.action_names")
+
+
+def node_params(model: Model) -> dict[int, int]:
+    """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|).
+
+    eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START a parent of the start nodes; policies
+    are not counted.
+    """
+    g = graph([nd.id for nd in model.nodes], model.edges, model.start)
+    d = model.n + 1
+    return {nd.id: eta(g, nd.id) * 2 * d + nd.dynamics.n_params for nd in model.nodes}
+
+
+def n_params(model: Model) -> int:
+    """k of eqs. 12-13 for the model's FSA."""
+    return sum(node_params(model).values())

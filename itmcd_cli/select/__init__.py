@@ -1,0 +1,1 @@
+"""Scoring models on demos (log-likelihoods, k, AIC/BIC/mixed) and selecting among candidates."""

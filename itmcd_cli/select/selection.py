@@ -1,0 +1,222 @@
+"""Model selection (paper §IV-D): Viterbi under T(i) = {i} ∪ children(i), k by eqs. 12-13, AIC, BIC or mixed.
+
+For each model, L is the product over the evaluated demos of the Viterbi path probabilities;
+AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L; mixed = 2 k_known + k_learned ln(#steps) - 2 ln L, where
+k_learned counts the parameters a correction learned from the evaluated demos: its new nodes and, under
+the "refit" penalty, the refitted share of existing nodes); the lowest wins, ties going to the smaller k, then
+to ``no-update``.
+A model that cannot explain a demo (ln L = -inf) scores +inf, printed ``inf``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from itmcd_cli.errors import ItmcdError
+from itmcd_cli.io.files import read_validated
+from itmcd_cli.io.model_file import read_model
+from itmcd_cli.model.task import Model, check_names
+from itmcd_cli.select import scoring
+
+CRITERIA = ("aic", "bic", "mixed")
+NO_UPDATE = "no-update"  # the name of the unchanged model among the candidates
+
+
+@dataclass(frozen=True)
+class Table:
+    """Viterbi log-likelihoods ``loglik[model][demo]``, parameter counts ``k[model]``, demo step counts."""
+
+    models: list[str]
+    demos: list[str]
+    k: dict[str, int]
+    loglik: dict[str, dict[str, float]]
+    steps: dict[str, int]
+    k_refit: dict[str, float] | None = None  # parameters refitted on the evaluated demos (penalty "refit")
+    k_new: dict[str, int] | None = None  # parameters of the nodes a correction added (part of k)
+
+    def k_eff(self, model: str) -> float:
+        """The k a score uses: eq. 12's k, plus the refitted parameters under the "refit" penalty."""
+        return self.k[model] + (self.k_refit[model] if self.k_refit else 0.0)
+
+    def k_added(self, model: str) -> int:
+        """Parameters of the nodes a correction added (0 without ``k_new``)."""
+        return self.k_new[model] if self.k_new else 0
+
+    def k_learned(self, model: str) -> float:
+        """Parameters learned from the evaluated demos: new nodes', plus the refitted ones under "refit"."""
+        return self.k_added(model) + (self.k_refit[model] if self.k_refit else 0.0)
+
+    def total(self, model: str) -> float:
+        return float(sum(self.loglik[model][d] for d in self.demos))
+
+    def score(self, model: str, criterion: str, demo: str | None = None) -> float:
+        ll = self.total(model) if demo is None else self.loglik[model][demo]
+        if criterion == "aic":
+            return scoring.aic(ll, self.k_eff(model))
+        n = sum(self.steps.values()) if demo is None else self.steps[demo]
+        if criterion == "mixed":
+            return scoring.mixed(ll, self.k[model] - self.k_added(model), self.k_learned(model), n)
+        return scoring.bic(ll, self.k_eff(model), n)
+
+    def ranking(self, criterion: str) -> list[str]:
+        """Models from best to worst: lowest score, then smallest k, then ``no-update``, then name.
+
+        (An edit that changed nothing ties exactly with ``no-update``; the unchanged model wins.)
+        """
+        return sorted(self.models, key=lambda m: (self.score(m, criterion), self.k[m], m != NO_UPDATE, m))
+
+    def decision(self, criterion: str) -> tuple[str, float, str | None]:
+        """(selected, margin to the runner-up, runner-up)."""
+        r = self.ranking(criterion)
+        if len(r) < 2:
+            return r[0], math.inf, None
+        a, b = self.score(r[0], criterion), self.score(r[1], criterion)
+        return r[0], (b - a) if math.isfinite(a) else math.nan, r[1]
+
+
+PENALTIES = ("paper", "refit")
+
+
+def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper") -> Table:
+    """Viterbi log-likelihoods of every model on every demo of ``ds``.
+
+    ``penalty``: "paper" is eq. 12's k; "refit" adds, per model, the parameters of existing nodes that
+    ``correct`` re-estimated partly on these very demos (sum_i share_i k_i, see scoring.refit_params):
+    without it, a refit of unchanged structure always beats ``no-update`` by in-sample optimism.
+    """
+    names = [m.name for m in models]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ItmcdError(f"two models are named {sorted(dup)[0]!r}; model names must differ", where="--model")
+    loglik, k = {}, {}
+    for m in models:
+        check_names(m, ds.state_names, ds.action_names, demos_where)
+        sc = scoring.score_model(m, ds)
+        loglik[m.name] = {d.id: d.viterbi_loglik for d in sc.demos}
+        k[m.name] = sc.k
+    k_refit = {m.name: scoring.refit_params(m, ds.sha256) for m in models} if penalty == "refit" else None
+    k_new = {m.name: scoring.new_params(m, ds.sha256) for m in models}
+    return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit, k_new)
+
+
+def score_tables(models: list[Model], ds, demos_where: str) -> dict[str, Table]:
+    """:func:`score_table` under every penalty (``PENALTIES``), from one Viterbi scoring of the models."""
+    refit = score_table(models, ds, demos_where, penalty="refit")
+    return {"paper": replace(refit, k_refit=None), "refit": refit}
+
+
+def load_candidates(folder: Path) -> list[Model]:
+    """The ``no-update`` model and every candidate of a ``correct`` output, checked to share one base model."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ItmcdError("candidates folder not found", where=str(folder))
+    mpath = folder / "manifest.yaml"
+    doc = read_validated(mpath, "candidates")
+    base = doc["base_model"]["sha256"]
+    models = []
+    for entry in doc["candidates"]:
+        path = folder / entry["name"] / "model.yaml"
+        m = read_model(path)
+        made_from = (m.provenance.get("base_model") or {}).get("sha256")
+        if made_from != base:
+            raise ItmcdError(f"made from another model (base sha256 {str(made_from)[:12]}..., the manifest's "
+                             f"{base[:12]}...)", where=str(path), field="$.provenance.base_model")
+        if m.name != entry["name"]:
+            raise ItmcdError(f"model name {m.name!r} differs from the manifest's {entry['name']!r}", where=str(path),
+                             field="$.name")
+        models.append(m)
+    return models
+
+
+def _fmt(x: float) -> str:
+    return "inf" if x == math.inf else ("-inf" if x == -math.inf else f"{x:.2f}")
+
+
+def markdown(table: Table, criterion: str) -> str:
+    """Demos as rows, models as columns (like Fig. 6); the best per row in bold; an 'all demos' row."""
+    rows = list(table.demos) + (["all demos"] if len(table.demos) > 1 else [])
+    head = f"| {criterion.upper()} | " + " | ".join(table.models) + " |"
+    lines = [head, "|" + "---|" * (len(table.models) + 1)]
+    lines.append("| k | " + " | ".join(str(table.k[m]) for m in table.models) + " |")
+    if table.k_refit and any(table.k_refit.values()):
+        lines.append("| k refit | " + " | ".join(f"{table.k_refit[m]:.1f}" for m in table.models) + " |")
+    for r in rows:
+        demo = None if r == "all demos" else r
+        vals = {m: table.score(m, criterion, demo) for m in table.models}
+        best = min(vals.values())
+        cells = [f"**{_fmt(v)}**" if v == best and math.isfinite(v) else _fmt(v) for v in vals.values()]
+        lines.append(f"| {r} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def scores_csv(table: Table, criterion: str) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["model", "demo", "loglik", "k", "score", *CRITERIA, "steps", "k_refit", "k_new"])
+    for m in table.models:
+        for d in table.demos:
+            w.writerow([m, d, repr(table.loglik[m][d]), table.k[m], _fmt_csv(table.score(m, criterion, d)),
+                        *(_fmt_csv(table.score(m, c, d)) for c in CRITERIA), table.steps[d],
+                        repr(table.k_refit[m]) if table.k_refit else "0.0", table.k_added(m)])
+    return buf.getvalue()
+
+
+def read_scores_csv(path: Path) -> Table:
+    """The :class:`Table` a ``scores.csv`` was written from (its scores recomputed from loglik, k, steps)."""
+    loglik: dict[str, dict[str, float]] = {}
+    k, k_refit, k_new, steps = {}, {}, {}, {}
+    with Path(path).open() as f:
+        for row in csv.DictReader(f):
+            m, d = row["model"], row["demo"]
+            loglik.setdefault(m, {})[d] = float(row["loglik"])
+            k[m], k_refit[m], k_new[m] = int(row["k"]), float(row["k_refit"]), int(row.get("k_new") or 0)
+            steps[d] = int(row["steps"])
+    return Table(list(loglik), list(steps), k, loglik, steps, k_refit, k_new)
+
+
+def _fmt_csv(x: float) -> str:
+    return "inf" if x == math.inf else repr(float(x))
+
+
+def report(table: Table, criterion: str) -> dict:
+    """Exactly the object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value, which
+    under ``--penalty refit`` uses k + k_refit; k_refit itself is in scores.csv)."""
+    selected, _, _ = table.decision(criterion)
+    return {"criterion": criterion, "selected": selected,
+            "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
+                       for m in table.models]}
+
+
+def decision_lines(table: Table, criterion: str) -> list[str]:
+    out = []
+    for crit in [criterion] + [c for c in CRITERIA if c != criterion]:
+        sel, margin, runner = table.decision(crit)
+        tail = f" ({crit.upper()} margin {_fmt(margin)} over {runner})" if runner else ""
+        mark = "selected" if crit == criterion else f"with {crit.upper()}, would select"
+        out.append(f"{mark}: {sel}{tail}")
+    return out
+
+
+def write_selection(folder: Path, table: Table, models: list[Model], criterion: str) -> None:
+    """scores.csv, scores.md, report.json and selected/ (model.yaml, model.dot, svg when Graphviz is there)."""
+    from itmcd_cli.io.export import write_views
+    from itmcd_cli.io.model_file import write_model
+
+    folder = Path(folder)
+    (folder / "scores.csv").write_text(scores_csv(table, criterion))
+    others = [c for c in CRITERIA if c != criterion]
+    md = markdown(table, criterion) + "".join("\n" + markdown(table, c) for c in others)
+    md += "\n" + "\n".join(decision_lines(table, criterion)) + "\n"
+    (folder / "scores.md").write_text(md)
+    (folder / "report.json").write_text(json.dumps(report(table, criterion), indent=2) + "\n")
+    selected = table.decision(criterion)[0]
+    chosen = next(m for m in models if m.name == selected)
+    sel = folder / "selected"
+    sel.mkdir()
+    write_model(sel / "model.yaml", chosen)
+    write_views(sel, chosen, ["dot", "svg"])
