@@ -101,12 +101,12 @@ def run() -> dict:
     nodes = tuple(chain3.nodes)
     posts = starhmm.e_step(nodes, structure, steps)
     nodes = starhmm.m_step(nodes, structure, steps, posts, hyper, scales)  # a realistic (non-true) start
-    allowed, prior_w = structure.kernel_args()
+    allowed, pi = structure.kernel_args()
     inputs = [starhmm.phase_inputs(nodes, st) for st in steps]
 
     def fb():
         for x in inputs:
-            kernels.forward_backward(*x, allowed, prior_w)
+            kernels.forward_backward(*x, allowed, pi)
 
     def em():
         p = starhmm.e_step(nodes, structure, steps)

@@ -27,21 +27,21 @@ def _model(T: int, K: int, seed: int = 0):
     allowed = rng.random((K + 1, K)) < 0.5
     allowed[np.arange(K), np.arange(K)] = True
     allowed[K, 0] = True
-    prior = rng.uniform(0.1, 1.0, size=(K + 1, K))
+    pi = rng.uniform(0.1, 1.0, size=(K + 1, K))
     b_init = rng.normal(size=K)
     b_term = rng.normal(size=K) - 1.0
     log_emit = rng.normal(scale=3.0, size=(T, K))
     init_logit = np.tile(b_init, (T, 1))
     term_logit = np.tile(b_term, (T, 1))
     # equivalent stationary HMM
-    W = np.where(allowed, prior, 0.0)
+    W = np.where(allowed, pi, 0.0)
     sig = 1.0 / (1.0 + np.exp(-b_init))
     init = W * sig[None, :]
     init /= init.sum(1, keepdims=True)
     beta = 1.0 / (1.0 + np.exp(-b_term))
     transmat = beta[:, None] * init[:K] + np.diag(1.0 - beta)
     startprob = init[K]
-    return (log_emit, init_logit, term_logit, allowed, prior), startprob, transmat
+    return (log_emit, init_logit, term_logit, allowed, pi), startprob, transmat
 
 
 def _median_time(fn, repeats: int) -> float:

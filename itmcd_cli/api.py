@@ -2,11 +2,12 @@
 
     from itmcd_cli import api
 
-    api.simulate("blocksort", "red", n=4, seed=1, out="rec/red")
-    demos = api.ingest(sorted(Path("rec/red").glob("*.mcap")), mapping="rec/red/mapping.yaml", out="demos/red")
-    model = api.init("demos/red", out="models/R", method="user", name="R", task="data/blocksort/tasks/R.yaml")
-    cands = api.correct(model.path, prior="demos/red", corrective="demos/right", out="cands", max_new=2)
-    sel = api.select("demos/right", out="sel", candidates=cands.out)
+    for scenario, n, seed in (("red-left", 4, 1), ("red-right", 1, 2)):
+        rec = api.simulate("blocksort", scenario, n=n, seed=seed, out=f"rec/{scenario}")
+        api.ingest(sorted(rec.glob("*.mcap")), mapping=rec / "mapping.yaml", out=f"demos/{scenario}")
+    model = api.init("demos/red-left", out="models/L", name="L", task="data/blocksort/tasks/R.yaml")
+    cands = api.correct(model.path, prior="demos/red-left", corrective="demos/red-right", out="cands", max_new=2)
+    sel = api.select("demos/red-right", out="sel", candidates=cands.out)
     print(sel.selected, sel.margin, sel.runner_up)
     api.export(sel.model_path, out="views")
 

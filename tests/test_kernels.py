@@ -18,10 +18,10 @@ NEG_INF = -np.inf
 # ----------------------------------------------------------------------------------------------
 
 
-def _log_init_table(init_logit, allowed, prior):
+def _log_init_table(init_logit, allowed, pi):
     """logInit[t, i, j] for every step t and row i (row K = START), from the definition."""
     n, k = init_logit.shape
-    W = np.where(allowed, prior, 0.0)
+    W = np.where(allowed, pi, 0.0)
     with np.errstate(divide="ignore"):
         logW = np.log(W)
     logsig = -np.logaddexp(0.0, -init_logit)
@@ -35,10 +35,10 @@ def _log_init_table(init_logit, allowed, prior):
     return out
 
 
-def brute_force(log_emit, init_logit, term_logit, allowed, prior):
+def brute_force(log_emit, init_logit, term_logit, allowed, pi):
     """Enumerate every phase path and every termination configuration."""
     n, k = log_emit.shape
-    log_init = _log_init_table(init_logit, allowed, prior)
+    log_init = _log_init_table(init_logit, allowed, pi)
     logb = -np.logaddexp(0.0, -term_logit)
     log1mb = -np.logaddexp(0.0, term_logit)
     records = []
@@ -81,14 +81,14 @@ def brute_force(log_emit, init_logit, term_logit, allowed, prior):
     return loglik, gamma, term_post, enter_post, trans, np.array(best), path_lp[best]
 
 
-def _graph(k, edges, start, prior_zero=()):
+def _graph(k, edges, start, pi_zero=()):
     allowed = np.zeros((k + 1, k), dtype=bool)
     allowed[np.arange(k), np.arange(k)] = True
     for i, j in edges:
         allowed[i, j] = True
     for j in start:
         allowed[k, j] = True
-    return allowed, prior_zero
+    return allowed, pi_zero
 
 
 GRAPHS = {
@@ -96,7 +96,7 @@ GRAPHS = {
     "branch": (3, [(0, 1), (0, 2)], [0], ()),
     "loop": (3, [(0, 1), (1, 2), (2, 0)], [0], ()),
     "multi_start": (3, [(0, 2), (1, 0)], [0, 1, 2], ()),
-    # allowed but prior 0 counts as forbidden; several START children, one with prior 0
+    # allowed but pi 0 counts as forbidden; several START children, one with pi 0
     "forbidden": (3, [(0, 1), (0, 2), (1, 2), (2, 1)], [0, 1, 2], ((0, 2), (3, 1), (2, 2))),
     "two_nodes": (2, [(0, 1), (1, 0)], [0, 1], ()),
     "single": (1, [], [0], ()),
@@ -104,16 +104,16 @@ GRAPHS = {
 
 
 def _random_model(name, n, seed, scale=2.0):
-    k, edges, start, prior_zero = GRAPHS[name]
+    k, edges, start, pi_zero = GRAPHS[name]
     allowed, _ = _graph(k, edges, start)
     rng = np.random.default_rng(seed)
-    prior = rng.uniform(0.2, 2.0, size=(k + 1, k))
-    for i, j in prior_zero:
-        prior[i, j] = 0.0
+    pi = rng.uniform(0.2, 2.0, size=(k + 1, k))
+    for i, j in pi_zero:
+        pi[i, j] = 0.0
     log_emit = rng.normal(scale=scale, size=(n, k))
     init_logit = rng.normal(scale=2.0, size=(n, k))
     term_logit = rng.normal(scale=2.0, size=(n, k))
-    return log_emit, init_logit, term_logit, allowed, prior
+    return log_emit, init_logit, term_logit, allowed, pi
 
 
 def _check_against_brute(args):
@@ -151,13 +151,13 @@ def test_brute_force_longer_chain():
 def test_brute_force_extreme_values():
     """Initiation logits near -900 (exact Init rows) and emission gaps of ~1000 nats (exact columns)."""
     n = 6
-    log_emit, init_logit, term_logit, allowed, prior = _random_model("loop", n, 3)
+    log_emit, init_logit, term_logit, allowed, pi = _random_model("loop", n, 3)
     init_logit[2:4, 1:] = -900.0 + np.arange(4).reshape(2, 2)  # rows 1, 2 need exact Init rows
     init_logit[2:4, 0] = 1.0
     log_emit[3, 0] = 0.0
     log_emit[3, 1:] = -1000.0  # per-step forward normaliser underflows for some states
     log_emit[4, :] = [-1200.0, 3.0, -1100.0]
-    args = (log_emit, init_logit, term_logit, allowed, prior)
+    args = (log_emit, init_logit, term_logit, allowed, pi)
     _check_against_brute(args)
 
 
@@ -171,12 +171,12 @@ def test_stationary_matches_hmmlearn():
     k, d, n = 3, 2, 400
     allowed, _ = _graph(k, [(0, 1), (1, 2), (2, 0), (0, 2)], [0, 1])
     rng = np.random.default_rng(11)
-    prior = rng.uniform(0.5, 2.0, size=(k + 1, k))
+    pi = rng.uniform(0.5, 2.0, size=(k + 1, k))
     b_init = rng.normal(size=k)
     b_term = rng.normal(size=k) - 1.5
     init_logit = np.tile(b_init, (n, 1))
     term_logit = np.tile(b_term, (n, 1))
-    log_init = _log_init_table(init_logit[:2], allowed, prior)[1]
+    log_init = _log_init_table(init_logit[:2], allowed, pi)[1]
     beta = 1.0 / (1.0 + np.exp(-b_term))
     M = beta[:, None] * np.exp(log_init[:k]) + np.diag(1.0 - beta)
     startprob = np.exp(log_init[k])
@@ -199,7 +199,7 @@ def test_stationary_matches_hmmlearn():
         warnings.simplefilter("ignore", RuntimeWarning)
         want_ll = model.score(X)
         want_lp, want_path = model.decode(X, algorithm="viterbi")
-    args = (log_emit, init_logit, term_logit, allowed, prior)
+    args = (log_emit, init_logit, term_logit, allowed, pi)
     np.testing.assert_allclose(forward_backward(*args).loglik, want_ll, rtol=1e-9)
     path, logp = viterbi(*args)
     np.testing.assert_array_equal(path, want_path)
@@ -216,10 +216,10 @@ def test_stationary_wide_gaps_skipped_phase_matches_hmmlearn():
     hmm = pytest.importorskip("hmmlearn.hmm")
     k, n = 3, 100
     allowed, _ = _graph(k, [(0, 1), (1, 2)], [0])
-    prior = np.ones((k + 1, k))
+    pi = np.ones((k + 1, k))
     init_logit = np.tile([0.3, -0.2, 0.1], (n, 1))
     term_logit = np.tile([-2.0, -1.0, -3.0], (n, 1))
-    log_init = _log_init_table(init_logit[:2], allowed, prior)[1]
+    log_init = _log_init_table(init_logit[:2], allowed, pi)[1]
     beta = 1.0 / (1.0 + np.exp(-term_logit[0]))
     M = beta[:, None] * np.exp(log_init[:k]) + np.diag(1.0 - beta)
     means = np.array([[0.0], [10.0], [20.0]])
@@ -238,7 +238,7 @@ def test_stationary_wide_gaps_skipped_phase_matches_hmmlearn():
         want_ll = model.score(X)
         want_lp, want_path = model.decode(X, algorithm="viterbi")
         _, want_gamma = model.score_samples(X)
-    args = (log_emit, init_logit, term_logit, allowed, prior)
+    args = (log_emit, init_logit, term_logit, allowed, pi)
     post = forward_backward(*args)
     np.testing.assert_allclose(post.loglik, want_ll, rtol=1e-9)
     np.testing.assert_allclose(post.gamma, want_gamma, rtol=1e-6, atol=1e-9)
@@ -248,12 +248,12 @@ def test_stationary_wide_gaps_skipped_phase_matches_hmmlearn():
     assert (path == 1).sum() == 1
 
 
-def dense_log_reference(log_emit, init_logit, term_logit, allowed, prior):
+def dense_log_reference(log_emit, init_logit, term_logit, allowed, pi):
     """Textbook log-space forward-backward over the dense (N, K+1, K) transition table."""
     from scipy.special import logsumexp
 
     n, k = log_emit.shape
-    log_init = _log_init_table(init_logit, allowed, prior)
+    log_init = _log_init_table(init_logit, allowed, pi)
     logb = -np.logaddexp(0.0, -term_logit)
     log1mb = -np.logaddexp(0.0, term_logit)
     log_xi_part = logb[:, :, None] + log_init[:, :k]  # terminate and (re-)initiate
@@ -287,7 +287,7 @@ def test_wide_gaps_against_dense_log_reference(seed):
     n, k = 400, 4
     rng = np.random.default_rng(seed)
     allowed, _ = _graph(k, [(0, 1), (1, 2), (2, 3), (1, 3), (3, 1)], [0, 1])
-    prior = rng.uniform(0.2, 2.0, size=(k + 1, k))
+    pi = rng.uniform(0.2, 2.0, size=(k + 1, k))
     means = np.arange(k) * 3.0
     # piecewise-constant data visiting phases in an order the graph does not always allow
     seg = rng.integers(0, k, size=n // 20).repeat(20)
@@ -295,7 +295,7 @@ def test_wide_gaps_against_dense_log_reference(seed):
     log_emit = -0.5 * ((x[:, None] - means[None]) / 0.05) ** 2
     init_logit = rng.normal(scale=3.0, size=(n, k))
     term_logit = rng.normal(scale=3.0, size=(n, k)) - 1.0
-    args = (log_emit, init_logit, term_logit, allowed, prior)
+    args = (log_emit, init_logit, term_logit, allowed, pi)
     want = dense_log_reference(*args)
     post = forward_backward(*args)
     np.testing.assert_allclose(post.loglik, want[0], rtol=1e-9)
@@ -313,14 +313,14 @@ def _big_model(n=100_000, k=10, seed=0):
     allowed = rng.random((k + 1, k)) < 0.4
     allowed[np.arange(k), np.arange(k)] = True
     allowed[k, 0] = True
-    prior = rng.uniform(0.1, 1.0, size=(k + 1, k))
+    pi = rng.uniform(0.1, 1.0, size=(k + 1, k))
     means = rng.normal(size=k)
     # widely separated Gaussian log-densities: gaps of thousands of nats between phases
     x = rng.normal(size=n) * 3.0
     log_emit = -0.5 * ((x[:, None] - means[None]) / 0.05) ** 2
     init_logit = rng.normal(scale=3.0, size=(n, k))
     term_logit = rng.normal(scale=3.0, size=(n, k)) - 2.0
-    return log_emit, init_logit, term_logit, allowed, prior
+    return log_emit, init_logit, term_logit, allowed, pi
 
 
 def test_long_sequence_stays_finite_and_normalised():
@@ -348,10 +348,10 @@ def test_long_sequence_stays_finite_and_normalised():
 
 def test_forbidden_transitions_are_exactly_impossible():
     k, n = 3, 120
-    # 0 -> 2 not allowed; 1 -> 0 allowed but with prior 0; START -> only 0
+    # 0 -> 2 not allowed; 1 -> 0 allowed but with pi 0; START -> only 0
     allowed, _ = _graph(k, [(0, 1), (1, 2), (1, 0)], [0])
-    prior = np.ones((k + 1, k))
-    prior[1, 0] = 0.0
+    pi = np.ones((k + 1, k))
+    pi[1, 0] = 0.0
     log_emit = np.full((n, k), -30.0)
     log_emit[: n // 2, 0] = 0.0
     log_emit[n // 2:, 2] = 0.0  # data wants 0 -> 2 directly; node 1 is terrible everywhere
@@ -359,8 +359,8 @@ def test_forbidden_transitions_are_exactly_impossible():
     rng = np.random.default_rng(2)
     init_logit = rng.normal(size=(n, k))
     term_logit = rng.normal(size=(n, k))
-    args = (log_emit, init_logit, term_logit, allowed, prior)
-    W = np.where(allowed, prior, 0.0)
+    args = (log_emit, init_logit, term_logit, allowed, pi)
+    W = np.where(allowed, pi, 0.0)
 
     path, logp = viterbi(*args)
     assert np.isfinite(logp)
@@ -408,17 +408,17 @@ def test_impossible_data():
 
 
 def test_impossible_start():
-    log_emit, il, tl, allowed, prior = _impossible()
+    log_emit, il, tl, allowed, pi = _impossible()
     log_emit[5, 0] = 0.0
-    prior[-1] = 0.0  # START has no children with positive weight
-    assert log_likelihood(log_emit, il, tl, allowed, prior) == -np.inf
-    assert viterbi(log_emit, il, tl, allowed, prior)[1] == -np.inf
+    pi[-1] = 0.0  # START has no children with positive weight
+    assert log_likelihood(log_emit, il, tl, allowed, pi) == -np.inf
+    assert viterbi(log_emit, il, tl, allowed, pi)[1] == -np.inf
 
 
 def test_minus_inf_emissions_possible_elsewhere():
-    log_emit, il, tl, allowed, prior = _impossible()
+    log_emit, il, tl, allowed, pi = _impossible()
     allowed[0, 1] = True  # now 0 -> 1 is possible, data at t=5 forces it
-    _check_against_brute((log_emit[:6], il[:6], tl[:6], allowed, prior))
+    _check_against_brute((log_emit[:6], il[:6], tl[:6], allowed, pi))
 
 
 def test_single_step():
@@ -441,7 +441,7 @@ def _good(n=4, k=3):
         init_logit=rng.normal(size=(n, k)),
         term_logit=rng.normal(size=(n, k)),
         allowed=allowed,
-        prior=np.ones((k + 1, k)),
+        pi=np.ones((k + 1, k)),
     )
 
 
@@ -455,8 +455,8 @@ def _good(n=4, k=3):
         ("term_logit", np.zeros((4, 4))),
         ("allowed", np.ones((3, 3), dtype=bool)),
         ("allowed", np.ones((4, 4), dtype=bool)),
-        ("prior", np.ones((3, 3))),
-        ("prior", np.ones(12)),
+        ("pi", np.ones((3, 3))),
+        ("pi", np.ones(12)),
     ],
 )
 @pytest.mark.parametrize("fn", [forward_backward, log_likelihood, viterbi])
@@ -474,8 +474,8 @@ def test_bad_shapes_raise(fn, name, bad):
         ("log_emit", lambda a: a.__setitem__((1, 1), np.inf)),
         ("init_logit", lambda a: a.__setitem__((0, 0), np.nan)),
         ("term_logit", lambda a: a.__setitem__((2, 1), np.nan)),
-        ("prior", lambda a: a.__setitem__((0, 0), -1.0)),
-        ("prior", lambda a: a.__setitem__((0, 0), np.inf)),
+        ("pi", lambda a: a.__setitem__((0, 0), -1.0)),
+        ("pi", lambda a: a.__setitem__((0, 0), np.inf)),
     ],
 )
 def test_bad_values_raise(name, mutate):
@@ -521,9 +521,9 @@ def _runs_at_least(rho, d):
 
 def _path_logps(args):
     """log P(rho, data) of every phase path (terminations marginalised), by enumeration."""
-    log_emit, init_logit, term_logit, allowed, prior = args
+    log_emit, init_logit, term_logit, allowed, pi = args
     n, k = log_emit.shape
-    log_init = _log_init_table(init_logit, allowed, prior)
+    log_init = _log_init_table(init_logit, allowed, pi)
     logb = -np.logaddexp(0.0, -term_logit)
     log1mb = -np.logaddexp(0.0, term_logit)
     out = {}
@@ -565,8 +565,8 @@ def test_min_steps_one_is_plain_viterbi_and_short_demo_falls_back():
     np.testing.assert_array_equal(p1, p2)
     assert l1 == l2
     # a demo shorter than the constraint: no path satisfies it; the best one-segment path is returned
-    log_emit, init_logit, term_logit, allowed, prior = args
-    short = (log_emit[:3], init_logit[:3], term_logit[:3], allowed, prior)
+    log_emit, init_logit, term_logit, allowed, pi = args
+    short = (log_emit[:3], init_logit[:3], term_logit[:3], allowed, pi)
     paths = _path_logps(short)
     single = {rho: lp for rho, lp in paths.items() if len(set(rho)) == 1}
     path, logp = viterbi(*short, min_steps=5)

@@ -1,13 +1,13 @@
 """Numba kernels for the STARHMM (state-dependent-transition autoregressive HMM).
 
 All functions are pure: they read arrays and return new ones.  Arrays are 0-indexed; ``K`` is the
-number of phases (nodes) and row ``K`` of ``allowed`` / ``prior`` is the virtual START.
+number of phases (nodes) and row ``K`` of ``allowed`` / ``pi`` is the virtual START.
 
 Model, for a demo of ``N`` steps::
 
     sigma_j(t) = sigmoid(init_logit[t, j])        initiation classifier of node j
     beta_i(t)  = sigmoid(term_logit[t, i])        termination classifier of node i
-    W          = allowed * prior                  (only ratios within a row matter)
+    W          = allowed * pi                  (only ratios within a row matter)
     Init_ij(t) = W_ij sigma_j(t) / sum_k W_ik sigma_k(t)           (0 where W_ij = 0)
     M_t[i, j]  = (1 - beta_i(t)) [i = j] + beta_i(t) Init_ij(t)     (t >= 1, epsilon marginalised)
     P(rho, data) = Init_{START, rho_0}(0) prod_t exp(log_emit[t, rho_t]) prod_{t>=1} M_t[rho_{t-1}, rho_t]
@@ -655,7 +655,7 @@ def _as_float_2d(name, x, shape=None):
     return a
 
 
-def _validate(log_emit, init_logit, term_logit, allowed, prior):
+def _validate(log_emit, init_logit, term_logit, allowed, pi):
     """Check shapes/values; return contiguous float64 inputs and row-normalised ``W``, ``log W``."""
     le = _as_float_2d("log_emit", log_emit)
     n, k = le.shape
@@ -672,11 +672,11 @@ def _validate(log_emit, init_logit, term_logit, allowed, prior):
         if al.dtype.kind not in "biuf" or not np.isin(al, (0, 1)).all():
             raise ValueError("allowed must be a boolean array (or 0/1 values)")
         al = al.astype(bool)
-    pr = np.asarray(prior, dtype=np.float64)
+    pr = np.asarray(pi, dtype=np.float64)
     if pr.shape != (k + 1, k):
-        raise ValueError(f"prior must have shape (K + 1, K) = {(k + 1, k)}, got {pr.shape}")
+        raise ValueError(f"pi must have shape (K + 1, K) = {(k + 1, k)}, got {pr.shape}")
     if not np.isfinite(pr).all() or (pr < 0).any():
-        raise ValueError("prior must be finite and >= 0")
+        raise ValueError("pi must be finite and >= 0")
     W = np.where(al, pr, 0.0)
     rmax = W.max(axis=1)
     W = np.ascontiguousarray(W / np.where(rmax > 0, rmax, 1.0)[:, None])
@@ -706,7 +706,7 @@ def _run_forward(le, il, tl, W, logW):
     return float(ll), (logsig, lq, l1b, la)
 
 
-def forward_backward(log_emit, init_logit, term_logit, allowed, prior) -> Posterior:
+def forward_backward(log_emit, init_logit, term_logit, allowed, pi) -> Posterior:
     """Posterior marginals of the STARHMM for one demo (forward-backward, see module notes).
 
     Parameters
@@ -719,8 +719,8 @@ def forward_backward(log_emit, init_logit, term_logit, allowed, prior) -> Poster
         Logit of node i's termination classifier at the same state (row 0 unused).
     allowed : array_like of bool, shape (K + 1, K)
         ``allowed[i, j]``: j is a successor of i; row K = START's allowed first phases.
-    prior : array_like, shape (K + 1, K)
-        Non-negative weights ``pi_ij``; ``W = allowed * prior``.
+    pi : array_like, shape (K + 1, K)
+        Non-negative weights ``pi_ij``; ``W = allowed * pi``.
 
     Returns
     -------
@@ -735,7 +735,7 @@ def forward_backward(log_emit, init_logit, term_logit, allowed, prior) -> Poster
     ``O(N K)``.  Raises ``FloatingPointError`` if a backward normaliser is not finite (should not
     happen when ``loglik`` is finite).
     """
-    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, prior)
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
     n, k = le.shape
     ll, (logsig, lq, l1b, la) = _run_forward(le, il, tl, W, logW)
     if ll == -np.inf:
@@ -756,16 +756,16 @@ def forward_backward(log_emit, init_logit, term_logit, allowed, prior) -> Poster
     return Posterior(ll, gamma, term_post, enter_post, trans)
 
 
-def log_likelihood(log_emit, init_logit, term_logit, allowed, prior) -> float:
+def log_likelihood(log_emit, init_logit, term_logit, allowed, pi) -> float:
     """Marginal log-likelihood ``log sum_rho P(rho, data)`` (forward pass only).
 
     Same parameters as :func:`forward_backward`; returns ``-inf`` if no path is possible.
     """
-    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, prior)
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
     return _run_forward(le, il, tl, W, logW)[0]
 
 
-def viterbi(log_emit, init_logit, term_logit, allowed, prior, min_steps: int = 1) -> tuple[np.ndarray, float]:
+def viterbi(log_emit, init_logit, term_logit, allowed, pi, min_steps: int = 1) -> tuple[np.ndarray, float]:
     """Most probable phase path under ``M_t`` (termination marginalised), in log space.
 
     Same parameters as :func:`forward_backward`; ``min_steps > 1`` restricts the maximisation to
@@ -779,7 +779,7 @@ def viterbi(log_emit, init_logit, term_logit, allowed, prior, min_steps: int = 1
     logp : float
         ``log P(path, data)``; ``-inf`` if no path is possible.
     """
-    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, prior)
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
     n = le.shape[0]
     path = np.empty(n, dtype=np.int64)
     if int(min_steps) < 1:

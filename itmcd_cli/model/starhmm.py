@@ -8,7 +8,7 @@ Phases index the model's nodes. For step t (s_t, a_t) -> s_{t+1} of a demo (N = 
     transition    M_t[i, j] = (1 - beta_i) [i = j] + beta_i Init_ij          (t >= 1)
     first phase   Init_{START, j}(s_1)
 
-The allowed-transition function T and the prior pi are a :class:`Structure`; which nodes' parameters
+The allowed-transition function T and the transition weights pi are a :class:`Structure`; which nodes' parameters
 EM may move is its ``free`` mask. P(s_1) and P(a_t) are common to every model and left out.
 """
 
@@ -68,19 +68,20 @@ def prepare(model: Model, demos) -> list[Steps]:
 
 @dataclass(frozen=True)
 class Structure:
-    """Allowed transitions ``allowed (kappa+1, kappa)`` (last row START), prior ``pi``, ``free (kappa,)``."""
+    """Allowed transitions ``allowed (kappa+1, kappa)`` (last row START), transition weights ``pi`` (None:
+    uniform), ``free (kappa,)``."""
 
     allowed: np.ndarray
     free: np.ndarray
-    prior: np.ndarray | None = None
+    pi: np.ndarray | None = None
 
     @property
     def W(self) -> np.ndarray:
-        p = np.ones(self.allowed.shape) if self.prior is None else self.prior
+        p = np.ones(self.allowed.shape) if self.pi is None else self.pi
         return self.allowed * p
 
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.allowed, (np.ones(self.allowed.shape) if self.prior is None else self.prior)
+        return self.allowed, (np.ones(self.allowed.shape) if self.pi is None else self.pi)
 
 
 def fsa_structure(model: Model) -> Structure:
@@ -98,14 +99,14 @@ def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarr
 
 
 def e_step(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[kernels.Posterior]:
-    allowed, prior = structure.kernel_args()
-    return [kernels.forward_backward(*phase_inputs(nodes, st), allowed, prior) for st in steps]
+    allowed, pi = structure.kernel_args()
+    return [kernels.forward_backward(*phase_inputs(nodes, st), allowed, pi) for st in steps]
 
 
 def log_likelihoods(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> np.ndarray:
     """Marginal log-likelihood of each demo: (D,)."""
-    allowed, prior = structure.kernel_args()
-    return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), allowed, prior) for st in steps])
+    allowed, pi = structure.kernel_args()
+    return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), allowed, pi) for st in steps])
 
 
 def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
@@ -114,9 +115,9 @@ def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
 
     ``min_steps (D,)``: the shortest segment each demo's path may have (None: 1, any path).
     """
-    allowed, prior = structure.kernel_args()
+    allowed, pi = structure.kernel_args()
     mins = [1] * len(steps) if min_steps is None else list(min_steps)
-    return [kernels.viterbi(*phase_inputs(nodes, st), allowed, prior, d) for st, d in zip(steps, mins, strict=True)]
+    return [kernels.viterbi(*phase_inputs(nodes, st), allowed, pi, d) for st, d in zip(steps, mins, strict=True)]
 
 
 def phase_steps(demos, seconds: float) -> list[int]:
