@@ -72,12 +72,6 @@ def base_gmm(model: Model, prior_demos, rng: np.random.Generator):
     return mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
 
 
-def _runs(mask: np.ndarray) -> list[int]:
-    """Lengths of the runs of True in ``mask``."""
-    edges = np.diff(np.r_[0, mask.astype(int), 0])
-    return list(np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1))
-
-
 def init_new_nodes(
     model: Model, prior_demos, corr_demos, n_new: int, rng: np.random.Generator, hyper: dict,
     scales: starhmm.Scales,
@@ -117,7 +111,7 @@ def init_new_nodes(
             dyn = dynamics.fit_dynamics(S, A, S1, w_all, floor=scales.floor, ridge=hyper["ridge"],
                                         offset=hyper["offset"], col_scale=scales.col_scale)
         init = classifiers.fit_logistic(Phi, w, 1 - w, l2=hyper["l2"])
-        runs = _runs(w > 0)
+        runs = [b - a for v, a, b in fsa.runs(w > 0) if v]
         dur = max(1.0, float(np.mean(runs))) if runs else 1.0
         p_end = min(0.5, 1.0 / dur)
         term = np.zeros(model.n + 1)

@@ -38,19 +38,6 @@ MIN_DURATION_S = 0.3            # default minimum segment duration (seconds)
 # ---------------------------------------------------------------- labels and smoothing
 
 
-def _runs(lab: np.ndarray) -> list[list[int]]:
-    """[label, start, stop) runs of ``lab``."""
-    out = []
-    t = 0
-    while t < len(lab):
-        u = t
-        while u + 1 < len(lab) and lab[u + 1] == lab[t]:
-            u += 1
-        out.append([int(lab[t]), t, u + 1])
-        t = u + 1
-    return out
-
-
 def smooth_labels(lab: np.ndarray, logp: np.ndarray, min_steps: int, banned: set[int] = frozenset()) -> np.ndarray:
     """Absorb runs shorter than ``min_steps`` (and runs of ``banned`` labels) into a neighbouring run.
 
@@ -60,7 +47,7 @@ def smooth_labels(lab: np.ndarray, logp: np.ndarray, min_steps: int, banned: set
     """
     lab = np.asarray(lab, int).copy()
     while True:  # every pass merges two runs, so this ends
-        runs = _runs(lab)
+        runs = fsa.runs(lab)
         bad = [q for q, r in enumerate(runs) if r[2] - r[1] < min_steps or r[0] in banned]
         if len(runs) <= 1 or not bad:
             return lab
@@ -96,7 +83,7 @@ def unroll(labs: list[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
     for lab in labs:
         seen: dict[int, int] = {}
         new = np.empty_like(lab)
-        for c, a, b in _runs(lab):
+        for c, a, b in fsa.runs(lab):
             k = seen.get(c, 0)
             seen[c] = k + 1
             new[a:b] = pairs.setdefault((c, k), len(pairs))

@@ -51,14 +51,21 @@ def allowed_fsa(node_ids: Sequence[int], edges, start) -> np.ndarray:
     return mask
 
 
+def runs(seq: Iterable[int]) -> list[tuple[int, int, int]]:
+    """The runs of equal consecutive values: ``(value, start, stop)``; ``1,1,2 -> (1,0,2), (2,2,3)``."""
+    out: list[tuple[int, int, int]] = []
+    for i, x in enumerate(seq):
+        x = int(x)
+        if out and out[-1][0] == x:
+            out[-1] = (x, out[-1][1], i + 1)
+        else:
+            out.append((x, i, i + 1))
+    return out
+
+
 def collapse(seq: Iterable[int]) -> list[int]:
     """Remove repeats: ``1,2,2,2,3,3 -> 1,2,3``."""
-    out: list[int] = []
-    for x in seq:
-        x = int(x)
-        if not out or out[-1] != x:
-            out.append(x)
-    return out
+    return [x for x, _, _ in runs(seq)]
 
 
 def merge(

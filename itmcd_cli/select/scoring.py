@@ -1,8 +1,6 @@
 """Scoring a model on demos: log-likelihoods, Viterbi paths, the parameter count k, AIC, BIC and mixed.
 
-k = sum_i eta_i (|w_i^init| + |w_i^term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|)   (eqs. 12-13)
-with eta_i = |parent(i)| + 1(|children(i)| >= 1), START a parent of the start nodes and
-|Sigma_i| = n(n+1)/2. Policies are not counted. Likelihoods leave out P(s_1) and P(a_t).
+k is eqs. 12-13 (:func:`itmcd_cli.model.task.n_params`). Likelihoods leave out P(s_1) and P(a_t).
 """
 
 from __future__ import annotations
@@ -12,21 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from itmcd_cli.model import starhmm
-from itmcd_cli.model.fsa import eta, graph
-from itmcd_cli.model.task import Model, check_names
-
-
-def node_params(model: Model) -> dict[int, int]:
-    """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|)."""
-    g = graph([nd.id for nd in model.nodes], model.edges, model.start)
-    d = model.n + 1
-    return {nd.id: eta(g, nd.id) * 2 * d + nd.dynamics.n_params for nd in model.nodes}
-
-
-def n_params(model: Model) -> int:
-    """k of eqs. 12-13 for the model's FSA."""
-    return sum(node_params(model).values())
+from itmcd_cli.model import fsa, starhmm
+from itmcd_cli.model.task import Model, check_names, n_params, node_params
 
 
 def refit_params(model: Model, demos_sha256: str | None) -> float:
@@ -107,17 +92,7 @@ class ModelScore:
 
 def _runs(path: list[int]) -> str:
     """``0x12 1x30 2x8``: the path as runs of node ids."""
-    out, prev, count = [], None, 0
-    for p in path:
-        if p == prev:
-            count += 1
-            continue
-        if prev is not None:
-            out.append(f"{prev}x{count}")
-        prev, count = p, 1
-    if prev is not None:
-        out.append(f"{prev}x{count}")
-    return " ".join(out)
+    return " ".join(f"{v}x{b - a}" for v, a, b in fsa.runs(path))
 
 
 def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "") -> ModelScore:
