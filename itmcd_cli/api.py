@@ -28,7 +28,7 @@ import numpy as np
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.demoset import read_demoset
 from itmcd_cli.io.export import write_views
-from itmcd_cli.io.files import check_output, output_dir, provenance, sha256_file
+from itmcd_cli.io.files import check_output, output_dir, provenance, read_validated, sha256_file
 from itmcd_cli.io.model_file import model_to_dict, read_model, write_model
 from itmcd_cli.model import fsa
 from itmcd_cli.model.demos import Demo, DemoSet
@@ -204,6 +204,7 @@ def score(model: PathLike | Model, demos: PathLike | DemoSet):
 class CorrectResult:
     out: Path
     candidates: list[dict] = field(default_factory=list)   # manifest entries: name, flags, nodes, edges, EM, ...
+    warnings: list[str] = field(default_factory=list)
 
 
 def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: PathLike, max_new: int,
@@ -226,13 +227,18 @@ def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: Path
     p, c = read_demoset(Path(prior)), read_demoset(Path(corrective))
     corrections.check_inputs(m, p, c)
     check_output(Path(out), force=force)
+    notes = []
+    trained = {t.get("sha256") for t in m.trained_on}
+    if trained and p.sha256 not in trained:
+        notes.append(f"--prior {prior} is not a demo set {mpath} was trained on (its sha256 {p.sha256[:12]}... is not "
+                     "in the model's trained_on); the candidates are fitted on it all the same")
     progress = Progress(quiet=quiet).candidates(len(cands))
     results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress)
     prov = provenance([mpath, Path(prior), Path(corrective)], command=_cmd(command, "correct"), seed=seed)
     with output_dir(Path(out), force=force) as tmp:
         corrections.write_candidates(tmp, m, {"path": str(mpath), "sha256": sha256_file(mpath)}, p, c, results,
                                      max_new=max_new, seed=seed, prov=prov)
-    return CorrectResult(Path(out), [entry for _, entry in results])
+    return CorrectResult(Path(out), [entry for _, entry in results], notes)
 
 
 # ---------------------------------------------------------------- select
@@ -248,6 +254,7 @@ class SelectResult:
     table: object             # itmcd_cli.select.selection.Table: loglik, k, scores under every criterion
     models: list[Model]
     tables: dict = field(default_factory=dict)   # the same scores under every penalty ("paper", "refit")
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def model_path(self) -> Path:
@@ -289,6 +296,13 @@ def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None
     if not ds.demos:
         raise ItmcdError("no demos", where=f"{demos}/manifest.yaml", field="$.demos")
     tables = selection.score_tables(all_models, ds, f"{demos}/manifest.yaml")
+    notes = []
+    if candidates:
+        fitted_on = read_validated(Path(candidates) / "manifest.yaml", "candidates")["corrective"]
+        if fitted_on["sha256"] != ds.sha256:
+            notes.append(f"--demos {demos} is not the corrective set the candidates in {candidates} were fitted on "
+                         f"({fitted_on['path']}): the refit penalty then does not apply (no parameters were refitted "
+                         "on these demos, and mixed counts no parameters as learned from them)")
     table = tables[penalty]
     check_output(Path(out), force=force)
     inputs = [Path(demos), *([Path(candidates)] if candidates else []), *map(Path, models)]
@@ -297,7 +311,7 @@ def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None
         selection.write_selection(tmp, table, all_models, criterion)
         (tmp / "provenance.json").write_text(json.dumps(prov, indent=2) + "\n")
     chosen, margin, runner = table.decision(criterion)
-    return SelectResult(Path(out), criterion, chosen, margin, runner, table, all_models, tables)
+    return SelectResult(Path(out), criterion, chosen, margin, runner, table, all_models, tables, notes)
 
 
 def read_candidates(folder: PathLike) -> list[Model]:
@@ -339,7 +353,12 @@ def plot_selection(select_dir: PathLike, *, demos: PathLike, title: str | None =
 class ExportResult:
     out: Path
     files: list[Path]
-    notes: list[str]     # e.g. "svg skipped: Graphviz dot not found"
+    warnings: list[str]  # e.g. "svg not written: Graphviz 'dot' not found (apt install graphviz)"
+
+    @property
+    def notes(self) -> list[str]:
+        """The former name of :attr:`warnings`."""
+        return self.warnings
 
 
 def export(model: PathLike | Model, *, out: PathLike, formats: Sequence[str] | str = ("yaml", "dot", "svg"),
@@ -350,8 +369,8 @@ def export(model: PathLike | Model, *, out: PathLike, formats: Sequence[str] | s
     if isinstance(formats, str):
         formats = [f.strip() for f in formats.split(",") if f.strip()]
     m = model if isinstance(model, Model) else read_model(_model_file(model))
-    notes = export_model(m, Path(out), list(formats), force=force, command=_cmd(command, "export"))
-    return ExportResult(Path(out), sorted(p for p in Path(out).iterdir()), notes)
+    warnings = export_model(m, Path(out), list(formats), force=force, command=_cmd(command, "export"))
+    return ExportResult(Path(out), sorted(p for p in Path(out).iterdir()), warnings)
 
 
 # ---------------------------------------------------------------- simulated domains

@@ -233,6 +233,7 @@ def correct_cmd(
     """
     res = api.correct(model, prior=prior, corrective=corrective, out=out, max_new=max_new, jobs=jobs, dask=dask,
                       seed=seed, quiet=quiet, force=force, command=command_line())
+    warn(res.warnings)
     for entry in res.candidates:
         typer.echo(f"{entry['name']:<16} nodes {len(entry['nodes']):>2}  edges {len(entry['edges']):>2}  "
                    f"EM {entry['em']['iterations']:>3} it  loglik {entry['em']['loglik']:.2f}")
@@ -259,6 +260,7 @@ def select_cmd(
     """
     res = api.select(demos, out=out, candidates=candidates, models=models or (), criterion=criterion.value,
                      penalty=penalty.value, force=force, command=command_line())
+    warn(res.warnings)
     typer.echo(res.markdown(), nl=False)
     for line in res.decision_lines():
         typer.echo(line)
@@ -277,8 +279,7 @@ def export_cmd(
     Example: itmcd export --model data/example/model.yaml --out out/export --format yaml,dot,svg
     """
     res = api.export(model, out=out, formats=fmt, force=force, command=command_line())
-    for line in res.notes:
-        typer.echo(line, err=True)
+    warn(res.warnings)
     typer.echo(f"wrote {out}")
 
 

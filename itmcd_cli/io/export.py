@@ -56,43 +56,45 @@ def to_dot(model: Model) -> str:
     return "\n".join(lines) + "\n"
 
 
+MISSING_DOT = "Graphviz 'dot' not found (apt install graphviz)"
+
+
 def render(dot_path: Path, fmt: str) -> str | None:
-    """Render ``dot_path`` to ``fmt`` beside it; returns a note when Graphviz is missing or fails."""
+    """Render ``dot_path`` to ``fmt`` beside it; returns a warning when Graphviz is missing or fails."""
     exe = shutil.which("dot")
     if exe is None:
-        return f"Graphviz 'dot' not found: {fmt} not rendered ({dot_path.name} written; install graphviz)"
+        return f"{fmt} not written: {MISSING_DOT}"
     out = dot_path.with_suffix(f".{fmt}")
     proc = subprocess.run([exe, f"-T{fmt}", str(dot_path), "-o", str(out)], capture_output=True, text=True)
     if proc.returncode != 0:
-        return f"Graphviz failed on {dot_path.name}: {proc.stderr.strip().splitlines()[:1]}"
+        first = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[0]
+        return f"{fmt} not written: Graphviz 'dot' failed on {dot_path.name}: {first}"
     return None
 
 
 def write_views(folder: Path, model: Model, formats, stem: str = "model") -> list[str]:
-    """Write the chosen views of ``model`` into ``folder``; returns notes (e.g. Graphviz missing)."""
+    """Write the chosen views of ``model`` into ``folder``; returns warnings, one line each: without
+    Graphviz one line for all the images not written (``png and svg not written: ...``); the .dot is there."""
     folder = Path(folder)
-    notes = []
     if "yaml" in formats:
         (folder / f"{stem}.yaml").write_text(dump_yaml(structure(model)))
     dot_path = folder / f"{stem}.dot"
     if {"dot", "svg", "png"} & set(formats):
         dot_path.write_text(to_dot(model))
-    for fmt in ("svg", "png"):
-        if fmt in formats:
-            note = render(dot_path, fmt)
-            if note:
-                notes.append(note)
-    return notes
+    images = [fmt for fmt in ("png", "svg") if fmt in formats]
+    if images and shutil.which("dot") is None:
+        return [f"{' and '.join(images)} not written: {MISSING_DOT}"]
+    return [w for w in (render(dot_path, fmt) for fmt in images) if w]
 
 
 def export_model(model: Model, out: Path, formats, *, force: bool = False, command: str | None = None) -> list[str]:
-    """Write the views of ``formats`` and ``provenance.yaml`` into ``out`` atomically; returns notes."""
+    """Write the views of ``formats`` and ``provenance.yaml`` into ``out`` atomically; returns warnings."""
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
         raise ItmcdError(f"unknown format {bad[0] if bad else '(none)'}; expected some of {','.join(FORMATS)}",
                          where="--format")
     with output_dir(out, force=force) as tmp:
-        notes = write_views(tmp, model, formats)
+        warnings = write_views(tmp, model, formats)
         (tmp / "provenance.yaml").write_text(dump_yaml(provenance(command=command, model=model.name,
                                                                       model_provenance=model.provenance)))
-    return notes
+    return warnings

@@ -172,11 +172,19 @@ def check_output(path: Path, *, force: bool = False) -> None:
         raise ItmcdError("already exists (use --force to overwrite)", where=str(path))
 
 
+def _umask() -> int:
+    """The process's umask (reading it means setting it; it is put back at once)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def output_dir(path: Path, *, force: bool = False) -> Iterator[Path]:
     """Yield a temporary folder beside ``path``; on success rename it into place.
 
-    An existing ``path`` is an error unless ``force``; on any failure nothing is left behind.
+    An existing ``path`` is an error unless ``force``; on any failure nothing is left behind. The folder
+    gets the permissions ``mkdir`` would give it (0o777 less the umask), not mkdtemp's private 0o700.
     """
     path = Path(path)
     check_output(path, force=force)
@@ -188,6 +196,7 @@ def output_dir(path: Path, *, force: bool = False) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent))
     try:
         yield tmp
+        os.chmod(tmp, 0o777 & ~_umask())
         if path.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=parent))
             os.replace(path, old / "x")

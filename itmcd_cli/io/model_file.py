@@ -34,6 +34,10 @@ def model_to_dict(model: Model) -> dict:
         "name": model.name,
         "state_names": list(model.state_names),
         "action_names": list(model.action_names),
+    }
+    if model.rate_hz is not None:
+        doc["rate_hz"] = float(model.rate_hz)
+    doc |= {
         "features": {"mean": _arr(model.features.mean), "scale": _arr(model.features.scale)},
         "nodes": nodes,
         "edges": [[int(a), int(b)] for a, b in model.edges],
@@ -142,6 +146,7 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
         start=tuple(int(s) for s in doc["start"]),
         gmm=gmm,
         trained_on=tuple(dict(t) for t in doc.get("trained_on", [])),
+        rate_hz=float(doc["rate_hz"]) if "rate_hz" in doc else None,
         hyper=dict(doc.get("hyper") or {}),
         refit=_refit(doc, ids, where),
         provenance=dict(doc.get("provenance") or {}),

@@ -253,10 +253,10 @@ def candidate_seeds(seed: int, cands: list[Candidate]) -> list[int]:
 
 
 def check_inputs(model: Model, prior, corrective) -> None:
-    from itmcd_cli.model.task import check_names
+    from itmcd_cli.model.task import check_demos
 
     for ds in (prior, corrective):
-        check_names(model, ds.state_names, ds.action_names, f"{ds.path}/manifest.yaml")
+        check_demos(model, ds, f"{ds.path}/manifest.yaml")
     if not corrective.demos:
         raise ItmcdError("no corrective demos", where=f"{corrective.path}/manifest.yaml", field="$.demos")
 

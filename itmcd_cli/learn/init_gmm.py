@@ -203,7 +203,8 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
     feats = Features.fit(np.vstack([d.states for d in demos]))
     base = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
                  features=feats, nodes=tuple(_placeholder(i, n, m) for i in range(K)), edges=(), start=(),
-                 gmm=gmm, trained_on=(ds.ref(),) if ds.path else (), hyper=dict(hyper))
+                 gmm=gmm, trained_on=(ds.ref(),) if ds.path else (), rate_hz=float(ds.rate_hz),
+                 hyper=dict(hyper))
     steps = starhmm.prepare(base, demos)
     scales = starhmm.Scales.of(steps, hyper)
     structure = all_transitions(K) if structure == "all" else forward_transitions(K)

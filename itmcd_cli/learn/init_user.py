@@ -125,7 +125,8 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
     model = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
                   features=feats, nodes=tuple(nodes),
                   edges=tuple(sorted((names.index(a), names.index(b)) for a, b in task["edges"])),
-                  start=tuple(sorted(start)), trained_on=(ds.ref(),) if ds.path else (), hyper=dict(hyper))
+                  start=tuple(sorted(start)), trained_on=(ds.ref(),) if ds.path else (), rate_hz=float(ds.rate_hz),
+                  hyper=dict(hyper))
     summary: dict = {}
     if refine:
         covered = [d for d, st in zip(ds.demos, per_demo, strict=True) if np.all(st >= 0)]

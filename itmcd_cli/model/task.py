@@ -8,6 +8,7 @@ a_t ~ N(K_i s_t + k_i, Sigma^pi_i).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -104,6 +105,7 @@ class Model:
     start: tuple[int, ...]
     gmm: GMM | None = None
     trained_on: tuple[dict, ...] = ()
+    rate_hz: float | None = None  # sampling rate of the demos it was trained on (None: a file from before)
     hyper: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     # {"demos": {path, sha256}, "share": {node id: float}, "new": [node id]}: what ``correct`` learned from them
@@ -129,14 +131,18 @@ class Model:
         return replace(self, **changes)
 
 
-def check_names(model: Model, state_names, action_names, where: str) -> None:
-    """A demo set must use the model's state and action names, in order."""
-    if tuple(state_names) != model.state_names:
-        raise ItmcdError(f"state names {list(state_names)} differ from the model's {list(model.state_names)}",
+def check_demos(model: Model, ds, where: str) -> None:
+    """A demo set must use the model's state and action names, in order, and (when the model records one)
+    its sampling rate: dynamics fitted at one rate do not describe demos at another."""
+    if tuple(ds.state_names) != model.state_names:
+        raise ItmcdError(f"state names {list(ds.state_names)} differ from the model's {list(model.state_names)}",
                          where=where, field="$.state_names")
-    if tuple(action_names) != model.action_names:
-        raise ItmcdError(f"action names {list(action_names)} differ from the model's {list(model.action_names)}",
+    if tuple(ds.action_names) != model.action_names:
+        raise ItmcdError(f"action names {list(ds.action_names)} differ from the model's {list(model.action_names)}",
                          where=where, field="$.action_names")
+    if model.rate_hz is not None and not math.isclose(float(ds.rate_hz), float(model.rate_hz), rel_tol=1e-9):
+        raise ItmcdError(f"demos at {float(ds.rate_hz):g} Hz, the model was trained at {float(model.rate_hz):g} Hz",
+                         where=where, field="$.rate_hz")
 
 
 def node_params(model: Model) -> dict[int, int]:

@@ -14,7 +14,7 @@ import numpy as np
 
 from itmcd_cli.model import starhmm
 from itmcd_cli.model.fsa import eta, graph
-from itmcd_cli.model.task import Model, check_names
+from itmcd_cli.model.task import Model, check_demos
 
 
 def node_params(model: Model) -> dict[int, int]:
@@ -122,7 +122,7 @@ def _runs(path: list[int]) -> str:
 
 def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "") -> ModelScore:
     """Marginal and Viterbi log-likelihood of each demo of ``ds`` under T(i) = {i} ∪ children(i)."""
-    check_names(model, ds.state_names, ds.action_names, f"{demos_path}/manifest.yaml" if demos_path else "demos")
+    check_demos(model, ds, f"{demos_path}/manifest.yaml" if demos_path else "demos")
     structure = starhmm.fsa_structure(model)
     steps = starhmm.prepare(model, ds.demos)
     ids = np.array([nd.id for nd in model.nodes])

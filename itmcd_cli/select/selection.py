@@ -20,7 +20,7 @@ from pathlib import Path
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.files import read_validated
 from itmcd_cli.io.model_file import read_model
-from itmcd_cli.model.task import Model, check_names
+from itmcd_cli.model.task import Model, check_demos
 from itmcd_cli.select import scoring
 
 CRITERIA = ("aic", "bic", "mixed")
@@ -93,9 +93,10 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise ItmcdError(f"two models are named {sorted(dup)[0]!r}; model names must differ", where="--model")
+    for m in models:  # every model before any scoring
+        check_demos(m, ds, demos_where)
     loglik, k = {}, {}
     for m in models:
-        check_names(m, ds.state_names, ds.action_names, demos_where)
         sc = scoring.score_model(m, ds)
         loglik[m.name] = {d.id: d.viterbi_loglik for d in sc.demos}
         k[m.name] = sc.k
