@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
+
 
 class ItmcdError(Exception):
     """Bad input or usage, shown to the user as ``FILE: $.field: what was expected``.
@@ -19,3 +22,13 @@ class ItmcdError(Exception):
     def __str__(self) -> str:
         parts = [p for p in (self.where, self.field) if p]
         return ": ".join([*parts, self.message])
+
+
+def nearest(target: str, candidates: Iterable[str], n: int = 3, *, fallback: bool = True) -> list[str]:
+    """Candidates closest to ``target`` (difflib ratio >= 0.4), best first: the "did you mean" of an
+    error; with ``fallback`` and none that close, the closest ones anyway."""
+    cands = list(dict.fromkeys(candidates))
+    near = difflib.get_close_matches(target, cands, n=n, cutoff=0.4)
+    if not near and fallback:
+        near = difflib.get_close_matches(target, cands, n=n, cutoff=0.0)
+    return near

@@ -486,3 +486,18 @@ def test_output_dir_force_keeps_old_when_body_raises(tmp_path):
             raise ItmcdError("bad")
     assert siblings(target) == {"old.txt"}
     assert siblings(tmp_path) == {"out"}
+
+
+def test_task_unknown_keys_name_the_nearest_known_key():
+    from itmcd_cli.io.files import validate
+
+    doc = yaml.safe_load((ROOT / "data" / "blocksort" / "tasks" / "R.yaml").read_text())
+    assert validate(copy.deepcopy(doc), "task", "t.yaml") == doc
+    doc["steps"][1]["label"] = doc["steps"][1].pop("labels")
+    with pytest.raises(ItmcdError, match=r"^t\.yaml: \$\.steps\[1\]\.label: unknown key 'label' "
+                       r"\(did you mean 'labels'\?\)"):
+        validate(doc, "task", "t.yaml")
+    doc["steps"][1]["labels"] = doc["steps"][1].pop("label")
+    doc["edge"] = doc.pop("edges")
+    with pytest.raises(ItmcdError, match=r"^t\.yaml: \$\.edge: unknown key 'edge' \(did you mean 'edges'\?\)"):
+        validate(doc, "task", "t.yaml")

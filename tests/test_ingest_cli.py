@@ -90,6 +90,12 @@ def _no_state(tmp_path):
     return p
 
 
+def _typo_key(tmp_path):
+    p = tmp_path / "typo.yaml"
+    p.write_text("format: itmcd.mapping/1\nclock: {rate: 20}\nstate: [{name: x, path: /a.b}]\n")
+    return p
+
+
 def _bad_rate(tmp_path):
     p = tmp_path / "rate.yaml"
     p.write_text("format: itmcd.mapping/1\nclock: {rate_hz: -1}\nstate: [{name: x, path: /a.b}]\n")
@@ -104,6 +110,7 @@ def _bad_rate(tmp_path):
         ("bad yaml", r"bad\.yaml: not valid YAML"),
         ("no state", r"nostate\.yaml: \$\.state: "),
         ("bad rate", r"rate\.yaml: \$\.clock\.rate_hz: "),
+        ("typo key", r"typo\.yaml: \$\.clock\.rate: unknown key 'rate' \(did you mean 'rate_hz'\?\)"),
         (
             "unknown field",
             r"m\.yaml: \$\.state\[0\]\.path: .*no field 'positon'.*nearest: /gripper/pose\.pose\.position\.x",
@@ -130,6 +137,8 @@ def test_ingest_bad_inputs_exit_2_one_line_nothing_written(tmp_path, rec, case, 
         mapping = _no_state(tmp_path)
     elif case == "bad rate":
         mapping = _bad_rate(tmp_path)
+    elif case == "typo key":
+        mapping = _typo_key(tmp_path)
     elif case == "not mcap":
         src.write_bytes(b"PAR1" + b"\0" * 100)
     if mapping is None:

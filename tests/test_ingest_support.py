@@ -81,11 +81,15 @@ def write_ros2(path: Path, messages: list[tuple[str, str, dict, int]], **writer_
 def write_mapping(
     path: Path, state: list, action: list | None = None, labels: str | None = None, **clock
 ) -> Path:
-    """A mapping file; state/action entries are ``(name, path)`` or ``(name, path, interpolate)``."""
+    """A mapping file; state/action entries are ``(name, path)``, ``(name, path, interpolate)`` or a dict
+    written as given (``{"name": "d", "distance": [...]}``)."""
 
     def entries(xs):
         out = []
         for x in xs:
+            if isinstance(x, dict):
+                out.append(x)
+                continue
             e = {"name": x[0], "path": x[1]}
             if len(x) > 2:
                 e["interpolate"] = x[2]

@@ -5,7 +5,8 @@ Rules (a mapping path is a column name):
   not one recording: error naming the line); rows with equal ``t`` keep the last;
 - a numeric cell that is empty or ``nan`` means "no sample of this column in this row" (exports
   of several topics leave such holes); each column is resampled from its own samples, so long
-  holes are caught by the gap check; a text cell or an infinite value is an error naming the line;
+  holes are caught by the gap check of ``linear`` columns (a ``hold`` column is held across them);
+  a text cell or an infinite value is an error naming the line;
 - a label column: empty cells are "no new label"; other cells are step names.
 """
 
@@ -18,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from itmcd_cli.errors import ItmcdError
+from itmcd_cli.errors import ItmcdError, nearest
 from itmcd_cli.ingest.mapping import Mapping
-from itmcd_cli.ingest.message_path import nearest
 from itmcd_cli.ingest.resample import SourceData, sort_dedupe
 from itmcd_cli.io.files import sha256_file
 
@@ -187,7 +187,8 @@ def is_csv(src: Path) -> bool:
 
 
 def read_csv_source(src: Path, mapping: Mapping) -> SourceData:
-    """The mapped columns of one CSV file as signals (a mapping path is a column name)."""
+    """The mapped columns of one CSV file as signals (a mapping path is a column name; a derived
+    entry's parts are columns too)."""
     table = read_csv(src)
     signals = {}
     info: dict = {
@@ -202,8 +203,8 @@ def read_csv_source(src: Path, mapping: Mapping) -> SourceData:
     if dup:
         warnings.append(f"{src}: {dup} rows repeat the previous time; kept the last of each")
         info["duplicate_times_dropped"] = dup
-    for e in mapping.signals:
-        check_column(table, e.path, f"{e.field}.path", mapping.path)
+    for e in mapping.components:
+        check_column(table, e.path, e.path_field, mapping.path)
         t, v = numeric_column(table, e.path)
         sig = sort_dedupe(t, v)
         signals[e.name] = (e.path, sig)

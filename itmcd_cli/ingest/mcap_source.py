@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from itmcd_cli.errors import ItmcdError
+from itmcd_cli.errors import ItmcdError, nearest
 from itmcd_cli.ingest.mapping import Entry, Mapping
 from itmcd_cli.ingest.mcap_file import Decoder, FileScan, Undecodable, decoder_for, iter_messages, source_files
 from itmcd_cli.ingest.message_path import (
@@ -24,7 +24,6 @@ from itmcd_cli.ingest.message_path import (
     is_numeric,
     leaf_kind,
     list_paths,
-    nearest,
     parse_steps,
     split_topic,
 )
@@ -168,7 +167,7 @@ def read_mcap(src: Path, mapping: Mapping, *, strict: bool = False, quiet: bool 
 
 def _read_mcap(src: Path, kind: str, files: list[Path], mapping: Mapping, strict: bool,
                progress: Progress) -> SourceData:
-    entries = [*mapping.signals, *([mapping.labels] if mapping.labels else [])]
+    entries = [*mapping.components, *([mapping.labels] if mapping.labels else [])]
     assigned: dict[str, str] = {}  # entry path -> topic
     topics: dict[str, _Topic] = {}
     wanted_cache: dict[str, bool] = {}

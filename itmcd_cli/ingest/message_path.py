@@ -376,11 +376,3 @@ def _name_arrays(msg: object, names: list[str]) -> dict[str, list[str]]:
             found[name] = list(arr)
     return found
 
-
-def nearest(target: str, candidates: Iterable[str], n: int = 3) -> list[str]:
-    """Candidates closest to ``target`` (difflib ratio), best first."""
-    cands = list(dict.fromkeys(candidates))
-    near = difflib.get_close_matches(target, cands, n=n, cutoff=0.4)
-    if not near:
-        near = difflib.get_close_matches(target, cands, n=n, cutoff=0.0)
-    return near

@@ -8,8 +8,10 @@ share, ``k = 0 .. floor(duration * rate_hz)``.
 - ``hold``: the last sample at or before ``t_k`` (zero-order hold; never a later sample);
 - labels: like ``hold``, ``-1`` before the first label message.
 
-Gaps: consecutive samples of a signal further apart than ``max_gap_s`` (default 0.5 s) where the
-interval overlaps the shared range are an error, since interpolating across them would invent data.
+Gaps: consecutive samples of a ``linear`` signal further apart than ``max_gap_s`` (default 0.5 s;
+the entry's own, else the clock's) where the interval overlaps the shared range are an error, since
+interpolating across them would invent data. ``hold`` signals are held across gaps (a command topic
+that publishes only on change) unless their entry sets ``max_gap_s``.
 """
 
 from __future__ import annotations

@@ -2,8 +2,13 @@
 
 One source is one demo (id = the file stem, or the folder name of a bag). Every mapped signal is
 resampled onto ``clock.rate_hz`` over the time range all mapped state/action signals share (see
-:mod:`itmcd_cli.resample`: ``linear`` by default, ``hold`` never looks ahead, a gap longer than
-``clock.max_gap_s`` (default 0.5 s) inside that range is an error naming the topic and the time).
+:mod:`itmcd_cli.ingest.resample`: ``linear`` by default, ``hold`` never looks ahead). A gap in a
+``linear`` signal longer than its entry's ``max_gap_s`` (default ``clock.max_gap_s``, 0.5 s) inside
+that range is an error naming the topic and the time; a ``hold`` signal (a command topic that
+publishes on change) is held across its pauses unless its entry sets ``max_gap_s``. When the clock
+looks like the wrong unit (a signal's median sample step is 10 clock periods or more, as when a CSV
+``t`` is in milliseconds) the errors the clock causes say so. Derived entries (``distance``,
+``difference``) are computed from their resampled parts (:mod:`itmcd_cli.ingest.mapping`).
 Demo times ``t`` are seconds from the start of that range; its absolute start is in the demo's
 ``source.range.start_ns``.
 
@@ -29,7 +34,7 @@ from itmcd_cli.errors import ItmcdError
 from itmcd_cli.ingest.csv_source import is_csv, read_csv_source
 from itmcd_cli.ingest.mapping import Entry, Mapping, load_mapping
 from itmcd_cli.ingest.mcap_source import read_mcap
-from itmcd_cli.ingest.resample import SourceData, find_gap, grid, hold, linear, shared_range
+from itmcd_cli.ingest.resample import Signal, SourceData, find_gap, grid, hold, linear, shared_range
 from itmcd_cli.io.demoset import write_demoset
 from itmcd_cli.io.files import check_output, output_dir, provenance
 from itmcd_cli.model.demos import Demo, DemoSet
@@ -39,9 +44,43 @@ def _fmt_time(ns: int, origin_ns: int) -> str:
     return f"t={(ns - origin_ns) / 1e9:.3f} s after the first sample (stamp {ns} ns)"
 
 
+def _step_hint(mapping: Mapping, sig: Signal, kind: str) -> str:
+    """``; median step 50 s for a 20 Hz clock: is t in milliseconds?`` when the signal's median sample
+    spacing is 10 clock periods or more (a clock in the wrong unit), else ``""``."""
+    if sig.t_ns.size < 2:
+        return ""
+    step = float(np.median(np.diff(sig.t_ns))) / 1e9
+    if step * mapping.rate_hz < 10:
+        return ""
+    question = "is t in milliseconds?" if kind == "csv" else "is clock.rate_hz right?"
+    return f"; median step {step:.3g} s for a {mapping.rate_hz:g} Hz clock: {question}"
+
+
+def _any_step_hint(data: SourceData, mapping: Mapping) -> str:
+    """The step hint of the first interpolated signal that has one (then of any signal)."""
+    comps = sorted(mapping.components, key=lambda c: c.interpolate == "hold")
+    for c in comps:
+        hint = _step_hint(mapping, data.signals[c.name][1], data.info.get("kind", ""))
+        if hint:
+            return hint
+    return ""
+
+
+def _derive(e: Entry, parts: list[np.ndarray]) -> np.ndarray:
+    """A state/action column from its resampled parts (see :mod:`itmcd_cli.ingest.mapping`)."""
+    if e.kind == "path":
+        return parts[0]
+    if e.kind == "difference":
+        return parts[0] - parts[1]
+    if e.kind == "distance":
+        return np.linalg.norm(np.column_stack(parts[:3]) - np.column_stack(parts[3:6]), axis=1)
+    raise AssertionError(e.kind)
+
+
 def build_demo(demo_id: str, data: SourceData, mapping: Mapping, label_names: list[str]) -> Demo:
     """Resample a source's signals onto the mapping's clock; extends ``label_names`` in first-seen order."""
     where = data.info["path"]
+    kind = data.info.get("kind", "")
     ranges: dict[str, tuple[int, int]] = {}
     for topic, sig in data.signals.values():
         if sig.t_ns.size == 0:
@@ -50,14 +89,18 @@ def build_demo(demo_id: str, data: SourceData, mapping: Mapping, label_names: li
     try:
         lo, hi = shared_range(ranges)
     except ValueError as exc:
-        raise ItmcdError(str(exc), where=where) from None
+        raise ItmcdError(str(exc) + _any_step_hint(data, mapping), where=where) from None
     origin = min(r[0] for r in ranges.values())
-    for topic, sig in data.signals.values():
-        gap = find_gap(sig.t_ns, lo, hi, mapping.max_gap_s)
+    for c in mapping.components:
+        limit = mapping.gap_limit(c)
+        if limit is None:  # hold: a topic that publishes on change is held across its pauses
+            continue
+        topic, sig = data.signals[c.name]
+        gap = find_gap(sig.t_ns, lo, hi, limit[0])
         if gap is not None:
             raise ItmcdError(
                 f"gap of {gap.length_s:.3f} s at {_fmt_time(gap.start_ns, origin)} is longer than "
-                f"clock.max_gap_s = {mapping.max_gap_s:g} s",
+                f"{limit[1]} = {limit[0]:g} s" + _step_hint(mapping, sig, kind),
                 where=where,
                 field=topic,
             )
@@ -65,13 +108,16 @@ def build_demo(demo_id: str, data: SourceData, mapping: Mapping, label_names: li
     if at.size < 2:
         raise ItmcdError(
             f"the mapped signals share only {(hi - lo) / 1e9:.3f} s: fewer than 2 samples at "
-            f"{mapping.rate_hz:g} Hz",
+            f"{mapping.rate_hz:g} Hz" + _any_step_hint(data, mapping),
             where=where,
         )
 
     def column(e: Entry) -> np.ndarray:
-        _topic, sig = data.signals[e.name]
-        return (hold(sig, at) if e.interpolate == "hold" else linear(sig, at))[:, 0]
+        parts = []
+        for c in e.components:
+            _topic, sig = data.signals[c.name]
+            parts.append((hold(sig, at) if c.interpolate == "hold" else linear(sig, at))[:, 0])
+        return _derive(e, parts)
 
     states = np.column_stack([column(e) for e in mapping.state])
     actions = (

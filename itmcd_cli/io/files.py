@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -22,7 +23,7 @@ import jsonschema
 import yaml
 
 from itmcd_cli import __version__
-from itmcd_cli.errors import ItmcdError
+from itmcd_cli.errors import ItmcdError, nearest
 
 # ---------------------------------------------------------------- YAML
 
@@ -93,15 +94,40 @@ def validate(doc: object, schema: str, where: str) -> dict:
     expected = _validator(schema).schema["properties"]["format"]["const"]
     if fmt != expected:
         raise ItmcdError(f"unknown format tag {fmt!r}, expected {expected!r}", where=where, field="$.format")
-    errors = sorted(_validator(schema).iter_errors(doc), key=lambda e: [str(p) for p in e.absolute_path])
+    # an unknown key first (a typo explains the "required" error beside it), then by position
+    errors = sorted(
+        _validator(schema).iter_errors(doc),
+        key=lambda e: (e.validator != "additionalProperties", [str(p) for p in e.absolute_path]),
+    )
     if errors:
         err = errors[0]
+        if err.validator == "additionalProperties":
+            key, message = _unknown_key(err)
+            raise ItmcdError(message, where=where, field=json_path([*err.absolute_path, key]))
         raise ItmcdError(_schema_message(err), where=where, field=json_path(err.absolute_path))
     _check_finite(doc, [], where)
     return doc
 
 
+def _unknown_key(err: jsonschema.ValidationError) -> tuple[str, str]:
+    """The first key an object's schema does not know, and ``unknown key 'rate' (did you mean 'rate_hz'?)``."""
+    known = list(err.schema.get("properties", {}))
+    patterns = list(err.schema.get("patternProperties", {}))
+    extra = [k for k in err.instance if k not in known and not any(re.search(p, str(k)) for p in patterns)]
+    key = str(extra[0]) if extra else "?"
+    near = nearest(key, known, 1, fallback=False)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    return key, f"unknown key {key!r}{hint}; known keys: {', '.join(known)}"
+
+
 def _schema_message(err: jsonschema.ValidationError) -> str:
+    if err.validator == "oneOf" and all(set(s) == {"required"} for s in err.validator_value):
+        options = [k for s in err.validator_value for k in s["required"]]
+        given = [k for k in options if isinstance(err.instance, dict) and k in err.instance]
+        got = f"got {' and '.join(given)}" if given else "got none"
+        return f"expected exactly one of {', '.join(options)}, {got}"
+    if err.validator in ("oneOf", "anyOf") and "description" in err.schema:
+        return f"expected {err.schema['description']}, got {_short(err.instance)}"
     if err.validator == "required":
         return err.message.replace("is a required property", "is required")
     if err.validator == "type":
