@@ -35,9 +35,9 @@ $(PLOTS): pyproject.toml $(BASE)
 	$(PY) -m pip install -q -e '.[plots]'
 	touch $@
 
-$(STAMP): pyproject.toml $(PLOTS)
+$(STAMP): pyproject.toml $(VENV)/.stamp-venv
 	$(PY) -m pip install -q -e '.[test]'
-	touch $@
+	touch $@ $(BASE) $(PLOTS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check itmcd_cli tests benchmarks data
