@@ -356,11 +356,6 @@ class ExportResult:
     files: list[Path]
     warnings: list[str]  # e.g. "svg not written: Graphviz 'dot' not found (apt install graphviz)"
 
-    @property
-    def notes(self) -> list[str]:
-        """The former name of :attr:`warnings`."""
-        return self.warnings
-
 
 def export(model: PathLike | Model, *, out: PathLike, formats: Sequence[str] | str = ("yaml", "dot", "svg"),
            force: bool = False, command: str | None = None) -> ExportResult:
