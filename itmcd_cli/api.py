@@ -29,7 +29,7 @@ import numpy as np
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.demoset import read_demoset
 from itmcd_cli.io.export import write_views
-from itmcd_cli.io.files import check_output, output_dir, provenance, read_validated, sha256_file
+from itmcd_cli.io.files import check_output, output_dir, provenance, sha256_file
 from itmcd_cli.io.model_file import model_to_dict, read_model, write_model
 from itmcd_cli.model import fsa
 from itmcd_cli.model.demos import Demo, DemoSet
@@ -289,7 +289,7 @@ def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None
         raise ItmcdError(f"expected one of {', '.join(selection.CRITERIA)}, got {criterion!r}", where="--criterion")
     if penalty not in selection.PENALTIES:
         raise ItmcdError(f"expected one of {', '.join(selection.PENALTIES)}, got {penalty!r}", where="--penalty")
-    all_models = selection.load_candidates(Path(candidates)) if candidates else []
+    all_models, fitted_on = selection.load_candidates(Path(candidates)) if candidates else ([], None)
     all_models += [read_model(_model_file(p)) for p in models]
     if not all_models:
         raise ItmcdError("give --candidates DIR and/or --model FILE", where="select")
@@ -298,12 +298,10 @@ def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None
         raise ItmcdError("no demos", where=f"{demos}/manifest.yaml", field="$.demos")
     tables = selection.score_tables(all_models, ds, f"{demos}/manifest.yaml")
     notes = []
-    if candidates:
-        fitted_on = read_validated(Path(candidates) / "manifest.yaml", "candidates")["corrective"]
-        if fitted_on["sha256"] != ds.sha256:
-            notes.append(f"--demos {demos} is not the corrective set the candidates in {candidates} were fitted on "
-                         f"({fitted_on['path']}): the refit penalty then does not apply (no parameters were refitted "
-                         "on these demos, and mixed counts no parameters as learned from them)")
+    if fitted_on is not None and fitted_on["sha256"] != ds.sha256:
+        notes.append(f"--demos {demos} is not the corrective set the candidates in {candidates} were fitted on "
+                     f"({fitted_on['path']}): the refit penalty then does not apply (no parameters were refitted "
+                     "on these demos, and mixed counts no parameters as learned from them)")
     table = tables[penalty]
     check_output(Path(out), force=force)
     inputs = [Path(demos), *([Path(candidates)] if candidates else []), *map(Path, models)]
@@ -319,7 +317,7 @@ def read_candidates(folder: PathLike) -> list[Model]:
     """The ``no-update`` model and every candidate of a ``correct`` output folder."""
     from itmcd_cli.select.selection import load_candidates
 
-    return load_candidates(Path(folder))
+    return load_candidates(Path(folder))[0]
 
 
 def read_scores(path: PathLike):

@@ -24,11 +24,12 @@ class ItmcdError(Exception):
         return ": ".join([*parts, self.message])
 
 
-def nearest(target: str, candidates: Iterable[str], n: int = 3, *, fallback: bool = True) -> list[str]:
-    """Candidates closest to ``target`` (difflib ratio >= 0.4), best first: the "did you mean" of an
+def nearest(target: str, candidates: Iterable[str], n: int = 3, *, fallback: bool = True,
+            cutoff: float = 0.4) -> list[str]:
+    """Candidates closest to ``target`` (difflib ratio >= ``cutoff``), best first: the "did you mean" of an
     error; with ``fallback`` and none that close, the closest ones anyway."""
     cands = list(dict.fromkeys(candidates))
-    near = difflib.get_close_matches(target, cands, n=n, cutoff=0.4)
+    near = difflib.get_close_matches(target, cands, n=n, cutoff=cutoff)
     if not near and fallback:
         near = difflib.get_close_matches(target, cands, n=n, cutoff=0.0)
     return near

@@ -15,11 +15,12 @@ Decoded messages come in three shapes: ROS 2 (objects with ``__slots__``), proto
 
 from __future__ import annotations
 
-import difflib
 import operator
 import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+
+from itmcd_cli.errors import nearest
 
 Getter = Callable[[object], object]
 
@@ -120,7 +121,7 @@ def parse(text: str, topics: Iterable[str]) -> MessagePath:
     split = split_topic(text, topics)
     if split is None:
         head = re.split(r"[.\[{]", text, maxsplit=1)[0]
-        near = difflib.get_close_matches(head, topics, n=3, cutoff=0.3)
+        near = nearest(head, topics, 3, fallback=False, cutoff=0.3)
         hint = f"; nearest: {', '.join(near)}" if near else f"; topics: {', '.join(sorted(topics)[:8])}"
         raise PathError(f"no topic {head!r} in this recording{hint}")
     topic, rest = split

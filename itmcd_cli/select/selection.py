@@ -111,8 +111,9 @@ def score_tables(models: list[Model], ds, demos_where: str) -> dict[str, Table]:
     return {"paper": replace(refit, k_refit=None), "refit": refit}
 
 
-def load_candidates(folder: Path) -> list[Model]:
-    """The ``no-update`` model and every candidate of a ``correct`` output, checked to share one base model."""
+def load_candidates(folder: Path) -> tuple[list[Model], dict]:
+    """The ``no-update`` model and every candidate of a ``correct`` output, checked to share one base model,
+    and the ``{path, sha256}`` of the corrective set they were fitted on."""
     folder = Path(folder)
     if not folder.is_dir():
         raise ItmcdError("candidates folder not found", where=str(folder))
@@ -131,7 +132,7 @@ def load_candidates(folder: Path) -> list[Model]:
             raise ItmcdError(f"model name {m.name!r} differs from the manifest's {entry['name']!r}", where=str(path),
                              field="$.name")
         models.append(m)
-    return models
+    return models, dict(doc["corrective"])
 
 
 def _fmt(x: float) -> str:
