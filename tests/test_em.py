@@ -155,8 +155,8 @@ def init_problem(seed: int = 0):
     Phi = np.hstack([np.ones((N, 1)), rng.normal(size=(N, d - 1))])
     Wt = rng.normal(size=(kappa, d))
     allowed = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1], [1, 1, 0]], dtype=bool)
-    prior = rng.uniform(0.5, 2.0, size=allowed.shape)
-    W = allowed * prior
+    pi = rng.uniform(0.5, 2.0, size=allowed.shape)
+    W = allowed * pi
     # expected initiations from i (rows) and entries into j consistent with them
     rows = rng.uniform(0.0, 1.0, size=(N, kappa + 1)) * (rng.random((N, kappa + 1)) < 0.6)
     enter = np.zeros((N, kappa))
@@ -169,7 +169,7 @@ def init_problem(seed: int = 0):
 
 
 def brute_objective(Wt, Phi, enter, rows, W, l2, free):
-    """J written out term by term with plain loops."""
+    """J written out term by term with plain loops (the bias of a free row has the tiny INIT_BIAS_L2)."""
     J = 0.0
     N, kappa = enter.shape
     for t in range(N):
@@ -181,7 +181,7 @@ def brute_objective(Wt, Phi, enter, rows, W, l2, free):
                 J -= rows[t, i] * np.log(sum(W[i, k] * s[k] for k in range(kappa)))
     for j in range(kappa):
         if free[j]:
-            J -= 0.5 * l2 * float(Wt[j, 1:] @ Wt[j, 1:])
+            J -= 0.5 * l2 * float(Wt[j, 1:] @ Wt[j, 1:]) + 0.5 * classifiers.INIT_BIAS_L2 * Wt[j, 0] ** 2
     return J
 
 
@@ -224,12 +224,80 @@ def test_initiation_gradient_with_large_logits():
 def test_fit_initiation_improves_and_keeps_fixed_rows():
     Wt, Phi, enter, rows, W = init_problem(3)
     free = np.array([False, True, True])
-    out = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=0.5, free=free)
+    fit = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=0.5, free=free)
+    out = fit.Wt
     J0 = classifiers.initiation_objective(Wt, Phi, enter, rows, W, 0.5, free)[0]
     J1, g1 = classifiers.initiation_objective(out, Phi, enter, rows, W, 0.5, free)
-    assert J1 > J0
+    assert J1 > J0 and fit.converged
     assert out[0].tobytes() == Wt[0].tobytes()
-    assert np.abs(g1[free]).max() < 1e-3  # a stationary point in the free rows
+    assert np.abs(g1[free]).max() < 1e-5  # a stationary point in the free rows
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 5])
+def test_initiation_hessian_equals_finite_differences(seed):
+    Wt, Phi, enter, rows, W = init_problem(seed)
+    free = np.array([True, False, True]) if seed % 2 else np.ones(3, bool)
+    H = classifiers.initiation_hessian(Wt, Phi, enter, rows, W, 0.7, free)
+    fi = np.flatnonzero(free)
+    d = Wt.shape[1]
+    assert H.shape == (len(fi) * d, len(fi) * d)
+    h = 1e-6
+    for a, j in enumerate(fi):
+        for c in range(d):
+            Wp, Wm = Wt.copy(), Wt.copy()
+            Wp[j, c] += h
+            Wm[j, c] -= h
+            gp = classifiers.initiation_objective(Wp, Phi, enter, rows, W, 0.7, free)[1][fi].ravel()
+            gm = classifiers.initiation_objective(Wm, Phi, enter, rows, W, 0.7, free)[1][fi].ravel()
+            np.testing.assert_allclose(H[:, a * d + c], (gp - gm) / (2 * h), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_newton_initiation_reaches_a_tightly_converged_reference(seed):
+    """From the same start, the Newton fit and scipy's BFGS run to a tight tolerance end at the same
+    optimum (to 1e-6 in the objective)."""
+    from scipy.optimize import minimize
+
+    Wt, Phi, enter, rows, W = init_problem(seed)
+    free = np.array([True, True, seed % 3 != 0])
+    l2 = 0.3
+
+    def neg(x):
+        M = Wt.copy()
+        M[free] = x.reshape(-1, Wt.shape[1])
+        J, g = classifiers.initiation_objective(M, Phi, enter, rows, W, l2, free)
+        return -J, -g[free].ravel()
+
+    ref = minimize(neg, Wt[free].ravel(), jac=True, method="BFGS", options={"gtol": 1e-10, "maxiter": 10_000})
+    fit = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=l2, free=free)
+    J = classifiers.initiation_objective(fit.Wt, Phi, enter, rows, W, l2, free)[0]
+    assert fit.converged and fit.iterations < 50
+    assert abs(J - (-ref.fun)) <= 1e-6
+
+
+def test_initiation_fit_reports_non_convergence():
+    Wt, Phi, enter, rows, W = init_problem(4)
+    free = np.ones(3, bool)
+    fit = classifiers.fit_initiation(Wt * 5.0, Phi, enter, rows, W, l2=0.3, free=free, max_iter=1)
+    assert not fit.converged and fit.iterations == 1 and fit.grad_max > 0
+    full = classifiers.fit_initiation(Wt * 5.0, Phi, enter, rows, W, l2=0.3, free=free)
+    assert full.converged and full.iterations > 1
+
+
+def test_initiation_objective_is_well_posed_where_a_node_has_no_entry_mass():
+    """Node 2 is never entered: without the bias penalty its bias would run to -inf; with it, the fit
+    converges to a finite bias."""
+    Wt, Phi, enter, rows, W = init_problem(2)
+    enter = enter.copy()
+    enter[:, 0] += enter[:, 2]
+    enter[:, 2] = 0.0
+    free = np.ones(3, bool)
+    fit = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=0.3, free=free)
+    assert fit.converged and np.all(np.isfinite(fit.Wt)) and fit.Wt[2, 0] < 0
+    # strictly concave at the optimum (a unique maximiser): every eigenvalue of the Hessian is below
+    # -INIT_BIAS_L2 / 2; without the bias penalty node 2's bias direction is flat (eigenvalue ~ 0)
+    H = classifiers.initiation_hessian(fit.Wt, Phi, enter, rows, W, 0.3, free)
+    assert np.linalg.eigvalsh(H).max() < -5e-5  # INIT_BIAS_L2 = 1e-4
 
 
 # ---------------------------------------------------------------- logistic regression

@@ -1,17 +1,22 @@
 """Logistic initiation and termination classifiers over phi(s) (bias first), fitted with weights.
 
-All fits maximise a weighted log-likelihood minus an L2 penalty ``l2/2 |w[1:]|^2`` (the bias is not
-penalised) with analytic gradients: one classifier by Newton's method (d is small), the joint
-initiation objective by BFGS over the free nodes' weights (scipy's L-BFGS-B core was measured to cost
-~3 ms per iteration here, more than the objective itself).
+All fits maximise a weighted log-likelihood minus an L2 penalty ``l2/2 |w[1:]|^2``: one classifier by
+Newton's method with a line search (concave, d is small); the joint initiation objective by a damped
+(Levenberg-Marquardt) Newton method with the analytic Hessian over the free nodes' weights, run until
+the gradient is negligible. The initiation objective also has a tiny penalty ``INIT_BIAS_L2/2 b^2`` on
+each initiation bias: without it the objective is flat where a node has no entry mass (its bias drifts
+to -inf) and under a common shift of all biases when every sigmoid is tiny.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
-from scipy.optimize import minimize
 from scipy.special import expit, log_expit
+
+INIT_BIAS_L2 = 1e-4  # penalty on each initiation bias (nats per unit^2): makes the objective well-posed
 
 
 def fit_logistic(
@@ -129,6 +134,85 @@ def _initiation_terms(Wt, Phi, enter, rows, W):
     return J, grad
 
 
+@numba.njit(cache=True)
+def _hessian_pieces(Wt, Phi, enter, rows, W, fi):
+    """Per-step pieces of the initiation objective's Hessian in the logits of the free nodes ``fi (F,)``.
+
+    With s_k = sigmoid(z_k), w_k = 1 - s_k, Z_i = sum_k W_ik s_k, u_ik = rows_i W_ik s_k / Z_i and
+    c_k = sum_i u_ik:  d2J/dz_k dz_l = [k = l] D_k + g_k g_l sum_i alpha_i W_ik W_il, where
+    D_k = -enter_k s_k w_k - w_k (1 - 2 s_k) c_k, g_k = s_k w_k and alpha_i = rows_i / Z_i^2 (s and Z
+    scaled by one common factor per step, which cancels). Returns alpha (N, R), g (N, F), D (N, F).
+    """
+    N, d = Phi.shape
+    K = Wt.shape[0]
+    R = W.shape[0]
+    F = fi.shape[0]
+    alpha = np.zeros((N, R))
+    g = np.empty((N, F))
+    D = np.empty((N, F))
+    ls = np.empty(K)
+    st = np.empty(K)
+    sg = np.empty(K)
+    om = np.empty(K)
+    c = np.empty(F)
+    for t in range(N):
+        shift = -np.inf
+        for k in range(K):
+            z = 0.0
+            for j in range(d):
+                z += Wt[k, j] * Phi[t, j]
+            if z >= 0:
+                e = np.exp(-z)
+                ls[k] = -np.log1p(e)
+                sg[k] = 1.0 / (1.0 + e)
+                om[k] = e / (1.0 + e)
+            else:
+                e = np.exp(z)
+                ls[k] = z - np.log1p(e)
+                sg[k] = e / (1.0 + e)
+                om[k] = 1.0 / (1.0 + e)
+            if ls[k] > shift:
+                shift = ls[k]
+        for k in range(K):
+            st[k] = np.exp(ls[k] - shift)
+        for a in range(F):
+            c[a] = 0.0
+        for i in range(R):
+            r = rows[t, i]
+            if r <= 0:
+                continue
+            zt = 0.0
+            for k in range(K):
+                zt += W[i, k] * st[k]
+            if zt <= 0:
+                continue
+            alpha[t, i] = r / (zt * zt)
+            ratio = r / zt
+            for a in range(F):
+                c[a] += ratio * W[i, fi[a]] * st[fi[a]]
+        for a in range(F):
+            k = fi[a]
+            g[t, a] = st[k] * om[k]
+            D[t, a] = -enter[t, k] * sg[k] * om[k] - om[k] * (1.0 - 2.0 * sg[k]) * c[a]
+    return alpha, g, D
+
+
+def _logit_hessians(Wt, Phi, enter, rows, W, fi) -> np.ndarray:
+    """The per-step logit Hessians of the free nodes, packed: ``(N, F(F+1)/2)``, pairs a <= b row-major."""
+    alpha, g, D = _hessian_pieces(Wt, Phi, enter, rows, W, fi)
+    fa, fb = np.triu_indices(len(fi))
+    Hz = (alpha @ (W[:, fi[fa]] * W[:, fi[fb]])) * (g[:, fa] * g[:, fb])
+    Hz[:, fa == fb] += D
+    return Hz
+
+
+def _penalty_diag(d: int, l2: float) -> np.ndarray:
+    """The penalty's curvature per weight of one node: INIT_BIAS_L2 on the bias, l2 on the rest."""
+    pen = np.full(d, float(l2))
+    pen[0] = INIT_BIAS_L2
+    return pen
+
+
 def initiation_objective(
     Wt: np.ndarray, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray, l2: float,
     free: np.ndarray,
@@ -136,10 +220,10 @@ def initiation_objective(
     """The normalised-sigmoid initiation objective and its gradient (DESIGN §4).
 
     J = sum_t [ sum_j enter[t,j] log s_j(t) - sum_i rows[t,i] log sum_k W[i,k] s_k(t) ]
-        - l2/2 sum_{j free} |Wt[j,1:]|^2,   s_j(t) = sigmoid(Wt[j] . Phi[t]).
+        - sum_{j free} (l2/2 |Wt[j,1:]|^2 + INIT_BIAS_L2/2 Wt[j,0]^2),   s_j(t) = sigmoid(Wt[j] . Phi[t]).
 
     Wt : (kappa, d) init weights; Phi : (N, d); enter : (N, kappa) expected entries into j;
-    rows : (N, kappa+1) expected initiations from i (last column START); W : (kappa+1, kappa) allowed*prior;
+    rows : (N, kappa+1) expected initiations from i (last column START); W : (kappa+1, kappa) allowed*pi;
     free : (kappa,) bool, the nodes whose weights move. Returns (J, dJ/dWt (kappa, d), zero for fixed rows).
     """
     f64 = np.float64
@@ -147,35 +231,123 @@ def initiation_objective(
                                 np.ascontiguousarray(enter, f64), np.ascontiguousarray(rows, f64),
                                 np.ascontiguousarray(W, f64))
     free = np.asarray(free, bool)
-    pen = Wt[:, 1:] * free[:, None]
-    J -= 0.5 * l2 * float(np.sum(pen * pen))
-    grad[:, 1:] -= l2 * pen
+    pen = _penalty_diag(Wt.shape[1], l2)
+    Wf = Wt * free[:, None]
+    J -= 0.5 * float(np.sum(pen * Wf * Wf))
+    grad -= pen * Wf
     grad[~free] = 0.0
     return float(J), grad
 
 
+def initiation_penalty(Wt: np.ndarray, l2: float) -> float:
+    """The initiation part of the penalty of :func:`initiation_objective` for the rows ``Wt (k, d)``."""
+    Wt = np.atleast_2d(Wt)
+    return 0.5 * float(np.sum(_penalty_diag(Wt.shape[1], l2) * Wt * Wt))
+
+
+def initiation_hessian(Wt: np.ndarray, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray,
+                       l2: float, free: np.ndarray) -> np.ndarray:
+    """d2J/dw dw of :func:`initiation_objective` over the free rows: ``(F d, F d)``, F the free nodes in
+    order, each node's d weights contiguous. One GEMM of the packed per-step logit Hessians against the
+    packed phi phi^T."""
+    f64 = np.float64
+    fi = np.flatnonzero(np.asarray(free, bool))
+    F, d = len(fi), Wt.shape[1]
+    Phi = np.ascontiguousarray(Phi, f64)
+    Hz = _logit_hessians(np.ascontiguousarray(Wt, f64), Phi, np.ascontiguousarray(enter, f64),
+                         np.ascontiguousarray(rows, f64), np.ascontiguousarray(W, f64), fi)
+    return _assemble(Hz, _packed_outer(Phi), F, d) - np.diag(np.tile(_penalty_diag(d, l2), F))
+
+
+def _packed_outer(Phi: np.ndarray) -> np.ndarray:
+    """``(N, d(d+1)/2)``: phi_a phi_b for a <= b, row-major pairs."""
+    ia, ib = np.triu_indices(Phi.shape[1])
+    return Phi[:, ia] * Phi[:, ib]
+
+
+def _assemble(Hz: np.ndarray, PP: np.ndarray, F: int, d: int) -> np.ndarray:
+    """Sum over steps of (per-step logit Hessian) x (phi phi^T) as a dense (F d, F d) matrix."""
+    G = Hz.T @ PP  # (F(F+1)/2, d(d+1)/2)
+    fa, fb = np.triu_indices(F)
+    da, db = np.triu_indices(d)
+    blocks = np.zeros((F, F, d, d))
+    blocks[fa[:, None], fb[:, None], da[None, :], db[None, :]] = G
+    blocks[fa[:, None], fb[:, None], db[None, :], da[None, :]] = G
+    blocks[fb[:, None], fa[:, None], da[None, :], db[None, :]] = G
+    blocks[fb[:, None], fa[:, None], db[None, :], da[None, :]] = G
+    return blocks.transpose(0, 2, 1, 3).reshape(F * d, F * d)
+
+
+@dataclass(frozen=True)
+class InitiationFit:
+    """The free rows maximised: ``Wt (kappa, d)``, whether the gradient became negligible, Newton steps."""
+
+    Wt: np.ndarray
+    converged: bool
+    iterations: int
+    grad_max: float
+
+
 def fit_initiation(
     Wt0: np.ndarray, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray, *, l2: float,
-    free: np.ndarray,
-) -> np.ndarray:
-    """Maximise :func:`initiation_objective` jointly over the free rows of ``Wt0`` (L-BFGS). Returns (kappa, d)."""
+    free: np.ndarray, max_iter: int = 100, gtol: float = 1e-7,
+) -> InitiationFit:
+    """Maximise :func:`initiation_objective` jointly over the free rows of ``Wt0`` (warm start).
+
+    Damped Newton (Levenberg-Marquardt): the step solves (-H + lam I) delta = g with the analytic Hessian H;
+    a step that does not raise J is refused and lam grows, a good one shrinks it. Stops when
+    max |g| <= gtol x (1 + the objective's total weight), i.e. at a stationary point, or after ``max_iter``
+    steps (``converged`` False then).
+    """
     free = np.asarray(free, bool)
     if not free.any():
-        return Wt0
-    kappa, d = Wt0.shape
-
-    def f(x):
-        Wt = Wt0.copy()
-        Wt[free] = x.reshape(-1, d)
-        J, g = initiation_objective(Wt, Phi, enter, rows, W, l2, free)
-        return -J, -g[free].ravel()
-
-    x0 = Wt0[free].ravel()
-    res = minimize(f, x0, jac=True, method="BFGS", options={"maxiter": 100, "gtol": 1e-6})
-    out = Wt0.copy()
-    if f(res.x)[0] <= f(x0)[0]:
-        out[free] = res.x.reshape(-1, d)
-    return out
+        return InitiationFit(Wt0, True, 0, 0.0)
+    f64 = np.float64
+    Phi = np.ascontiguousarray(Phi, f64)
+    enter = np.ascontiguousarray(enter, f64)
+    rows = np.ascontiguousarray(rows, f64)
+    W = np.ascontiguousarray(W, f64)
+    fi = np.flatnonzero(free)
+    F, d = len(fi), Wt0.shape[1]
+    PP = _packed_outer(Phi)
+    pen = np.tile(_penalty_diag(d, l2), F)
+    tol = gtol * (1.0 + float(enter.sum() + rows.sum()))
+    Wt = np.array(Wt0, f64)
+    J, g = initiation_objective(Wt, Phi, enter, rows, W, l2, free)
+    lam, nu = None, 2.0
+    it = 0
+    gmax = float(np.abs(g[free]).max())
+    while gmax > tol and it < max_iter:
+        it += 1
+        Hz = _logit_hessians(Wt, Phi, enter, rows, W, fi)
+        negH = -_assemble(Hz, PP, F, d) + np.diag(pen)
+        if not np.all(np.isfinite(negH)):
+            break
+        gv = g[fi].ravel()
+        if lam is None:
+            lam = 1e-6 * float(np.abs(np.diag(negH)).max())
+        while True:
+            try:
+                L = np.linalg.cholesky(negH + lam * np.eye(F * d))
+            except np.linalg.LinAlgError:  # -H + lam I not positive definite: more damping
+                lam, nu = max(lam * nu, 1e-12), 2.0 * nu
+                continue
+            step = np.linalg.solve(L.T, np.linalg.solve(L, gv))
+            cand = Wt.copy()
+            cand[fi] += step.reshape(F, d)
+            Jc, gc = initiation_objective(cand, Phi, enter, rows, W, l2, free)
+            pred = float(gv @ step - 0.5 * step @ (negH @ step))
+            if np.isfinite(Jc) and Jc >= J:
+                rho = (Jc - J) / pred if pred > 0 else 1.0
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)  # Nielsen's update
+                nu = 2.0
+                break
+            lam, nu = lam * nu, 2.0 * nu
+            if pred <= 1e-15 * (1.0 + abs(J)):  # no ascent even for a tiny step: at the optimum to precision
+                return InitiationFit(Wt, True, it, gmax)
+        Wt, J, g = cand, Jc, gc
+        gmax = float(np.abs(g[free]).max())
+    return InitiationFit(Wt, gmax <= tol, it, gmax)
 
 
 def fit_pu(X_pos: np.ndarray, X_unl: np.ndarray, *, l2: float, rng: np.random.Generator,

@@ -25,7 +25,7 @@ from itmcd_cli.model.fsa import allowed_fsa
 from itmcd_cli.model.task import Model, Node
 
 DEFAULT_HYPER = {
-    "l2": 1.0,          # L2 penalty on standardised classifier weights (bias free)
+    "l2": 1.0,          # L2 penalty on standardised classifier weights (biases: none, initiation 1e-4)
     "ridge": 1e-6,      # ridge on standardised dynamics coefficients, times the number of steps
     "cov_floor": 0.01,  # Sigma_i >= cov_floor * diag(var of one-step increments)
     "offset": False,    # dynamics offset c_i (eq. 6 has none); counted in k when used
@@ -132,7 +132,8 @@ def phase_steps(demos, seconds: float) -> list[int]:
 def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None) -> float:
     """What EM's M-step subtracts from the log-likelihood: the classifiers' L2 penalty and, given the
     scales and each node's ridge ``lams (kappa,)``, the dynamics' ridge penalty (dynamics.ridge_penalty)."""
-    out = 0.5 * l2 * sum(float(nd.init[1:] @ nd.init[1:] + nd.term[1:] @ nd.term[1:]) for nd in nodes)
+    out = sum(classifiers.initiation_penalty(nd.init, l2) + 0.5 * l2 * float(nd.term[1:] @ nd.term[1:])
+              for nd in nodes)
     if scales is not None and lams is not None:
         out += sum(dynamics.ridge_penalty(nd.dynamics, scales.col_scale, lam)
                    for nd, lam in zip(nodes, lams, strict=True))
@@ -191,7 +192,11 @@ def m_step(
         new[i] = replace(nd, dynamics=dyn if dyn is not None else nd.dynamics, term=term)
     Wt0 = np.array([nd.init for nd in new])
     on = (enter.sum(axis=1) + rows.sum(axis=1)) > NEGLIGIBLE  # steps where an initiation may happen
-    Wt = classifiers.fit_initiation(Wt0, Phi[on], enter[on], rows[on], structure.W, l2=hyper["l2"], free=free)
+    fit = classifiers.fit_initiation(Wt0, Phi[on], enter[on], rows[on], structure.W, l2=hyper["l2"], free=free)
+    if not fit.converged:
+        warnings.warn(f"EM M-step: the initiation fit stopped after {fit.iterations} Newton steps with "
+                      f"max |gradient| {fit.grad_max:.3g} (not converged)", stacklevel=2)
+    Wt = fit.Wt
     return tuple(replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(new))
 
 
