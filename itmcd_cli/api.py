@@ -193,9 +193,12 @@ def score(model: PathLike | Model, demos: PathLike | DemoSet):
     Returns a :class:`~itmcd_cli.select.scoring.ModelScore` (``.to_json()``, ``.to_text()``)."""
     from itmcd_cli.select.scoring import score_model
 
+    from threadpoolctl import threadpool_limits
+
     m = model if isinstance(model, Model) else read_model(Path(model))
     ds = demos if isinstance(demos, DemoSet) else read_demoset(Path(demos))
-    return score_model(m, ds, demos_path=str(ds.path or "demos"))
+    with threadpool_limits(1):  # small products: BLAS threads only add overhead (and stalls under load)
+        return score_model(m, ds, demos_path=str(ds.path or "demos"))
 
 
 # ---------------------------------------------------------------- correct
@@ -296,7 +299,10 @@ def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None
     ds = read_demoset(Path(demos))
     if not ds.demos:
         raise ItmcdError("no demos", where=f"{demos}/manifest.yaml", field="$.demos")
-    tables = selection.score_tables(all_models, ds, f"{demos}/manifest.yaml")
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        tables = selection.score_tables(all_models, ds, f"{demos}/manifest.yaml")
     notes = []
     if fitted_on is not None and fitted_on["sha256"] != ds.sha256:
         notes.append(f"--demos {demos} is not the corrective set the candidates in {candidates} were fitted on "

@@ -476,3 +476,26 @@ def test_anomaly_margin_keeps_only_points_far_below_the_training_scores():
     assert set(strict) == set(range(250, 300))
     # at least min_points are always returned, the lowest-scoring ones
     assert len(mixture.anomalies(gmm, X, new, 80, margin=20.0)) == 80
+
+
+def test_base_gmm_is_fitted_once_per_call(monkeypatch):
+    """A model without a GMM (user-defined init): ``correct`` fits the base GMM on the prior demos once,
+    from the main seed, and every candidate with new nodes starts from it (its components lead the
+    candidate's joined GMM)."""
+    rng = np.random.default_rng(3)
+    base = TWO.with_(gmm=None)
+    prior = sample_set(TWO, 3, UP, "p", rng)
+    corr = sample_set(FULL, 1, LEFT, "c", rng)
+    calls = []
+    real = corrections.mixture.fit_gmm_bic
+    monkeypatch.setattr(corrections.mixture, "fit_gmm_bic", lambda *a, **k: calls.append(1) or real(*a, **k))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = corrections.correct(base, prior, corr, 1, seed=5, jobs=1)
+    assert len(calls) == 1
+    fitted, _ = corrections.base_gmm(base, prior.demos, 5)
+    C = len(fitted.weights)
+    with_new = [m for m, e in res if e["n_new"]]
+    assert len(with_new) == 4
+    for m in with_new:
+        np.testing.assert_array_equal(m.gmm.means[:C], fitted.means)

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from itmcd_cli.model.kernels import forward_backward, log_likelihood, viterbi
+from itmcd_cli.model.kernels import forward_backward, log_likelihood, log_likelihood_and_viterbi, viterbi
 
 NEG_INF = -np.inf
 
@@ -134,6 +134,10 @@ def _check_against_brute(args):
     assert path.dtype == np.int64
     np.testing.assert_array_equal(path, best)
     np.testing.assert_allclose(logp, best_lp, rtol=1e-9)
+    # both from one computation of the per-step pieces: the same numbers as the separate calls
+    ll2, path2, logp2 = log_likelihood_and_viterbi(*args)
+    assert ll2 == log_likelihood(*args) and logp2 == logp
+    np.testing.assert_array_equal(path2, path)
 
 
 @pytest.mark.parametrize("name", sorted(GRAPHS))

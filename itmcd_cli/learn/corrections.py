@@ -65,16 +65,18 @@ def candidate_structure(model: Model, cand: Candidate) -> starhmm.Structure:
 # ---------------------------------------------------------------- new-primitive initialisation
 
 
-def base_gmm(model: Model, prior_demos, rng: np.random.Generator):
-    """The model's (s, a) GMM; a model without one gets a GMM fitted on its prior demos (BIC over 1..8)."""
+def base_gmm(model: Model, prior_demos, seed: int):
+    """The model's (s, a) GMM and False; a model without one gets a GMM fitted on its prior demos (BIC over
+    1..8) and True. Fitted once per ``correct`` call, from its own child of the main ``seed``."""
     if model.gmm is not None:
         return model.gmm, False
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30,)))
     return mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
 
 
 def init_new_nodes(
     model: Model, prior_demos, corr_demos, n_new: int, rng: np.random.Generator, hyper: dict,
-    scales: starhmm.Scales,
+    scales: starhmm.Scales, base: tuple,
 ) -> tuple[list[Node], object, dict]:
     """Initial parameters of ``n_new`` new nodes from the anomalous corrective points (§IV-F).
 
@@ -84,9 +86,10 @@ def init_new_nodes(
     possible); a GMM with ``n_new`` components over them assigns each anomalous step to a new node.
     Each new node gets dynamics fitted on its steps, an initiation classifier separating its steps from
     the other corrective steps, and a bias-only termination with the mean duration of its runs.
-    Returns the nodes, the model's GMM joined with the new components, and notes for the manifest.
+    ``base`` is :func:`base_gmm`'s result. Returns the nodes, the base GMM joined with the new components,
+    and notes for the manifest.
     """
-    gmm, fitted = base_gmm(model, prior_demos, rng)
+    gmm, fitted = base
     X_train = mixture.points(prior_demos)
     X_corr = mixture.points(corr_demos)
     n_min = 2 * (model.n + model.m + 1) * n_new
@@ -174,10 +177,12 @@ def update_fsa(
 # ---------------------------------------------------------------- one candidate
 
 
-def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, callback=None) -> tuple[Model, dict]:
+def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, base: tuple,
+                  callback=None) -> tuple[Model, dict]:
     """Initialise, fit (EM) and FSA-update one candidate. Deterministic given ``seed``.
 
-    ``prior`` and ``corrective`` are DemoSets. Returns the candidate model and its manifest entry.
+    ``prior`` and ``corrective`` are DemoSets, ``base`` is :func:`base_gmm`'s result. Returns the candidate
+    model and its manifest entry.
     """
     from threadpoolctl import threadpool_limits
 
@@ -194,7 +199,7 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, c
         gmm = model.gmm
         if cand.n_new:
             new_nodes, gmm, notes = init_new_nodes(model, prior.demos, corrective.demos, cand.n_new, rng, hyper,
-                                                   scales)
+                                                   scales, base)
             nodes0 = nodes0 + tuple(new_nodes)
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback)
         updated, sequences = update_fsa(model, res.nodes, structure, corrective.demos, cand.name)
@@ -268,12 +273,14 @@ def correct(
     check_inputs(model, prior, corrective)
     cands = candidates(max_new)
     seeds = candidate_seeds(seed, cands)
-    tasks = [joblib.delayed(run_candidate)(model, prior, corrective, c, s) for c, s in zip(cands, seeds, strict=True)]
+    base = base_gmm(model, prior.demos, seed) if max_new else (model.gmm, False)
+    tasks = [joblib.delayed(run_candidate)(model, prior, corrective, c, s, base)
+             for c, s in zip(cands, seeds, strict=True)]
     if jobs == 1 and dask is None:
         out = []
         for c, s in zip(cands, seeds, strict=True):
             cb = progress.iteration(c.name) if progress else None
-            out.append(run_candidate(model, prior, corrective, c, s, callback=cb))
+            out.append(run_candidate(model, prior, corrective, c, s, base, callback=cb))
             if progress:
                 progress.done(c.name, out[-1][1])
         return out

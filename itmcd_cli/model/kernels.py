@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-__all__ = ["Posterior", "forward_backward", "log_likelihood", "viterbi"]
+__all__ = ["Posterior", "forward_backward", "log_likelihood", "log_likelihood_and_viterbi", "viterbi"]
 
 # Below this Z_i (row normaliser with shifted sigmoids) the row is recomputed exactly in log space.
 _Z_RESCUE = 1e-250
@@ -471,52 +471,34 @@ def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_p
 
 
 @numba.njit(cache=True)
-def _leave_stay(init_logit_t, term_logit_t, W, logW, st, logsig, h, diag):
-    """Per-step factors of ``log M_t``: ``log M_t[i, j] = h[i] + log W_ij + log sigma_j(t)`` for
-    j != i (leave i for j) and ``log M_t[i, i] = diag[i]`` (stay, or terminate and re-enter i)."""
-    k = W.shape[1]
-    lm = _shifted_sigmoids(init_logit_t, st, logsig)
+def _leave_stay(logsig, lq, l1b, logW, t, h, diag):
+    """Step t's factors of ``log M_t`` from the forward pass's pieces (:func:`_prep`):
+    ``log M_t[i, j] = h[i] + log W_ij + log sigma_j(t)`` for j != i (leave i for j) and
+    ``log M_t[i, i] = diag[i]`` (stay, or terminate and re-enter i)."""
+    k = logW.shape[1]
     for i in range(k):
-        zt = 0.0
-        for kk in range(k):
-            zt += W[i, kk] * st[kk]
-        b, ob = _sigmoid_pair(term_logit_t[i])
-        done = False
-        if zt >= _Z_RESCUE:
-            r = b / zt
-            x = ob + b * (W[i, i] * st[i] / zt)
-            if r > _P_FLOOR and x > _P_FLOOR:
-                h[i] = math.log(r) - lm
-                diag[i] = math.log(x)
-                done = True
-            lz = lm + math.log(zt)
+        h[i] = lq[t, i]
+        if lq[t, i] == -np.inf:
+            diag[i] = l1b[t, i]
         else:
-            lz = _row_logz(logW, i, logsig)
-        if not done:
-            lb, l1b = _log_sigmoid_pair(term_logit_t[i])
-            if lz == -np.inf:
-                h[i] = -np.inf
-                diag[i] = l1b
-            else:
-                h[i] = lb - lz
-                diag[i] = _logaddexp(l1b, lb + logW[i, i] + logsig[i] - lz)
+            diag[i] = _logaddexp(l1b[t, i], lq[t, i] + logW[i, i] + logsig[t, i])
 
 
 @numba.njit(cache=True)
-def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
+def _viterbi(log_emit, init_logit, logW, logsig, lq, l1b, path):
+    """Viterbi from the pieces of :func:`_prep` (``logsig``, ``lq``, ``l1b``; row 0 unused)."""
     n, k = log_emit.shape
     delta = np.empty(k)
     new = np.empty(k)
-    logsig = np.empty(k)
-    st = np.empty(k)
+    ls0 = np.empty(k)
     h = np.empty(k)
     diag = np.empty(k)
     bp = np.empty((n, k), dtype=np.int32)
-    _fill_logsig(init_logit, 0, logsig)
-    if _start_scores(log_emit, logW, logsig, delta) == -np.inf:
+    _fill_logsig(init_logit, 0, ls0)
+    if _start_scores(log_emit, logW, ls0, delta) == -np.inf:
         return -np.inf
     for t in range(1, n):
-        _leave_stay(init_logit[t], term_logit[t], W, logW, st, logsig, h, diag)
+        _leave_stay(logsig, lq, l1b, logW, t, h, diag)
         best = -np.inf
         for j in range(k):
             # staying (no termination, or terminated and re-initiated itself)
@@ -529,7 +511,7 @@ def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
                 if c > off:
                     off = c
                     oarg = i
-            off += logsig[j]
+            off += logsig[t, j]
             if off > val:
                 val = off
                 arg = oarg
@@ -556,7 +538,7 @@ def _viterbi(log_emit, init_logit, term_logit, W, logW, path):
 
 
 @numba.njit(cache=True)
-def _viterbi_min(log_emit, init_logit, term_logit, W, logW, d, path):
+def _viterbi_min(log_emit, init_logit, logW, logsig, lq, l1b, d, path):
     """Viterbi over paths whose every segment (run of one phase) lasts at least ``d >= 2`` steps.
 
     State (j, a): phase j, a + 1 steps into its segment (a = d - 1: d or more). A segment is left
@@ -567,21 +549,20 @@ def _viterbi_min(log_emit, init_logit, term_logit, W, logW, d, path):
     n, k = log_emit.shape
     delta = np.full((k, d), -np.inf)
     new = np.empty((k, d))
-    logsig = np.empty(k)
-    st = np.empty(k)
+    ls0 = np.empty(k)
     h = np.empty(k)
     diag = np.empty(k)
     bp = np.empty((n, k), dtype=np.int32)  # backpointer of (j, a = 0): the phase left
-    _fill_logsig(init_logit, 0, logsig)
+    _fill_logsig(init_logit, 0, ls0)
     d0 = np.empty(k)
-    if _start_scores(log_emit, logW, logsig, d0) == -np.inf:
+    if _start_scores(log_emit, logW, ls0, d0) == -np.inf:
         return -np.inf
     for j in range(k):
         delta[j, 0] = d0[j]
     # (j, a >= 1) always came from (j, a - 1) except (j, d - 1), which may have come from itself
     stay_full = np.zeros((n, k), dtype=np.bool_)
     for t in range(1, n):
-        _leave_stay(init_logit[t], term_logit[t], W, logW, st, logsig, h, diag)
+        _leave_stay(logsig, lq, l1b, logW, t, h, diag)
         best = -np.inf
         for j in range(k):
             off = -np.inf
@@ -593,7 +574,7 @@ def _viterbi_min(log_emit, init_logit, term_logit, W, logW, d, path):
                         off = c
                         oarg = i
             e = log_emit[t, j]
-            new[j, 0] = off + logsig[j] + e
+            new[j, 0] = off + logsig[t, j] + e
             bp[t, j] = oarg
             for a in range(1, d - 1):
                 new[j, a] = delta[j, a - 1] + diag[j] + e
@@ -692,14 +673,21 @@ def _csr(mask):
     return ptr, np.ascontiguousarray(np.nonzero(mask)[1], dtype=np.int64)
 
 
-def _run_forward(le, il, tl, W, logW):
-    n, k = le.shape
+def _pieces(il, tl, W, logW):
+    """The per-step pieces every recursion uses (:func:`_prep`): logsig, lq, l1b, sig, lmax."""
+    n, k = il.shape
     logsig = np.empty((n, k))
     lq = np.empty((n, k))
     l1b = np.empty((n, k))
     sig = np.empty((n, k))
     lmax = np.empty(n)
     _prep(il, tl, W, logW, logsig, lq, l1b, sig, lmax)
+    return logsig, lq, l1b, sig, lmax
+
+
+def _run_forward(le, il, tl, W, logW, pieces=None):
+    n, k = le.shape
+    logsig, lq, l1b, sig, lmax = pieces if pieces is not None else _pieces(il, tl, W, logW)
     pred_ptr, pred_idx = _csr((W[:k] > 0).T)
     la = np.empty((n, k))
     ll = _forward(le, il, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr, pred_idx, la)
@@ -780,14 +768,30 @@ def viterbi(log_emit, init_logit, term_logit, allowed, pi, min_steps: int = 1) -
         ``log P(path, data)``; ``-inf`` if no path is possible.
     """
     le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
+    return _run_viterbi(le, il, logW, _pieces(il, tl, W, logW), min_steps)
+
+
+def _run_viterbi(le, il, logW, pieces, min_steps):
     n = le.shape[0]
+    logsig, lq, l1b = pieces[:3]
     path = np.empty(n, dtype=np.int64)
     if int(min_steps) < 1:
         raise ValueError(f"min_steps must be >= 1, got {min_steps}")
     if int(min_steps) == 1:
-        logp = float(_viterbi(le, il, tl, W, logW, path))
+        logp = float(_viterbi(le, il, logW, logsig, lq, l1b, path))
     else:
-        logp = float(_viterbi_min(le, il, tl, W, logW, int(min_steps), path))
+        logp = float(_viterbi_min(le, il, logW, logsig, lq, l1b, int(min_steps), path))
     if logp == -np.inf:
         return np.full(n, -1, dtype=np.int64), -np.inf
     return path, logp
+
+
+def log_likelihood_and_viterbi(log_emit, init_logit, term_logit, allowed, pi,
+                               min_steps: int = 1) -> tuple[float, np.ndarray, float]:
+    """:func:`log_likelihood` and :func:`viterbi` of one demo from one computation of the per-step pieces:
+    ``(loglik, path, logp)``."""
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
+    pieces = _pieces(il, tl, W, logW)
+    ll = _run_forward(le, il, tl, W, logW, pieces)[0]
+    path, logp = _run_viterbi(le, il, logW, pieces, min_steps)
+    return ll, path, logp

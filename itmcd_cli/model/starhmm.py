@@ -109,6 +109,13 @@ def log_likelihoods(nodes: Sequence[Node], structure: Structure, steps: Sequence
     return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), allowed, pi) for st in steps])
 
 
+def score(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[tuple[float, np.ndarray, float]]:
+    """Per demo, from one set of emissions and transition pieces: (marginal log-likelihood, Viterbi path
+    (N,) of phase indices, its joint log-probability)."""
+    allowed, pi = structure.kernel_args()
+    return [kernels.log_likelihood_and_viterbi(*phase_inputs(nodes, st), allowed, pi) for st in steps]
+
+
 def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
             min_steps: Sequence[int] | None = None) -> list[tuple[np.ndarray, float]]:
     """Most probable phase path (N,) (phase indices) and its joint log-probability, per demo.

@@ -101,10 +101,8 @@ def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "")
     structure = starhmm.fsa_structure(model)
     steps = starhmm.prepare(model, ds.demos)
     ids = np.array([nd.id for nd in model.nodes])
-    lls = starhmm.log_likelihoods(model.nodes, structure, steps)
-    vit = starhmm.viterbi(model.nodes, structure, steps)
     demos = []
-    for d, ll, (path, vll) in zip(ds.demos, lls, vit, strict=True):
+    for d, (ll, path, vll) in zip(ds.demos, starhmm.score(model.nodes, structure, steps), strict=True):
         demos.append(DemoScore(d.id, float(ll), float(vll),
                                [int(ids[p]) if p >= 0 else -1 for p in path]))
     return ModelScore(model.name, n_params(model), demos)
