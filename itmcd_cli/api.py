@@ -191,9 +191,9 @@ def init(demos: PathLike, *, out: PathLike, name: str, method: str = "user", tas
 def score(model: PathLike | Model, demos: PathLike | DemoSet):
     """Per demo: marginal and Viterbi log-likelihood and the Viterbi path under the model's FSA; k.
     Returns a :class:`~itmcd_cli.select.scoring.ModelScore` (``.to_json()``, ``.to_text()``)."""
-    from itmcd_cli.select.scoring import score_model
-
     from threadpoolctl import threadpool_limits
+
+    from itmcd_cli.select.scoring import score_model
 
     m = model if isinstance(model, Model) else read_model(Path(model))
     ds = demos if isinstance(demos, DemoSet) else read_demoset(Path(demos))
