@@ -19,6 +19,7 @@ of the chain and four corrective demos of the chain followed by a fourth primiti
 from __future__ import annotations
 
 import json
+import os
 import time
 import warnings
 from dataclasses import replace
@@ -88,9 +89,11 @@ def run() -> dict:
     t0 = time.perf_counter()
     corrections.correct(chain3, prior, corr, K, seed=0, jobs=2)
     jobs2_cold = time.perf_counter() - t0
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
     r2 = corrections.correct(chain3, prior, corr, K, seed=0, jobs=2)
     jobs2 = time.perf_counter() - t0
+    busy = sum(e["runtime_s"] for _, e in r2)  # time the workers spent inside candidates
     assert [e["em"]["loglik_trace"] for _, e in r1] == [e["em"]["loglik_trace"] for _, e in r2]
 
     # one EM iteration vs one forward-backward, every node free, on the 8 demos
@@ -122,6 +125,9 @@ def run() -> dict:
         "K": K, "candidates": len(r1),
         "jobs1_s": round(jobs1, 3), "jobs2_s": round(jobs2, 3), "jobs2_cold_s": round(jobs2_cold, 3),
         "speedup": round(jobs1 / jobs2, 3),
+        # on a shared machine the speed-up alone means little: the 1-minute load average before the run,
+        # and the share of the two workers' wall time spent inside candidates (1.0 = no idle, no overhead)
+        "load_avg_1min": round(load, 2), "efficiency": round(busy / (2 * jobs2), 3),
         "em_iteration_s": round(em_s, 5), "forward_backward_s": round(fb_s, 5), "em_over_fb": round(em_s / fb_s, 2),
         "e_step_s": round(e_s, 5), "m_step_s": round(em_s - e_s, 5),
         "em_iteration_default_threads_s": round(em_threads_s, 5),

@@ -65,8 +65,18 @@ def run(T: int = 10_000, kappa: int = 10, repeats: int = 5) -> dict:
         m_t.append(t2 - t1)
         fb_t.append(t3 - t2)
     e, mm, fb = (statistics.median(x) for x in (e_t, m_t, fb_t))
+    # a warm M-step, as later in EM: after 4 iterations (the initiation fit starts near its optimum)
+    res = starhmm.fit_em(model.nodes, structure, steps, {**hyper, "max_iter": 4, "tol": 0.0})
+    wposts = starhmm.e_step(res.nodes, structure, steps)
+    w_t = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        starhmm.m_step(res.nodes, structure, steps, wposts, hyper, scales)
+        w_t.append(time.perf_counter() - t0)
+    wm = statistics.median(w_t)
     return {"em_iteration": {"T": T, "K": kappa, "n": n, "m": m, "e_step_s": e, "m_step_s": mm,
-                             "iteration_s": e + mm, "forward_backward_s": fb, "m_over_fb": mm / fb}}
+                             "iteration_s": e + mm, "forward_backward_s": fb, "m_over_fb": mm / fb,
+                             "warm_m_step_s": wm, "warm_m_over_fb": wm / fb}}
 
 
 def peak_memory(T: int = 100_000, kappa: int = 10) -> dict:

@@ -18,6 +18,7 @@ SECTIONS = [
     ("memory", [str(HERE / "bench_em.py"), "memory"]),
     ("ingest", [str(HERE / "bench_ingest.py")]),
     ("correct", [str(HERE / "bench_correct.py")]),
+    ("score_process", [str(HERE / "bench_score.py")]),
 ]
 
 

@@ -135,26 +135,28 @@ def _initiation_terms(Wt, Phi, enter, rows, W):
 
 
 @numba.njit(cache=True)
-def _hessian_pieces(Wt, Phi, enter, rows, W, fi):
-    """Per-step pieces of the initiation objective's Hessian in the logits of the free nodes ``fi (F,)``.
+def _logit_hessians_nb(Wt, Phi, enter, rows, W, fi, WW):
+    """The per-step Hessian of the initiation objective (no penalty) in the logits of the free nodes
+    ``fi (F,)``, packed: ``(N, F(F+1)/2)``, pairs a <= b row-major; ``WW (R, F(F+1)/2)`` = W_ia W_ib.
 
     With s_k = sigmoid(z_k), w_k = 1 - s_k, Z_i = sum_k W_ik s_k, u_ik = rows_i W_ik s_k / Z_i and
-    c_k = sum_i u_ik:  d2J/dz_k dz_l = [k = l] D_k + g_k g_l sum_i alpha_i W_ik W_il, where
-    D_k = -enter_k s_k w_k - w_k (1 - 2 s_k) c_k, g_k = s_k w_k and alpha_i = rows_i / Z_i^2 (s and Z
-    scaled by one common factor per step, which cancels). Returns alpha (N, R), g (N, F), D (N, F).
+    c_k = sum_i u_ik:  d2J/dz_k dz_l = [k = l] (-enter_k s_k w_k - w_k (1 - 2 s_k) c_k)
+    + s_k w_k s_l w_l sum_i (rows_i / Z_i^2) W_ik W_il  (s and Z scaled by one factor per step, which cancels).
     """
     N, d = Phi.shape
     K = Wt.shape[0]
     R = W.shape[0]
     F = fi.shape[0]
-    alpha = np.zeros((N, R))
-    g = np.empty((N, F))
-    D = np.empty((N, F))
+    P = WW.shape[1]
+    Hz = np.empty((N, P))
     ls = np.empty(K)
     st = np.empty(K)
     sg = np.empty(K)
     om = np.empty(K)
     c = np.empty(F)
+    g = np.empty(F)
+    alpha = np.empty(R)
+    acc = np.empty(P)
     for t in range(N):
         shift = -np.inf
         for k in range(K):
@@ -177,7 +179,10 @@ def _hessian_pieces(Wt, Phi, enter, rows, W, fi):
             st[k] = np.exp(ls[k] - shift)
         for a in range(F):
             c[a] = 0.0
+        for p in range(P):
+            acc[p] = 0.0
         for i in range(R):
+            alpha[i] = 0.0
             r = rows[t, i]
             if r <= 0:
                 continue
@@ -186,24 +191,31 @@ def _hessian_pieces(Wt, Phi, enter, rows, W, fi):
                 zt += W[i, k] * st[k]
             if zt <= 0:
                 continue
-            alpha[t, i] = r / (zt * zt)
+            al = r / (zt * zt)
             ratio = r / zt
             for a in range(F):
                 c[a] += ratio * W[i, fi[a]] * st[fi[a]]
+            for p in range(P):
+                acc[p] += al * WW[i, p]
+        for a in range(F):
+            g[a] = st[fi[a]] * om[fi[a]]
+        p = 0
         for a in range(F):
             k = fi[a]
-            g[t, a] = st[k] * om[k]
-            D[t, a] = -enter[t, k] * sg[k] * om[k] - om[k] * (1.0 - 2.0 * sg[k]) * c[a]
-    return alpha, g, D
+            for b in range(a, F):
+                h = acc[p] * g[a] * g[b]
+                if b == a:
+                    h -= enter[t, k] * sg[k] * om[k] + om[k] * (1.0 - 2.0 * sg[k]) * c[a]
+                Hz[t, p] = h
+                p += 1
+    return Hz
 
 
 def _logit_hessians(Wt, Phi, enter, rows, W, fi) -> np.ndarray:
-    """The per-step logit Hessians of the free nodes, packed: ``(N, F(F+1)/2)``, pairs a <= b row-major."""
-    alpha, g, D = _hessian_pieces(Wt, Phi, enter, rows, W, fi)
+    """The per-step logit Hessians of the free nodes, packed: ``(N, F(F+1)/2)`` (:func:`_logit_hessians_nb`)."""
     fa, fb = np.triu_indices(len(fi))
-    Hz = (alpha @ (W[:, fi[fa]] * W[:, fi[fb]])) * (g[:, fa] * g[:, fb])
-    Hz[:, fa == fb] += D
-    return Hz
+    WW = np.ascontiguousarray(W[:, fi[fa]] * W[:, fi[fb]])
+    return _logit_hessians_nb(Wt, Phi, enter, rows, W, np.asarray(fi, np.int64), WW)
 
 
 def _penalty_diag(d: int, l2: float) -> np.ndarray:

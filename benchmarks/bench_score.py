@@ -1,0 +1,94 @@
+"""Benchmark: a whole ``itmcd score`` process against a whole hmmlearn process on the same files.
+
+T = 200,000 steps, kappa = 10 (the random model of ``bench_em``, written as a model file and a demo set).
+The hmmlearn process loads the same demo (npz) and model (YAML), builds the Gaussian log-emissions of the
+10 nodes with numpy, and runs hmmlearn's compiled forward pass and Viterbi with a fixed transition matrix;
+``itmcd score --json`` does the same with the STARHMM's state-dependent transitions. Medians of 5 runs
+after one warm-up (which also fills the numba cache).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_em import random_model  # noqa: E402
+
+from itmcd_cli.io.demoset import write_demoset  # noqa: E402
+from itmcd_cli.io.model_file import write_model  # noqa: E402
+from itmcd_cli.model.demos import Demo, DemoSet  # noqa: E402
+
+HMMLEARN = r'''
+import sys, numpy as np, yaml
+from hmmlearn import _hmmc
+doc = yaml.load(open(sys.argv[1]), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+z = np.load(sys.argv[2])
+S, A = z["states"][:-1], z["actions"][:-1]
+S1 = z["states"][1:]
+K = len(doc["nodes"])
+ll = np.empty((len(S), K))
+for i, nd in enumerate(doc["nodes"]):
+    dyn = nd["dynamics"]
+    mean = S @ np.array(dyn["A"]).T + A @ np.array(dyn["B"]).T
+    Sig = np.array(dyn["Sigma"])
+    L = np.linalg.cholesky(Sig)
+    r = np.linalg.solve(L, (S1 - mean).T)
+    ll[:, i] = -0.5 * (r * r).sum(0) - np.log(np.diag(L)).sum() - 0.5 * S.shape[1] * np.log(2 * np.pi)
+start = np.full(K, 1.0 / K)
+trans = np.full((K, K), 0.01 / (K - 1))
+np.fill_diagonal(trans, 0.99)
+logprob, _ = _hmmc.forward_log(start, trans, ll)
+vlp, path = _hmmc.viterbi(start, trans, ll)
+print(logprob, vlp)
+'''
+
+
+def make_files(root: Path, T: int = 200_000, kappa: int = 10) -> tuple[Path, Path]:
+    rng = np.random.default_rng(0)
+    n, m = 6, 2
+    model = random_model(kappa, n, m, rng)
+    states = np.cumsum(rng.normal(scale=0.1, size=(T, n)), axis=0)
+    actions = rng.normal(size=(T, m))
+    (root / "demos").mkdir()
+    write_demoset(root / "demos", DemoSet(model.state_names, model.action_names, 10.0,
+                                          (Demo("bench", np.arange(T) / 10.0, states, actions),)))
+    write_model(root / "model.yaml", model)
+    return root / "model.yaml", root / "demos"
+
+
+def wall(cmd: list[str], runs: int = 5) -> float:
+    subprocess.run(cmd, check=True, capture_output=True)  # warm-up: numba cache, file cache
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def run() -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        model, demos = make_files(Path(tmp))
+        script = Path(tmp) / "hmmlearn_score.py"
+        script.write_text(HMMLEARN)
+        env_py = sys.executable
+        it = wall([env_py, "-m", "itmcd_cli", "score", "--model", str(model), "--demos", str(demos), "--json"])
+        hm = wall([env_py, str(script), str(model), str(demos / "bench.npz")])
+    return {"score_process": {"T": 200_000, "K": 10, "itmcd_s": round(it, 3), "hmmlearn_s": round(hm, 3),
+                              "ratio": round(it / hm, 3), "load_avg_1min": round(os.getloadavg()[0], 2)}}
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(), indent=2))
