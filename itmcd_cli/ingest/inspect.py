@@ -6,18 +6,23 @@ import datetime
 from pathlib import Path
 
 from itmcd_cli.errors import ItmcdError
+from itmcd_cli.ingest.bag_source import KIND_TEXT, inspect_bag, rosbags_kind
 from itmcd_cli.ingest.csv_source import inspect_csv, is_csv
 from itmcd_cli.ingest.mcap_source import inspect_mcap
 
 
 def inspect_source(src: Path) -> dict:
     """What :func:`format_inspect` shows: for an MCAP file or rosbag2 folder its channels and field
-    paths (:func:`~itmcd_cli.ingest.mcap_source.inspect_mcap`), for a CSV its columns, rows and time range."""
+    paths (:func:`~itmcd_cli.ingest.mcap_source.inspect_mcap`), the same for a ROS 1 bag or a sqlite3
+    rosbag2 folder (:func:`~itmcd_cli.ingest.bag_source.inspect_bag`), for a CSV its columns, rows and
+    time range."""
     src = Path(src)
     if not src.exists():
         raise ItmcdError("source not found", where=str(src))
     if is_csv(src):
         return inspect_csv(src)
+    if rosbags_kind(src):
+        return inspect_bag(src)
     return inspect_mcap(src)
 
 
@@ -58,10 +63,14 @@ def format_inspect(info: dict) -> str:
         lines += _table(["column (mapping path)", "numbers", "empty", "text"], rows, {1, 2, 3})
         return "\n".join(lines)
     t = info["time"]
-    what = "rosbag2 folder" if info["kind"] == "rosbag2" else "MCAP"
+    if info["kind"] in KIND_TEXT and "reader" in info:
+        what, second = KIND_TEXT[info["kind"]], f"reader    {info['reader']}"
+    else:
+        what = "rosbag2 folder" if info["kind"] == "rosbag2" else "MCAP"
+        second = f"profile   {info['profile'] or '-'}    library: {info['library'] or '-'}"
     lines = [
         f"source    {info['source']} ({what}, {len(info['files'])} file{'s' * (len(info['files']) > 1)})",
-        f"profile   {info['profile'] or '-'}    library: {info['library'] or '-'}",
+        second,
         f"time      {_utc(t['start_ns'])} .. {_utc(t['end_ns'])}"
         + (f"  ({t['duration_s']:.3f} s)" if t["duration_s"] is not None else ""),
         f"messages  {info['messages']}",

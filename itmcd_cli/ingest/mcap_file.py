@@ -300,28 +300,35 @@ def _natural_key(p: Path) -> list:
     return [int(s) if s.isdigit() else s for s in re.split(r"(\d+)", p.name)]
 
 
+def rosbag2_metadata(folder: Path) -> dict | None:
+    """The ``rosbag2_bagfile_information`` of a folder's ``metadata.yaml``, None without one."""
+    meta = Path(folder) / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    from itmcd_cli.io.files import load_yaml
+
+    doc = load_yaml(meta)
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise ItmcdError("not a rosbag2 metadata file", where=str(meta), field="rosbag2_bagfile_information")
+    return info
+
+
 def source_files(src: Path) -> tuple[str, list[Path]]:
-    """``('mcap', [file])`` or ``('rosbag2', [files in order])`` for an .mcap file or a bag folder."""
+    """``('mcap', [file])`` or ``('rosbag2', [files in order])`` for an .mcap file or a bag folder
+    with mcap storage (sqlite3 folders and ROS 1 bags are read by :mod:`itmcd_cli.ingest.bag_source`)."""
     src = Path(src)
     if not src.exists():
         raise ItmcdError("source not found", where=str(src))
     if src.is_file():
         return "mcap", [src]
-    meta = src / "metadata.yaml"
-    if meta.is_file():
-        from itmcd_cli.io.files import load_yaml
-
-        doc = load_yaml(meta)
-        info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
-        if not isinstance(info, dict):
-            raise ItmcdError(
-                "not a rosbag2 metadata file", where=str(meta), field="rosbag2_bagfile_information"
-            )
+    info = rosbag2_metadata(src)
+    if info is not None:
         storage = info.get("storage_identifier", "mcap")
         if storage != "mcap":
             raise ItmcdError(
-                f"storage {storage!r} is not supported; convert the bag to MCAP (ros2 bag convert)",
-                where=str(meta),
+                f"storage {storage!r} is not supported (mcap and sqlite3 are)",
+                where=str(src / "metadata.yaml"),
                 field="storage_identifier",
             )
         rels = info.get("relative_file_paths") or []
@@ -335,7 +342,11 @@ def source_files(src: Path) -> tuple[str, list[Path]]:
             return "rosbag2", files
     files = sorted(src.glob("*.mcap"), key=_natural_key)
     if not files:
-        other = "; .db3 (sqlite3) bags are not supported, convert to MCAP" if list(src.glob("*.db3")) else ""
+        other = (
+            "; a folder of .db3 (sqlite3) files needs its metadata.yaml (ros2 bag reindex writes one)"
+            if list(src.glob("*.db3"))
+            else ""
+        )
         raise ItmcdError(f"no .mcap files in this folder{other}", where=str(src))
     return "rosbag2", files
 

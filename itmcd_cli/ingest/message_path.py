@@ -266,7 +266,7 @@ def leaf_kind(value: object) -> str | None:
     if isinstance(value, str):
         return "string"
     name = type(value).__module__
-    if name == "numpy" and hasattr(value, "dtype"):
+    if name == "numpy" and hasattr(value, "dtype") and getattr(value, "ndim", 0) == 0:  # a scalar, not an array
         return "float" if value.dtype.kind == "f" else "int" if value.dtype.kind in "iu" else None
     return None
 

@@ -1,4 +1,4 @@
-"""``itmcd ingest`` and ``itmcd inspect``: recordings (MCAP, rosbag2 folders, CSV) -> a demo set.
+"""``itmcd ingest`` and ``itmcd inspect``: recordings (MCAP, rosbag2 folders, ROS 1 bags, CSV) -> a demo set.
 
 One source is one demo (id = the file stem, or the folder name of a bag). Every mapped signal is
 resampled onto ``clock.rate_hz`` over the time range all mapped state/action signals share (see
@@ -18,7 +18,10 @@ the order first seen (time order within a source, sources in command-line order)
 
 ``clock.time: header`` takes each message's ``header.stamp`` (or a top-level ``timestamp``, as in
 Foxglove schemas); a mapped state/action topic without one is an error, a label topic without one
-(std_msgs/String) uses log time. Only mapped topics are decoded; raw samples are kept as compact
+(std_msgs/String) uses log time. MCAP files and rosbag2 folders with mcap storage are read by
+:mod:`itmcd_cli.ingest.mcap_source`, ROS 1 ``.bag`` files and rosbag2 folders with sqlite3 storage
+(told apart by ``metadata.yaml``'s ``storage_identifier``) by :mod:`itmcd_cli.ingest.bag_source`
+(``rosbags``). Only mapped topics are decoded; raw samples are kept as compact
 arrays (8 bytes per value and stamp) until resampling, so memory grows with the mapped samples,
 not with the file.
 """
@@ -31,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from itmcd_cli.errors import ItmcdError
+from itmcd_cli.ingest.bag_source import read_bag, rosbags_kind
 from itmcd_cli.ingest.csv_source import is_csv, read_csv_source
 from itmcd_cli.ingest.mapping import Entry, Mapping, load_mapping
 from itmcd_cli.ingest.mcap_source import read_mcap
@@ -159,6 +163,8 @@ def read_source(src: Path, mapping: Mapping, *, strict: bool = False, quiet: boo
         raise ItmcdError("source not found", where=str(src))
     if is_csv(src):
         return read_csv_source(src, mapping)
+    if rosbags_kind(src):
+        return read_bag(src, mapping, quiet=quiet)
     return read_mcap(src, mapping, strict=strict, quiet=quiet)
 
 
