@@ -110,7 +110,8 @@ class IngestResult:
 
 def inspect(source: PathLike) -> dict:
     """What a recording holds: channels, schemas, counts, rates and every numeric field path (MCAP,
-    rosbag2 folder), or the columns, rows and time range of a CSV. :func:`format_inspect` prints it."""
+    rosbag2 folder with mcap or sqlite3 storage, ROS 1 bag), or the columns, rows and time range of a
+    CSV. :func:`format_inspect` prints it."""
     from itmcd_cli.ingest.inspect import inspect_source
 
     return inspect_source(Path(source))

@@ -118,10 +118,13 @@ def echo_json(obj: object) -> None:
 @app.command("inspect")
 @guarded
 def inspect_cmd(
-    src: Annotated[Path, typer.Argument(help="An .mcap file, a rosbag2 folder, or a .csv file.")],
+    src: Annotated[Path, typer.Argument(
+        help="An .mcap file, a rosbag2 folder (mcap or sqlite3), a ROS 1 .bag file, or a .csv file.")],
     json_out: JsonOpt = False,
 ) -> None:
     """Channels, schemas, counts, rates and numeric field paths of a recording (columns of a CSV).
+
+    Reads MCAP, rosbag2 folders (mcap or sqlite3 storage, from metadata.yaml), ROS 1 .bag files and CSV.
 
     Example: itmcd inspect data/sample/mcap/red_000.mcap
     """
@@ -135,7 +138,8 @@ def inspect_cmd(
 @app.command("ingest")
 @guarded
 def ingest_cmd(
-    sources: Annotated[list[Path], typer.Argument(help="Recordings: .mcap files, rosbag2 folders, .csv files.")],
+    sources: Annotated[list[Path], typer.Argument(
+        help="Recordings: .mcap files, rosbag2 folders, ROS 1 .bag files, .csv files.")],
     mapping: Annotated[Path, typer.Option("--mapping", help="Mapping YAML (schemas/mapping.schema.json).")],
     out: OutOpt,
     strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged recordings instead of salvaging.")] = False,
@@ -143,6 +147,8 @@ def ingest_cmd(
     force: Force = False,
 ) -> None:
     """Turn recordings into a demo set, one demo per source, resampled onto the mapping's clock.
+
+    Sources: MCAP, rosbag2 folders (mcap or sqlite3 storage), ROS 1 .bag (the same message paths), CSV.
 
     Example: itmcd ingest data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml --out out/demos
     """
