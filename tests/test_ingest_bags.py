@@ -68,11 +68,15 @@ class Bag:
     def scalar(self, topic: str, typ: str, value, t_ns: int) -> None:
         self.add(topic, typ, self._t(typ)(data=value), t_ns)
 
-    def write(self, path):
+    def write(self, path, bz2_chunks: int = 0):
+        """Write the bag (ROS 1 with ``bz2_chunks``: bz2-compressed chunks of about that many bytes)."""
         if self.kind == "rosbag1":
             from rosbags.rosbag1 import Writer
 
             writer, serialize = Writer(path), self.ts.serialize_ros1
+            if bz2_chunks:
+                writer.set_compression(Writer.CompressionFormat.BZ2)
+                writer.chunk_threshold = bz2_chunks
         else:
             from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -260,6 +264,38 @@ def test_unreadable_bags_are_one_line(tmp_path, bags, kind):
         one_error_line(itmcd("ingest", src, "--mapping", m, "--out", tmp_path / "set"), str(src), needle)
         one_error_line(itmcd("inspect", src), str(src), needle)
         assert listing(tmp_path) == before
+
+
+def test_damaged_chunk_is_one_line(tmp_path):
+    # the index is intact, a compressed chunk is not: the error comes while reading the messages
+    b = Bag("rosbag1")
+    for i in range(3000):
+        b.scalar("/x", "std_msgs/msg/Float64", float(i), T0 + i * 10 * MS)
+    bag = b.write(tmp_path / "z.bag", bz2_chunks=2000)
+    data = bytearray(bag.read_bytes())
+    at = data.index(b"BZh9") + 20
+    data[at : at + 100] = bytes(x ^ 0xFF for x in data[at : at + 100])
+    bag.write_bytes(bytes(data))
+    m = write_mapping(tmp_path / "m.yaml", state=[("x", "/x.data")])
+    before = listing(tmp_path)
+    one_error_line(itmcd("ingest", bag, "--mapping", m, "--out", tmp_path / "set"), str(bag),
+                   "corrupt bag: reading message 1 failed")
+    assert listing(tmp_path) == before
+
+
+def test_storage_identifier_picks_the_reader(tmp_path):
+    from test_ingest_writers import _rosbags_bag
+
+    from itmcd_cli.ingest.inspect import inspect_source
+
+    mcap_bag = _rosbags_bag(tmp_path / "m2")  # rosbag2 with mcap storage: itmcd's MCAP reader
+    assert rosbags_kind(mcap_bag) is None
+    info = inspect_source(mcap_bag)
+    assert info["kind"] == "rosbag2" and "reader" not in info and info["files"][0]["path"].endswith(".mcap")
+    meta = mcap_bag / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("storage_identifier: mcap", "storage_identifier: rocksdb"))
+    with pytest.raises(ItmcdError, match=r"metadata.yaml: storage_identifier: storage 'rocksdb' is not supported"):
+        inspect_source(mcap_bag)
 
 
 def test_db3_folder_without_metadata_is_explained(tmp_path, bags):
