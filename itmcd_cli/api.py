@@ -28,7 +28,6 @@ import numpy as np
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.demoset import read_demoset
-from itmcd_cli.io.export import write_views
 from itmcd_cli.io.files import check_output, output_dir, provenance, sha256_file
 from itmcd_cli.io.model_file import model_to_dict, read_model, write_model
 from itmcd_cli.model import fsa
@@ -318,6 +317,13 @@ def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None
         (tmp / "provenance.json").write_text(json.dumps(prov, indent=2) + "\n")
     chosen, margin, runner = table.decision(criterion)
     return SelectResult(Path(out), criterion, chosen, margin, runner, table, all_models, tables, notes)
+
+
+def write_views(folder: PathLike, model: Model, formats: Sequence[str], stem: str = "model") -> list[str]:
+    """The FSA views of ``formats`` (dot, svg, png, yaml) as ``folder/STEM.*``; returns notes."""
+    from itmcd_cli.io import export
+
+    return export.write_views(Path(folder), model, list(formats), stem=stem)
 
 
 def read_candidates(folder: PathLike) -> list[Model]:

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy.special import expit, log_expit
 
 INIT_BIAS_L2 = 1e-4  # penalty on each initiation bias (nats per unit^2): makes the objective well-posed
 
@@ -29,6 +28,8 @@ def fit_logistic(
     X : (N, d) features (column 0 the bias); pos, neg : (N,) non-negative weights.
     Returns w : (d,).
     """
+    from scipy.special import expit, log_expit  # lazily: scoring needs no scipy
+
     X = np.asarray(X, float)
     pos = np.clip(np.asarray(pos, float), 0.0, None)
     neg = np.clip(np.asarray(neg, float), 0.0, None)
@@ -75,6 +76,8 @@ def fit_logistic(
 
 def logistic_objective(X: np.ndarray, pos: np.ndarray, neg: np.ndarray, w: np.ndarray, l2: float) -> float:
     """The value :func:`fit_logistic` maximises, at ``w``."""
+    from scipy.special import log_expit  # lazily: scoring needs no scipy
+
     z = X @ w
     return float(pos @ log_expit(z) + neg @ log_expit(-z) - 0.5 * l2 * (w[1:] @ w[1:]))
 
@@ -373,6 +376,8 @@ def fit_pu(X_pos: np.ndarray, X_unl: np.ndarray, *, l2: float, rng: np.random.Ge
 
     X_pos : (P, d), X_unl : (U, d) features with bias column. Returns w : (d,).
     """
+    from scipy.special import expit  # lazily: scoring needs no scipy
+
     P = len(X_pos)
     perm = rng.permutation(P)
     n_hold = max(1, int(round(holdout * P))) if P >= 2 else 0
