@@ -9,12 +9,8 @@ STAMP := $(VENV)/.stamp-test
 SEED  ?= 0
 OUT   ?= out
 
-# One configuration for every experiment and seed (see README, "Choices" 7, 12, 14, 15): dynamics ridge,
-# minimum phase duration of FSA-building Viterbi paths, anomaly margin of new-node initialisation;
-# selection counting refitted parameters, priced like BIC when learned from the scored demos.
-HYPER ?= {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}
-PENALTY ?= refit
-CRITERION ?= mixed
+# Every experiment runs with the tool's defaults (the "recommended" preset: docs/choices.md); the faithful
+# reproductions pass --preset paper, the ablations name what they add to it.
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
@@ -56,27 +52,24 @@ demo: $(BASE)
 	  $(ITMCD) ingest $(BS)/test_$$c/*.mcap --mapping $(MAP) --out $(OUT)/demo/test_$$c --quiet || exit 1; done
 	for m in R RG RGB; do \
 	  $(ITMCD) init --method user --demos $(OUT)/demo/pool --task $(BS)/tasks/$$m.yaml --name $$m \
-	    --out $(OUT)/demo/models/$$m --no-refine --hyper '$(HYPER)' || exit 1; done
+	    --out $(OUT)/demo/models/$$m --no-refine || exit 1; done
 	for c in red green blue; do echo; echo "== the $$c demo: which model explains it most simply?"; \
 	  $(ITMCD) select --model $(OUT)/demo/models/R --model $(OUT)/demo/models/RG --model $(OUT)/demo/models/RGB \
-	    --demos $(OUT)/demo/test_$$c --criterion $(CRITERION) --out $(OUT)/demo/select_$$c || exit 1; done
+	    --demos $(OUT)/demo/test_$$c --out $(OUT)/demo/select_$$c || exit 1; done
 	$(ITMCD) export --model $(OUT)/demo/models/RGB/model.yaml --out $(OUT)/demo/export_RGB --format yaml,dot,svg
 	@echo "outputs in $(OUT)/demo"
 
 # The paper's three model-selection experiments (Fig. 6) for one seed, through the whole pipeline.
 reproduce-selection: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.reproduce --seed $(SEED) --out results --hyper '$(HYPER)' --penalty $(PENALTY) \
-	  --criterion $(CRITERION) --jobs 2
+	$(PY) -m itmcd_cli.experiments.reproduce --seed $(SEED) --out results --jobs 2
 
 # Seeds 0-4: results/seeds.md with every decision and margin.
 reproduce-seeds: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.seeds --seeds 0 1 2 3 4 --out results/seeds --hyper '$(HYPER)' --penalty $(PENALTY) \
-	  --criterion $(CRITERION) --jobs 2
+	$(PY) -m itmcd_cli.experiments.seeds --seeds 0 1 2 3 4 --out results/seeds --jobs 2
 
 # Decisions for a range of covariance floors and classifier penalties: results/sensitivity/sensitivity.md
 reproduce-sensitivity: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.seeds --sensitivity --seeds $(SEED) --out results/sensitivity --hyper '$(HYPER)' \
-	  --penalty $(PENALTY) --criterion $(CRITERION) --jobs 2
+	$(PY) -m itmcd_cli.experiments.seeds --sensitivity --seeds $(SEED) --out results/sensitivity --jobs 2
 
 # Regenerate the shipped data (seeded; see data/README.md).
 data: $(PLOTS)
@@ -88,14 +81,14 @@ bench: $(STAMP)
 
 # Paper §V-B on the simulated pouring domain: 25 datasets -> results/pouring.json (+ results/pouring/).
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
-# The project's improvements (README, "Results: pouring"): minimum phase 1 s, anomaly margin 50 nats,
-# dynamics ridge 0.01, --penalty refit; selected by CRITERION (mixed; every rule's counts are printed too).
-POUR_IMPROVED ?= --hyper '$(HYPER)' --penalty refit --criterion $(CRITERION)
+# The defaults (the recommended preset: minimum phase 1 s, anomaly margin 50 nats, dynamics ridge 0.01,
+# --penalty refit, --criterion mixed); every rule's counts are printed too.
 reproduce-pouring: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) $(POUR_IMPROVED)
+	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS)
 
 # The improvements one at a time, and the variants tried (results/pouring-ablation/<label>.json; ~4 min each).
-ABL := $(PY) -m itmcd_cli.experiments.pouring --out results/pouring-ablation --work $(OUT)/pouring $(POUR_FLAGS) --penalty refit
+ABL := $(PY) -m itmcd_cli.experiments.pouring --out results/pouring-ablation --work $(OUT)/pouring $(POUR_FLAGS) \
+	--preset paper --penalty refit
 reproduce-pouring-ablation: $(PLOTS)
 	$(ABL) --label refit
 	$(ABL) --label min_phase0.5 --hyper min_phase=0.5
@@ -112,27 +105,28 @@ FRESH_DIR := results/pouring-fresh$(if $(filter 1,$(FRESH_SEED)),,-seed$(FRESH_S
 FRESH := $(PY) -m itmcd_cli.experiments.pouring --out $(FRESH_DIR) --work $(OUT)/pouring-ds$(FRESH_SEED) \
 	--data-seed $(FRESH_SEED) $(POUR_FLAGS)
 reproduce-pouring-fresh: $(PLOTS)
-	$(FRESH) --label improved $(POUR_IMPROVED)
-	$(FRESH) --label min_phase0.5+margin+ridge --penalty refit --hyper min_phase=0.5 --hyper anomaly_margin=50 \
-		--hyper ridge=0.01
-	$(FRESH) --label refit --penalty refit
+	$(FRESH) --label improved
+	$(FRESH) --label min_phase0.5+margin+ridge --preset paper --penalty refit --hyper min_phase=0.5 \
+		--hyper anomaly_margin=50 --hyper ridge=0.01
+	$(FRESH) --label refit --preset paper --penalty refit
 
 # The project's configuration with another method seed (GMM init, new-node init) on the development demos.
 METHOD_SEED ?= 1
 reproduce-pouring-method-seed: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.pouring --out results/pouring-method-seed$(METHOD_SEED) --work $(OUT)/pouring --label improved \
-		$(POUR_FLAGS) --seed $(METHOD_SEED) $(POUR_IMPROVED)
+		$(POUR_FLAGS) --seed $(METHOD_SEED)
 
 # Leave-one-demo-out likelihood of the initial model (initial demos only) for candidate ridges
-# (min_phase as in POUR_IMPROVED; the margin plays no part in the initial model).
+# (the paper's settings with min_phase 1 s; the margin plays no part in the initial model).
 pouring-heldout: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS) \
-		--hyper min_phase=1.0 --heldout '{}' --heldout '{"ridge": 0.001}' --heldout '{"ridge": 0.01}' --heldout '{"ridge": 0.1}' \
+		--preset paper --hyper min_phase=1.0 --heldout '{}' --heldout '{"ridge": 0.001}' --heldout '{"ridge": 0.01}' --heldout '{"ridge": 0.1}' \
 		--heldout '{"ridge": 1.0}' --heldout '{"ridge": 0.01, "offset": true}'
 
-# The same with the paper's selection unchanged (AIC, k of eq. 12).
+# The paper's method exactly (--preset paper: its hyper-parameters, AIC, k of eq. 12).
 reproduce-pouring-faithful: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring-faithful $(POUR_FLAGS)
+	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring-faithful $(POUR_FLAGS) \
+		--preset paper
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -38,6 +38,7 @@ from itmcd_cli.select.selection import CRITERIA, NO_UPDATE, PENALTIES
 
 __all__ = [
     "ItmcdError", "Demo", "DemoSet", "Model", "Node", "read_model", "read_demoset", "model_to_dict",
+    "PRESETS", "DEFAULT_PRESET", "Preset", "get_preset",
     "read_candidates", "read_scores", "parse_hyper", "CRITERIA", "PENALTIES", "NO_UPDATE", "plot_selection",
     "fsa", "objective_drop", "write_model", "write_views",
     "inspect", "ingest", "init", "score", "correct", "select", "export", "simulate",
@@ -45,6 +46,40 @@ __all__ = [
 ]
 
 PathLike = str | Path
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A whole configuration: the model's hyper-parameters (every key of ``starhmm.DEFAULT_HYPER``) and
+    the selection rule."""
+
+    hyper: dict
+    criterion: str
+    penalty: str
+
+
+def _presets() -> dict[str, Preset]:
+    from itmcd_cli.model.starhmm import DEFAULT_HYPER
+
+    return {
+        # validated on the project's experiments (docs/choices.md, docs/results.md): the default
+        "recommended": Preset({**DEFAULT_HYPER, "ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50},
+                              "mixed", "refit"),
+        # the paper's exact settings, for faithful reproductions
+        "paper": Preset(dict(DEFAULT_HYPER), "aic", "paper"),
+    }
+
+
+PRESETS = _presets()
+DEFAULT_PRESET = "recommended"
+
+
+def get_preset(name: str | None) -> Preset:
+    """The named preset (None: the default, ``recommended``); an unknown name is an ItmcdError."""
+    name = DEFAULT_PRESET if name is None else name
+    if name not in PRESETS:
+        raise ItmcdError(f"expected one of {', '.join(PRESETS)}, got {name!r}", where="--preset")
+    return PRESETS[name]
 
 
 def _cmd(command: str | None, name: str) -> str:
@@ -144,7 +179,8 @@ class InitResult:
 
 
 def init(demos: PathLike, *, out: PathLike, name: str, method: str = "user", task: PathLike | None = None,
-         hyper: str | Iterable[str] | dict | None = None, seed: int = 0, refine: bool = True,
+         preset: str | None = None, hyper: str | Iterable[str] | dict | None = None, seed: int = 0,
+         refine: bool = True,
          components: int | str = "auto", min_duration: float | None = None, structure: str = "all",
          unrolled: bool = False, force: bool = False, command: str | None = None) -> InitResult:
     """An initial model from a demo set, written to ``out/model.yaml``.
@@ -152,10 +188,12 @@ def init(demos: PathLike, *, out: PathLike, name: str, method: str = "user", tas
     ``method="user"``: one node per step of the task spec ``task`` (demos need step labels), positive-
     unlabeled classifiers, then EM (``refine=False`` skips it). ``method="gmm"``: an (s, a) GMM with
     ``components`` (or ``"auto"``: BIC) segments the demos, EM with every transition allowed (``structure=
-    "forward"``: left to right only), Viterbi, merge into an FSA.
+    "forward"``: left to right only), Viterbi, merge into an FSA. The model's hyper-parameters are the
+    ``preset``'s (default ``recommended``; ``"paper"`` for the paper's) with ``hyper`` on top; the model
+    file records them all, and ``correct`` uses them.
     """
     out = Path(out)
-    hyper = parse_hyper(hyper)
+    hyper = {**get_preset(preset).hyper, **parse_hyper(hyper)}
     ds = read_demoset(Path(demos))
     check_output(out, force=force)
     rng = np.random.default_rng(seed)
@@ -212,13 +250,15 @@ class CorrectResult:
 
 
 def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: PathLike, max_new: int,
-            jobs: int = 1, dask: str | None = None, seed: int = 0, force: bool = False, quiet: bool = True,
+            jobs: int = 1, dask: str | None = None, seed: int = 0, preset: str | None = None,
+            hyper: str | Iterable[str] | dict | None = None, force: bool = False, quiet: bool = True,
             command: str | None = None) -> CorrectResult:
     """Fit all 4K+3 candidate corrections (node modification, up to K = ``max_new`` new nodes, edge addition)
     with EM on prior + corrective demos, update each FSA, write ``out/manifest.yaml`` and ``out/NAME/model.yaml``.
 
     Identical results for any ``jobs`` (one seed per candidate derived from ``seed``); ``dask`` = a scheduler
-    address or ``"local"`` runs the same fan-out on a Dask cluster.
+    address or ``"local"`` runs the same fan-out on a Dask cluster. The hyper-parameters are the model's
+    (recorded by ``init``), replaced by a ``preset``'s when one is named, with ``hyper`` on top.
     """
     from itmcd_cli.learn import corrections
     from itmcd_cli.progress import Progress
@@ -228,6 +268,9 @@ def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: Path
     cands = corrections.candidates(max_new)
     mpath = _model_file(model)
     m = read_model(mpath)
+    if preset is not None or hyper:
+        base = get_preset(preset).hyper if preset is not None else m.hyper
+        m = m.with_(hyper={**base, **parse_hyper(hyper)})
     p, c = read_demoset(Path(prior)), read_demoset(Path(corrective))
     corrections.check_inputs(m, p, c)
     check_output(Path(out), force=force)
@@ -238,7 +281,8 @@ def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: Path
                      "in the model's trained_on); the candidates are fitted on it all the same")
     progress = Progress(quiet=quiet).candidates(len(cands))
     results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress)
-    prov = provenance([mpath, Path(prior), Path(corrective)], command=_cmd(command, "correct"), seed=seed)
+    prov = provenance([mpath, Path(prior), Path(corrective)], command=_cmd(command, "correct"), seed=seed,
+                      hyper=m.hyper)
     with output_dir(Path(out), force=force) as tmp:
         corrections.write_candidates(tmp, m, {"path": str(mpath), "sha256": sha256_file(mpath)}, p, c, results,
                                      max_new=max_new, seed=seed, prov=prov)
@@ -280,14 +324,17 @@ class SelectResult:
 
 
 def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None, models: Sequence[PathLike] = (),
-           criterion: str = "aic", penalty: str = "refit", force: bool = False,
-           command: str | None = None) -> SelectResult:
+           preset: str | None = None, criterion: str | None = None, penalty: str | None = None,
+           force: bool = False, command: str | None = None) -> SelectResult:
     """Score every model (the candidates of a ``correct`` output and/or model files) with Viterbi under its
     FSA on ``demos``; write the tables and the selected model; the lowest ``criterion`` (aic | bic | mixed) wins.
     ``penalty``: ``"paper"`` is eq. 12's k; ``"refit"`` also counts existing nodes' parameters refitted on
-    these demos."""
+    these demos. Both default to the ``preset``'s (``recommended``: mixed, refit; ``paper``: aic, paper)."""
     from itmcd_cli.select import selection
 
+    conf = get_preset(preset)
+    criterion = criterion or conf.criterion
+    penalty = penalty or conf.penalty
     if criterion not in selection.CRITERIA:
         raise ItmcdError(f"expected one of {', '.join(selection.CRITERIA)}, got {criterion!r}", where="--criterion")
     if penalty not in selection.PENALTIES:

@@ -43,7 +43,23 @@ DemosOpt = Annotated[Path, typer.Option("--demos", "-d", help="Demo set folder."
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder (written atomically).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")]
 HyperOpt = Annotated[list[str] | None, typer.Option(
-    "--hyper", help='Hyper-parameters: a JSON object (\'{"ridge": 0.01}\') or KEY=VALUE, repeatable.')]
+    "--hyper", help='Hyper-parameters on top of the preset\'s: a JSON object (\'{"ridge": 0.01}\') or KEY=VALUE, '
+                    'repeatable; keys: itmcd_cli.model.starhmm.DEFAULT_HYPER.')]
+
+
+class PresetName(str, Enum):
+    recommended = "recommended"
+    paper = "paper"
+
+
+PresetOpt = Annotated[PresetName | None, typer.Option(
+    "--preset", help="recommended (default: ridge 0.01, min_phase 1 s, anomaly_margin 50 nats; select by mixed "
+                     "with the refit penalty) or paper (the paper's exact settings: ridge 1e-6, no minimum phase, "
+                     "no margin; AIC with eq. 12's k).")]
+
+
+def _name(p: PresetName | None) -> str | None:
+    return None if p is None else p.value
 
 
 class Criterion(str, Enum):
@@ -181,17 +197,19 @@ def init_cmd(
     unrolled: Annotated[bool, typer.Option("--unrolled", help="gmm: each occurrence of a GMM component in a demo "
                                            "is its own segment type.")] = False,
     no_refine: Annotated[bool, typer.Option("--no-refine", help="Skip the EM fine-tuning.")] = False,
+    preset: PresetOpt = None,
     hyper: HyperOpt = None,
     seed: Seed = 0,
     force: Force = False,
 ) -> None:
-    """Build an initial model from demonstrations (writes OUT/model.yaml).
+    """Build an initial model from demonstrations (writes OUT/model.yaml, with its hyper-parameters).
 
     Example: itmcd init --method user --demos out/demos --task data/blocksort/tasks/R.yaml --name R --out out/R
 
     Example: itmcd init --method gmm --demos out/demos --components 3 --name G --out out/G
     """
-    res = api.init(demos, out=out, name=name, method=method.value, task=task, hyper=hyper, seed=seed,
+    res = api.init(demos, out=out, name=name, method=method.value, task=task, preset=_name(preset), hyper=hyper,
+                   seed=seed,
                    refine=not no_refine, components=components, min_duration=min_duration, structure=structure,
                    unrolled=unrolled, force=force, command=command_line())
     warn(res.warnings)
@@ -228,6 +246,10 @@ def correct_cmd(
     out: OutOpt,
     jobs: Annotated[int, typer.Option("--jobs", "-j", help="Candidates fitted in parallel processes.")] = 1,
     dask: Annotated[str | None, typer.Option("--dask", help="Dask scheduler ADDRESS, or 'local'.")] = None,
+    preset: Annotated[PresetName | None, typer.Option(
+        "--preset", help="Replace the model's hyper-parameters (default: keep those init recorded) by a preset's: "
+                         "recommended or paper.")] = None,
+    hyper: HyperOpt = None,
     seed: Seed = 0,
     quiet: Quiet = False,
     force: Force = False,
@@ -238,7 +260,8 @@ def correct_cmd(
     --corrective data/example/demos -K 1 -o out/cands -j 2
     """
     res = api.correct(model, prior=prior, corrective=corrective, out=out, max_new=max_new, jobs=jobs, dask=dask,
-                      seed=seed, quiet=quiet, force=force, command=command_line())
+                      seed=seed, preset=_name(preset), hyper=hyper, quiet=quiet, force=force,
+                      command=command_line())
     warn(res.warnings)
     for entry in res.candidates:
         typer.echo(f"{entry['name']:<16} nodes {len(entry['nodes']):>2}  edges {len(entry['edges']):>2}  "
@@ -253,19 +276,22 @@ def select_cmd(
     out: OutOpt,
     candidates: Annotated[Path | None, typer.Option("--candidates", "-c", help="Output folder of `correct`.")] = None,
     models: Annotated[list[Path] | None, typer.Option("--model", "-m", help="Model file(s) to compare.")] = None,
-    criterion: Annotated[Criterion, typer.Option(
+    preset: PresetOpt = None,
+    criterion: Annotated[Criterion | None, typer.Option(
         "--criterion", help="aic, bic, or mixed (AIC for the parameters a model brought, BIC for those learned "
-                            "from these demos).")] = Criterion.aic,
-    penalty: Annotated[Penalty, typer.Option("--penalty", help="paper: k of eq. 12; refit: also count existing "
-                                             "nodes' parameters refitted on these demos.")] = Penalty.refit,
+                            "from these demos); default: the preset's (recommended: mixed; paper: aic).")] = None,
+    penalty: Annotated[Penalty | None, typer.Option(
+        "--penalty", help="paper: k of eq. 12; refit: also count existing nodes' parameters refitted on these "
+                          "demos; default: the preset's (recommended: refit; paper: paper).")] = None,
     force: Force = False,
 ) -> None:
     """Score models with Viterbi under their FSA and pick the lowest AIC (or BIC, or mixed).
 
     Example: itmcd select --candidates out/cands --demos data/example/demos --out out/sel
     """
-    res = api.select(demos, out=out, candidates=candidates, models=models or (), criterion=criterion.value,
-                     penalty=penalty.value, force=force, command=command_line())
+    res = api.select(demos, out=out, candidates=candidates, models=models or (), preset=_name(preset),
+                     criterion=criterion and criterion.value, penalty=penalty and penalty.value, force=force,
+                     command=command_line())
     warn(res.warnings)
     typer.echo(res.markdown(), nl=False)
     for line in res.decision_lines():

@@ -120,8 +120,10 @@ def test_cli_init_gmm(chain_demos, tmp_path):
     with output_dir(tmp_path / "demos") as tmp:
         write_demoset(tmp, ds)
     out = tmp_path / "model"
+    # the paper's settings: the recommended preset's 1 s minimum phase is longer than this chain's 0.5 s
+    # "up" phase (measured: it merges it away, 2 nodes), a limit of the default noted in docs/choices.md
     cmd = [sys.executable, "-m", "itmcd_cli", "init", "--method", "gmm", "--demos", str(tmp_path / "demos"),
-           "--components", "3", "--name", "G", "--out", str(out)]
+           "--components", "3", "--preset", "paper", "--name", "G", "--out", str(out)]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     model = read_model(out / "model.yaml")

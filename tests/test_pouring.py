@@ -112,7 +112,9 @@ def test_reduced_protocol(tmp_path):
     # every rule's counts add up to the datasets, and the run's own rule counts as the run does
     assert set(saved["by_rule"]) == {f"{c}/{p}" for c in ("aic", "bic", "mixed") for p in ("paper", "refit")}
     assert all(sum(c.values()) == 2 for c in saved["by_rule"].values())
-    assert saved["by_rule"]["aic/paper"] == {c: saved[c] for c in pouring.CLASSES}
+    own = f"{saved['options']['criterion']}/{saved['options']['penalty']}"
+    assert own == "mixed/refit" and saved["options"]["preset"] == "recommended"  # the default preset
+    assert saved["by_rule"][own] == {c: saved[c] for c in pouring.CLASSES}
     d = tmp_path / "results" / "pouring" / "i0-c0"
     assert (d / "selected.dot").exists() and (d / "class").read_text().strip() == records[0]["class"]
     assert "merge_sequences" in json.loads((d / "sequences.json").read_text())
@@ -129,7 +131,9 @@ def test_heldout_leaves_each_initial_demo_out_in_turn(tmp_path):
     rep = pouring.heldout(recs, {"tol": 1e-3}, tmp_path / "work", components=3, keep=[0, 1, 2])
     assert len(rep["per_split"]["heldout"]) == 3 and rep["hyper"] == {"tol": 1e-3}
     # split 1: the model of demos 0 and 2 scores demo 1 (computed here with the library, not the runner)
-    hyper = {"tol": 1e-3}
+    from itmcd_cli import api
+
+    hyper = {**api.PRESETS["recommended"].hyper, "tol": 1e-3}  # the runner's hyper on top of the default preset
     three = read_demoset(pouring.demo_set(recs, "initial", [0, 1, 2], tmp_path / "three"))
     two = read_demoset(pouring.demo_set(recs, "initial", [0, 2], tmp_path / "two"))
     base, _, _ = init_gmm(two, "initial", rng=np.random.default_rng(0), components=3, hyper=hyper)

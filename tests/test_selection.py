@@ -165,7 +165,7 @@ def test_scores_csv_reads_back_into_the_same_table(tmp_path):
 
 def test_scores_md_shows_inf_and_never_bolds_it(hand):
     out = hand["root"] / "sel-md"
-    r = _select(hand, out)
+    r = _select(hand, out, "--criterion", "aic")
     assert r.returncode == 0, r.stderr
     md = (out / "scores.md").read_text()
     table = md.split("\n\n")[0].splitlines()  # the AIC table comes first

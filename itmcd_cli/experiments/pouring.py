@@ -42,7 +42,7 @@ import itertools
 import json
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -200,22 +200,31 @@ def datasets(n: int = 5, size: int = 4) -> list[tuple[str, list[int], list[int]]
 
 @dataclass
 class Options:
-    """Everything that defines the method of a run (the same for every dataset)."""
+    """Everything that defines the method of a run (the same for every dataset): a preset (None: the
+    default, recommended) and what is set on top of it."""
 
     max_new: int = 3
     components: int | str = "auto"
     min_duration: float | None = None
-    criterion: str = "aic"
+    criterion: str | None = None   # None: the preset's
     seed: int = 0
     hyper: dict = field(default_factory=dict)
-    penalty: str = "paper"      # select: eq. 12's k ("paper") or + refitted parameters ("refit")
+    penalty: str | None = None     # select: eq. 12's k ("paper") or + refitted parameters ("refit")
     structure: str = "all"      # init_gmm: "all" transitions in EM (paper) or "forward" (left to right)
     unrolled: bool = False      # init_gmm: each occurrence of a component in a demo its own segment type
+    preset: str | None = None
+
+    def resolved(self) -> Options:
+        """The same options with the preset spelled out (full hyper-parameters, criterion, penalty)."""
+        conf = api.get_preset(self.preset)
+        return replace(self, preset=self.preset or api.DEFAULT_PRESET, hyper={**conf.hyper, **self.hyper},
+                       criterion=self.criterion or conf.criterion, penalty=self.penalty or conf.penalty)
 
     def to_json(self) -> dict:
-        return {"max_new": self.max_new, "components": self.components, "min_duration": self.min_duration,
-                "criterion": self.criterion, "seed": self.seed, "hyper": dict(self.hyper),
-                "penalty": self.penalty, "structure": self.structure, "unrolled": self.unrolled}
+        return {"preset": self.preset, "max_new": self.max_new, "components": self.components,
+                "min_duration": self.min_duration, "criterion": self.criterion, "seed": self.seed,
+                "hyper": dict(self.hyper), "penalty": self.penalty, "structure": self.structure,
+                "unrolled": self.unrolled}
 
 
 def run_dataset(name: str, recs: Recordings, ini: list[int], cor: list[int], work: Path, opts: Options) -> dict:
@@ -224,6 +233,7 @@ def run_dataset(name: str, recs: Recordings, ini: list[int], cor: list[int], wor
     from threadpoolctl import threadpool_limits
 
     t0 = time.perf_counter()
+    opts = opts.resolved()
     d = Path(work) / "datasets" / name
     with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")
@@ -301,9 +311,10 @@ def _graph_json(model: Model) -> dict:
 def heldout(recs: Recordings, hyper: dict, work: Path, *, seed: int = 0, components: int | str = "auto",
             keep: list[int] | None = None) -> dict:
     """Leave-one-demo-out over the initial demos only (those of ``keep``, default all): for each demo,
-    ``init`` (gmm) on the others, then the Viterbi log-likelihood per step (nats) of the training demos and
-    of the left-out one under the initial FSA. A way to choose hyper-parameters from the initial demos
-    alone (the corrective demos and the classes play no part). Returns means and per-split values."""
+    ``init`` (gmm; ``hyper`` on top of the default preset) on the others, then the Viterbi log-likelihood
+    per step (nats) of the training demos and of the left-out one under the initial FSA. A way to choose
+    hyper-parameters from the initial demos alone (the corrective demos and the classes play no part).
+    Returns means and per-split values."""
     keep = list(range(len(recs.initial))) if keep is None else list(keep)
     tag = json.dumps(hyper, sort_keys=True).replace(" ", "")
     train, test, nodes = [], [], []
@@ -337,6 +348,7 @@ def run(recs: Recordings, opts: Options, work: Path, *, jobs: int = 2,
     dataset order. ``progress(record)`` is called as each dataset finishes."""
     import joblib
 
+    opts = opts.resolved()
     n = len(recs.initial)
     todo = [(nm, ini, cor) for nm, ini, cor in datasets(n, n - 1) if only is None or nm in only]
     tasks = [joblib.delayed(run_dataset)(nm, recs, ini, cor, work, opts) for nm, ini, cor in todo]
@@ -399,7 +411,7 @@ def write_results(out: Path, records: list[dict], opts: Options, *, runtime_s: f
             if src.exists():
                 shutil.copy(src, folder / f"{cls}.svg")
     doc = {"datasets": len(records), **counts(records), "paper": {"correct": 4, "partial": 9, "incorrect": 12},
-           "by_rule": by_rule(records), "options": opts.to_json(), "runtime_s": round(runtime_s, 1),
+           "by_rule": by_rule(records), "options": opts.resolved().to_json(), "runtime_s": round(runtime_s, 1),
            "per_dataset": per}
     (out / f"{label}.json").write_text(json.dumps(doc, indent=1) + "\n")
     return doc
@@ -418,11 +430,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-new", type=int, default=3)
     p.add_argument("--components", default="auto")
     p.add_argument("--min-duration", type=float, default=None)
-    p.add_argument("--criterion", choices=api.CRITERIA, default="aic")
-    p.add_argument("--penalty", choices=api.PENALTIES, default="paper",
-                   help="select: k of eq. 12 (paper) or + parameters refitted on the corrective demos (refit)")
+    p.add_argument("--preset", choices=list(api.PRESETS), default=None, help="default: recommended")
+    p.add_argument("--criterion", choices=api.CRITERIA, default=None, help="default: the preset's")
+    p.add_argument("--penalty", choices=api.PENALTIES, default=None,
+                   help="select: k of eq. 12 (paper) or + parameters refitted on the corrective demos (refit); "
+                        "default: the preset's")
     p.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE|JSON",
-                   help="hyper-parameters (KEY=VALUE or a JSON object, repeatable), e.g. --hyper cov_floor=0.05")
+                   help="hyper-parameters on top of the preset's (KEY=VALUE or a JSON object, repeatable), e.g. "
+                        "--hyper cov_floor=0.05")
     p.add_argument("--structure", choices=("all", "forward"), default="all",
                    help="transitions EM may use in the GMM init: all (paper) or forward (left to right)")
     p.add_argument("--unrolled", action="store_true", help="GMM init: one segment type per occurrence in a demo")
@@ -434,11 +449,11 @@ def main(argv: list[str] | None = None) -> int:
     hyper = api.parse_hyper(a.hyper)
     components = a.components if a.components == "auto" else int(a.components)
     opts = Options(a.max_new, components, a.min_duration, a.criterion, a.seed, hyper,
-                   a.penalty, a.structure, a.unrolled)
+                   a.penalty, a.structure, a.unrolled, a.preset).resolved()
     t0 = time.perf_counter()
     recs = make_demo_sets(a.work, seed=a.data_seed)
     if a.heldout:
-        rows = [heldout(recs, {**hyper, **api.parse_hyper(h)}, a.work, seed=a.seed, components=opts.components)
+        rows = [heldout(recs, {**opts.hyper, **api.parse_hyper(h)}, a.work, seed=a.seed, components=opts.components)
                 for h in a.heldout]
         lines = ["| hyper-parameters | train (nats/step) | held-out (nats/step) | gap | nodes |",
                  "|---|---|---|---|---|"]

@@ -3,8 +3,8 @@
 Every stage is a call of the public API (:mod:`itmcd_cli.api`), the functions behind the ``itmcd``
 commands: ``simulate`` writes ROS 2 MCAP recordings, ``ingest`` makes demo sets, ``init`` (user-defined)
 builds the models, ``correct`` and ``select`` do the rest, ``export`` draws the FSAs. Everything is
-derived from one seed; one configuration (``--hyper``, the same for every experiment and seed) is passed
-to every ``init``.
+derived from one seed; one configuration (the default preset, or ``--preset``/``--hyper``, the same
+for every experiment and seed) is passed to every ``init`` and ``select``.
 
 Run: ``python -m itmcd_cli.experiments.reproduce --seed 0 --out results`` (``make reproduce-selection``).
 """
@@ -176,12 +176,15 @@ def edge_addition(r: Runner, jobs: int) -> tuple[dict, list]:
     return {"blue_from_table": classify_edge(base, chosen)}, [row]
 
 
-def run_seed(seed: int, out: Path, *, work: Path | None = None, hyper: dict | None = None, criterion: str = "aic",
-             penalty: str = "refit", refine: bool = False, jobs: int = 2, pictures: bool = True, pool: int = POOL,
-             max_new: int = MAX_NEW) -> dict:
+def run_seed(seed: int, out: Path, *, work: Path | None = None, preset: str | None = None, hyper: dict | None = None,
+             criterion: str | None = None, penalty: str | None = None, refine: bool = False, jobs: int = 2,
+             pictures: bool = True, pool: int = POOL, max_new: int = MAX_NEW) -> dict:
     """All three Fig. 6 experiments for one seed; writes ``out/fig6.json``, ``out/summary_seed<S>.json``,
-    the tables (and pictures); returns the summary."""
-    hyper = api.parse_hyper(hyper)
+    the tables (and pictures); returns the summary. The configuration is the ``preset``'s (default:
+    recommended) with ``hyper``, ``criterion``, ``penalty`` on top."""
+    conf = api.get_preset(preset)
+    hyper = {**conf.hyper, **api.parse_hyper(hyper)}
+    criterion, penalty = criterion or conf.criterion, penalty or conf.penalty
     work = work or out / "work" / f"seed{seed}"
     for sub in ("node_addition", "node_modification", "edge_addition"):
         shutil.rmtree(out / sub, ignore_errors=True)
@@ -213,16 +216,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results"))
     ap.add_argument("--work", type=Path, default=None, help="intermediate files (default OUT/work/seedS)")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--criterion", default="aic", choices=api.CRITERIA)
-    ap.add_argument("--penalty", default="refit", choices=api.PENALTIES)
-    ap.add_argument("--hyper", action="append", default=[], help="hyper-parameters (JSON object or KEY=VALUE, "
-                    "repeatable), the same for every init")
+    ap.add_argument("--preset", default=None, choices=list(api.PRESETS), help="default: recommended")
+    ap.add_argument("--criterion", default=None, choices=api.CRITERIA, help="default: the preset's")
+    ap.add_argument("--penalty", default=None, choices=api.PENALTIES, help="default: the preset's")
+    ap.add_argument("--hyper", action="append", default=[], help="hyper-parameters on top of the preset's (JSON "
+                    "object or KEY=VALUE, repeatable), the same for every init")
     ap.add_argument("--refine", action="store_true", help="EM fine-tuning after user init (default: off)")
     ap.add_argument("--no-pictures", action="store_true")
     ap.add_argument("--pool", type=int, default=POOL, help="demos per scenario in a training pool")
     ap.add_argument("--max-new", type=int, default=MAX_NEW, help="K of correct")
     a = ap.parse_args(argv)
-    summary = run_seed(a.seed, a.out, work=a.work, hyper=a.hyper, criterion=a.criterion, penalty=a.penalty,
+    summary = run_seed(a.seed, a.out, work=a.work, preset=a.preset, hyper=a.hyper, criterion=a.criterion,
+                       penalty=a.penalty,
                        refine=a.refine, jobs=a.jobs, pictures=not a.no_pictures, pool=a.pool, max_new=a.max_new)
     print(json.dumps(summary, indent=2))
     return 0

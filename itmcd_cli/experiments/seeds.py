@@ -49,14 +49,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--out", type=Path, default=Path("results/seeds"))
-    ap.add_argument("--hyper", action="append", default=[], help="base hyper-parameters (JSON object or "
-                    "KEY=VALUE, repeatable)")
-    ap.add_argument("--penalty", default="refit")
-    ap.add_argument("--criterion", default="aic", choices=api.CRITERIA)
+    ap.add_argument("--preset", default=None, choices=list(api.PRESETS), help="default: recommended")
+    ap.add_argument("--hyper", action="append", default=[], help="hyper-parameters on top of the preset's (JSON "
+                    "object or KEY=VALUE, repeatable)")
+    ap.add_argument("--penalty", default=None, choices=api.PENALTIES, help="default: the preset's")
+    ap.add_argument("--criterion", default=None, choices=api.CRITERIA, help="default: the preset's")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--sensitivity", action="store_true", help="vary cov_floor and l2 around --hyper")
     a = ap.parse_args(argv)
-    base = api.parse_hyper(a.hyper)
+    conf = api.get_preset(a.preset)
+    base = {**conf.hyper, **api.parse_hyper(a.hyper)}
+    a.criterion, a.penalty = a.criterion or conf.criterion, a.penalty or conf.penalty
     rows = []
     configs = [("base", base)] + ([(json.dumps(v), {**base, **v}) for v in SENSITIVITY] if a.sensitivity else [])
     for cname, hyper in configs:

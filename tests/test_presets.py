@@ -1,0 +1,81 @@
+"""The defaults are the recommended configuration; ``--preset paper`` gives the paper's exact settings.
+Read back from what each command wrote (the model file's hyper-parameters, the report's criterion)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from cli_helpers import itmcd
+
+from itmcd_cli import api
+from itmcd_cli.model.starhmm import DEFAULT_HYPER
+
+RECOMMENDED = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50}
+PAPER = {"ridge": 1e-6, "min_phase": 0.0, "anomaly_margin": 0.0}
+TASK = Path(__file__).resolve().parents[1] / "data" / "blocksort" / "tasks" / "R.yaml"
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("presets")
+    rec = api.simulate("blocksort", "red", n=2, seed=4, out=root / "rec")
+    api.ingest(sorted(rec.glob("*.mcap")), mapping=rec / "mapping.yaml", out=root / "demos")
+    return root
+
+
+def _hyper(path) -> dict:
+    return yaml.safe_load(path.read_text())["hyper"]
+
+
+def test_presets_are_complete_and_differ_where_documented():
+    assert set(api.PRESETS) == {"recommended", "paper"} and api.DEFAULT_PRESET == "recommended"
+    assert api.PRESETS["paper"].hyper == DEFAULT_HYPER
+    rec = api.PRESETS["recommended"].hyper
+    assert set(rec) == set(DEFAULT_HYPER)
+    assert {k: v for k, v in rec.items() if v != DEFAULT_HYPER[k]} == RECOMMENDED
+    assert (api.PRESETS["recommended"].criterion, api.PRESETS["recommended"].penalty) == ("mixed", "refit")
+    assert (api.PRESETS["paper"].criterion, api.PRESETS["paper"].penalty) == ("aic", "paper")
+
+
+@pytest.mark.parametrize("preset, expected", [(None, RECOMMENDED), ("paper", PAPER)])
+def test_init_and_select_use_the_preset(demos, preset, expected):
+    tag = preset or "default"
+    extra = ["--preset", preset] if preset else []
+    task = str(TASK)
+    r = itmcd("init", "--method", "user", "--demos", "demos", "--task", task, "--name", "R", "--out", f"R-{tag}",
+              "--no-refine", *extra, cwd=demos)
+    assert r.returncode == 0, r.stderr
+    hyper = _hyper(demos / f"R-{tag}" / "model.yaml")
+    assert {k: hyper[k] for k in expected} == expected
+    r = itmcd("select", "--model", f"R-{tag}", "--demos", "demos", "--out", f"sel-{tag}", *extra, cwd=demos)
+    assert r.returncode == 0, r.stderr
+    report = json.loads((demos / f"sel-{tag}" / "report.json").read_text())
+    prov = json.loads((demos / f"sel-{tag}" / "provenance.json").read_text())
+    want = ("mixed", "refit") if preset is None else ("aic", "paper")
+    assert (report["criterion"], prov["penalty"]) == want
+    # an explicit option still wins over the preset
+    r = itmcd("select", "--model", f"R-{tag}", "--demos", "demos", "--out", f"bic-{tag}", "--criterion", "bic",
+              *extra, cwd=demos)
+    assert json.loads((demos / f"bic-{tag}" / "report.json").read_text())["criterion"] == "bic"
+
+
+def test_correct_keeps_the_models_hyper_unless_told(demos):
+    task = str(TASK)
+    itmcd("init", "--method", "user", "--demos", "demos", "--task", task, "--name", "P", "--out", "P",
+          "--no-refine", "--preset", "paper", cwd=demos)
+    for tag, extra, expected in (("keep", [], PAPER), ("rec", ["--preset", "recommended"], RECOMMENDED),
+                                 ("over", ["--hyper", "min_phase=0.5"], {**PAPER, "min_phase": 0.5})):
+        r = itmcd("correct", "--model", "P/model.yaml", "--prior", "demos", "--corrective", "demos", "--max-new", "0",
+                  "--out", f"c-{tag}", "--quiet", *extra, cwd=demos)
+        assert r.returncode == 0, r.stderr
+        hyper = _hyper(demos / f"c-{tag}" / "edge" / "model.yaml")
+        assert {k: hyper[k] for k in expected} == expected, tag
+
+
+def test_unknown_preset_is_an_itmcd_error(demos):
+    with pytest.raises(api.ItmcdError, match="--preset: expected one of recommended, paper, got 'fast'"):
+        api.select(demos / "demos", out=demos / "x", models=[demos / "R-default"], preset="fast")
+    assert not (demos / "x").exists()
