@@ -2,7 +2,7 @@
 VENV  ?= .venv
 PY    := $(VENV)/bin/python
 ITMCD := $(VENV)/bin/itmcd
-# what each target installs: the tool alone (demo), + matplotlib (experiments, pictures), + test tools
+# what each target installs: the tool with HDF5 sources (demo), + matplotlib (experiments, pictures), + test tools
 BASE  := $(VENV)/.stamp-base
 PLOTS := $(VENV)/.stamp-plots
 STAMP := $(VENV)/.stamp-test
@@ -28,11 +28,11 @@ $(VENV)/.stamp-venv:
 	touch $@
 
 $(BASE): pyproject.toml $(VENV)/.stamp-venv
-	$(PY) -m pip install -q -e .
+	$(PY) -m pip install -q -e '.[hdf5]'
 	touch $@
 
 $(PLOTS): pyproject.toml $(BASE)
-	$(PY) -m pip install -q -e '.[plots]'
+	$(PY) -m pip install -q -e '.[hdf5,plots]'
 	touch $@
 
 $(STAMP): pyproject.toml $(VENV)/.stamp-venv
@@ -51,6 +51,8 @@ demo: $(BASE)
 	$(ITMCD) inspect data/sample/mcap/red_000.mcap
 	$(ITMCD) ingest data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml --out $(OUT)/demo/sample_mcap --quiet
 	$(ITMCD) ingest data/sample/csv/red_000.csv --mapping data/sample/csv/mapping.yaml --out $(OUT)/demo/sample_csv --quiet
+	$(ITMCD) inspect data/real/lift.hdf5#demo_1
+	$(ITMCD) ingest data/real/lift.hdf5 --mapping data/real/lift.mapping.yaml --out $(OUT)/demo/real_lift --quiet
 	$(ITMCD) ingest $(BS)/pool/*.mcap --mapping $(MAP) --out $(OUT)/demo/pool --quiet
 	for c in red green blue; do \
 	  $(ITMCD) ingest $(BS)/test_$$c/*.mcap --mapping $(MAP) --out $(OUT)/demo/test_$$c --quiet || exit 1; done

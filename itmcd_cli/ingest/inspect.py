@@ -7,12 +7,19 @@ from pathlib import Path
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.ingest.csv_source import inspect_csv, is_csv
+from itmcd_cli.ingest.hdf5_source import format_hdf5, inspect_hdf5, is_hdf5, split_selector
 from itmcd_cli.ingest.mcap_source import inspect_mcap
 
 
 def inspect_source(src: Path) -> dict:
     """What :func:`format_inspect` shows: for an MCAP file or rosbag2 folder its channels and field
-    paths (:func:`~itmcd_cli.ingest.mcap_source.inspect_mcap`), for a CSV its columns, rows and time range."""
+    paths (:func:`~itmcd_cli.ingest.mcap_source.inspect_mcap`), for a CSV its columns, rows and time range,
+    for an HDF5 file its demos, datasets, attributes and MuJoCo names
+    (:func:`~itmcd_cli.ingest.hdf5_source.inspect_hdf5`)."""
+    if is_hdf5(src):
+        if not split_selector(src)[0].exists():
+            raise ItmcdError("source not found", where=str(src))
+        return inspect_hdf5(src)
     src = Path(src)
     if not src.exists():
         raise ItmcdError("source not found", where=str(src))
@@ -42,6 +49,8 @@ def _table(header: list[str], rows: list[list[str]], right: set[int]) -> list[st
 
 def format_inspect(info: dict) -> str:
     """The readable form of :func:`inspect_source`'s result."""
+    if info["kind"] == "hdf5":
+        return format_hdf5(info, _table)
     if info["kind"] == "csv":
         lines = [
             f"source    {info['source']} (CSV)",

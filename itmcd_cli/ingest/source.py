@@ -1,6 +1,8 @@
-"""``itmcd ingest`` and ``itmcd inspect``: recordings (MCAP, rosbag2 folders, CSV) -> a demo set.
+"""``itmcd ingest`` and ``itmcd inspect``: recordings (MCAP, rosbag2 folders, CSV, HDF5) -> a demo set.
 
-One source is one demo (id = the file stem, or the folder name of a bag). Every mapped signal is
+An MCAP file, rosbag2 folder or CSV file is one demo (id = the file stem, or the folder name of a
+bag); an HDF5 file holds one demo per ``data/demo_N`` group (ids ``<stem>_demo_N``;
+``FILE.hdf5#demo_N`` picks one; :mod:`itmcd_cli.ingest.hdf5_source`). Every mapped signal is
 resampled onto ``clock.rate_hz`` over the time range all mapped state/action signals share (see
 :mod:`itmcd_cli.ingest.resample`: ``linear`` by default, ``hold`` never looks ahead). A gap in a
 ``linear`` signal longer than its entry's ``max_gap_s`` (default ``clock.max_gap_s``, 0.5 s) inside
@@ -32,6 +34,7 @@ import numpy as np
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.ingest.csv_source import is_csv, read_csv_source
+from itmcd_cli.ingest.hdf5_source import demo_ids, is_hdf5, read_hdf5, split_selector
 from itmcd_cli.ingest.mapping import Entry, Mapping, load_mapping
 from itmcd_cli.ingest.mcap_source import read_mcap
 from itmcd_cli.ingest.resample import Signal, SourceData, find_gap, grid, hold, linear, shared_range
@@ -152,14 +155,29 @@ def _demo_id(src: Path) -> str:
     return src.name if src.is_dir() else src.stem
 
 
-def read_source(src: Path, mapping: Mapping, *, strict: bool = False, quiet: bool = True) -> SourceData:
-    """Read one source's mapped signals (no resampling)."""
-    src = Path(src)
-    if not src.exists():
+def _exists(src: Path) -> bool:
+    return split_selector(src)[0].exists() if is_hdf5(src) else Path(src).exists()
+
+
+def source_ids(src: Path) -> list[str]:
+    """The ids of the demos a source holds, in order (one for MCAP, rosbag2 and CSV sources)."""
+    if is_hdf5(src):
+        return demo_ids(src)
+    return [_demo_id(src)]
+
+
+def read_source(
+    src: Path, mapping: Mapping, *, strict: bool = False, quiet: bool = True
+) -> list[tuple[str, SourceData]]:
+    """Read one source's mapped signals (no resampling): ``(demo id, SourceData)`` per demo it holds."""
+    if not _exists(src):
         raise ItmcdError("source not found", where=str(src))
+    if is_hdf5(src):
+        return read_hdf5(src, mapping)
+    src = Path(src)
     if is_csv(src):
-        return read_csv_source(src, mapping)
-    return read_mcap(src, mapping, strict=strict, quiet=quiet)
+        return [(_demo_id(src), read_csv_source(src, mapping))]
+    return [(_demo_id(src), read_mcap(src, mapping, strict=strict, quiet=quiet))]
 
 
 def ingest(
@@ -179,28 +197,29 @@ def ingest(
     check_output(out, force=force)
     ids: dict[str, Path] = {}
     for src in sources:
-        if not Path(src).exists():
+        if not _exists(src):
             raise ItmcdError("source not found", where=str(src))
-        did = _demo_id(src)
-        if did in ids:
-            raise ItmcdError(
-                f"demo id {did!r} (from the file name) is also the id of {ids[did]}; rename one",
-                where=str(src),
-            )
-        ids[did] = Path(src)
-    demos, warnings, label_names = [], [], []
-    for did, src in ids.items():
-        data = read_source(src, m, strict=strict, quiet=quiet)
-        warnings.extend(data.warnings)
-        demos.append(build_demo(did, data, m, label_names))
+        for did in source_ids(src):
+            if did in ids:
+                raise ItmcdError(
+                    f"demo id {did!r} (from the file name) is also the id of {ids[did]}; rename one",
+                    where=str(src),
+                )
+            ids[did] = Path(src)
+    demos, warnings, label_names, read = [], [], [], []
+    for src in dict.fromkeys(ids.values()):
+        sha = None
+        for did, data in read_source(src, m, strict=strict, quiet=quiet):
+            warnings.extend(data.warnings)
+            demos.append(build_demo(did, data, m, label_names))
+            sha = data.info["sha256"]
+        read.append({"path": str(src), "sha256": sha})
     prov = provenance(
         None,
         command=command,
         mapping={"path": m.path, "sha256": m.sha256},
         clock={"rate_hz": m.rate_hz, "time": m.time, "max_gap_s": m.max_gap_s},
-        sources=[
-            {"path": str(s), "sha256": d.source["sha256"]} for s, d in zip(ids.values(), demos, strict=True)
-        ],
+        sources=read,
     )
     ds = DemoSet(
         tuple(e.name for e in m.state),
