@@ -17,6 +17,7 @@ SECTIONS = [
     ("em", [str(HERE / "bench_em.py"), "em"]),
     ("memory", [str(HERE / "bench_em.py"), "memory"]),
     ("ingest", [str(HERE / "bench_ingest.py")]),
+    ("ingest_hdf5", [str(HERE / "bench_ingest_hdf5.py")]),
     ("correct", [str(HERE / "bench_correct.py")]),
 ]
 

@@ -392,13 +392,8 @@ def _read_demo(demo: _Demo, parsed: list[tuple[Entry, H5Path]], mapping: Mapping
         "kind": "hdf5",
         "steps": int(demo.steps),
         "clock": demo.clock,
-        "topics": {},
     }
-    signals = {}
-    for e, _p in parsed:
-        signals[e.name] = (e.path, Signal(t, columns[e.name]))
-        if t.size:
-            info["topics"][e.path] = {"samples": int(t.size), "start_ns": int(t[0]), "end_ns": int(t[-1])}
+    signals = {e.name: (e.path, Signal(t, columns[e.name])) for e, _p in parsed}  # one clock: every path has N samples
     return SourceData(signals, None, info, [])
 
 

@@ -6,7 +6,8 @@ A state/action entry has exactly one of (the schema checks it):
 - ``distance: [A, B]``: the Euclidean distance between two 3-vectors. An operand is either a path to
   a message with fields ``x``, ``y``, ``z`` (``/gripper/pose.pose.position`` reads
   ``/gripper/pose.pose.position.x`` ``.y`` ``.z``; in a CSV, columns named ``A.x``, ``A.y``, ``A.z``)
-  or a list of three paths / column names (``[ee_x, ee_y, ee_z]``);
+  or a list of three paths / column names (``[ee_x, ee_y, ee_z]``); in an HDF5 source ``.x .y .z`` of a
+  3-column dataset or of ``/mujoco/site/NAME/pos`` are its columns 0, 1, 2;
 - ``difference: [a, b]``: ``a - b`` of two scalar paths / columns.
 
 Each component of a derived entry is read and resampled like a ``path`` entry (with the entry's

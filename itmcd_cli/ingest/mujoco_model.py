@@ -3,8 +3,9 @@
 robosuite stores each demo's model as MJCF (the XML text itself, or a file name under ``models/``
 beside the HDF5 file). The XML names meshes and textures by absolute paths on the recording
 machine; kinematics needs none of them, so :func:`clean_mjcf` drops every file-backed ``mesh``,
-``texture``, ``hfield`` and ``skin`` asset, turns mesh geoms into tiny spheres (a geom still gives
-its body some mass) and removes material references to dropped textures. Old files write vectors as
+``hfield`` and ``skin`` asset and every texture (built-in ones too: generating them is most of the
+compile time), turns mesh geoms into tiny spheres (a geom still gives its body some mass) and
+removes material references to the textures. Old files write vectors as
 ``pos="[0, 0, 0.005]"``; they are rewritten as ``"0 0 0.005"``.
 
 Positions come from ``mujoco.mj_kinematics`` (the library's forward kinematics); a joint's
@@ -47,15 +48,18 @@ def clean_mjcf(xml: str) -> str:
     dropped_textures: set[str] = set()
     for asset in root.iter("asset"):
         for el in list(asset):
-            if el.tag in _FILE_ASSETS and el.get("file") is not None:
+            # textures go even when built in: generating them is most of the compile time
+            if el.tag == "texture" or (el.tag in _FILE_ASSETS and el.get("file") is not None):
                 if el.tag == "texture" and el.get("name"):
                     dropped_textures.add(el.get("name"))
                 asset.remove(el)
+    lists = "[" in xml
     for el in root.iter():
-        for key, value in list(el.attrib.items()):
-            m = _LIST_VALUE.match(value)
-            if m:
-                el.set(key, " ".join(m.group(1).replace(",", " ").split()))
+        if lists:
+            for key, value in list(el.attrib.items()):
+                m = _LIST_VALUE.match(value)
+                if m:
+                    el.set(key, " ".join(m.group(1).replace(",", " ").split()))
         if el.tag == "material" and el.get("texture") in dropped_textures:
             del el.attrib["texture"]
         if el.tag == "geom" and (el.get("mesh") is not None or el.get("type") == "mesh"):
@@ -100,19 +104,19 @@ class Kinematics:
         m = self.model
         d = mujoco.MjData(m)
         T = qpos.shape[0]
-        site_out = np.empty((T, len(sites), 3))
-        body_out = np.empty((T, len(bodies), 3))
-        kin = mujoco.mj_kinematics
-        si, bi = np.asarray(sites, dtype=int), np.asarray(bodies, dtype=int)
-        want_s, want_b = bool(sites), bool(bodies)
-        q = d.qpos
+        # whole-array copies through views fetched once are cheaper per step than picking rows
+        site_all = np.empty((T, m.nsite, 3)) if sites else None
+        body_all = np.empty((T, m.nbody, 3)) if bodies else None
+        kin, q, sx, bx = mujoco.mj_kinematics, d.qpos, d.site_xpos, d.xpos
         for k in range(T):
             q[:] = qpos[k]
             kin(m, d)
-            if want_s:
-                site_out[k] = d.site_xpos[si]
-            if want_b:
-                body_out[k] = d.xpos[bi]
+            if site_all is not None:
+                site_all[k] = sx
+            if body_all is not None:
+                body_all[k] = bx
+        site_out = site_all[:, sites] if site_all is not None else np.empty((T, 0, 3))
+        body_out = body_all[:, bodies] if body_all is not None else np.empty((T, 0, 3))
         return site_out, body_out
 
 
