@@ -110,7 +110,8 @@ class IngestResult:
 
 def inspect(source: PathLike) -> dict:
     """What a recording holds: channels, schemas, counts, rates and every numeric field path (MCAP,
-    rosbag2 folder), or the columns, rows and time range of a CSV. :func:`format_inspect` prints it."""
+    rosbag2 folder), the columns, rows and time range of a CSV, or the demos, datasets, attributes and MuJoCo
+    sites, bodies and joints of an HDF5 file. :func:`format_inspect` prints it."""
     from itmcd_cli.ingest.inspect import inspect_source
 
     return inspect_source(Path(source))
@@ -124,7 +125,8 @@ def format_inspect(info: dict) -> str:
 
 def ingest(sources: Sequence[PathLike], *, mapping: PathLike, out: PathLike, strict: bool = False,
            force: bool = False, quiet: bool = True, command: str | None = None) -> IngestResult:
-    """Recordings -> a demo set at ``out``: one demo per source, resampled onto the mapping's clock."""
+    """Recordings -> a demo set at ``out``: one demo per source (per ``data/demo_N`` of an HDF5 file;
+    ``FILE.hdf5#demo_N`` picks one), resampled onto the mapping's clock."""
     from itmcd_cli.ingest.source import ingest as run
 
     res = run([Path(s) for s in sources], Path(mapping), Path(out), strict=strict, quiet=quiet, force=force,

@@ -118,10 +118,12 @@ def echo_json(obj: object) -> None:
 @app.command("inspect")
 @guarded
 def inspect_cmd(
-    src: Annotated[Path, typer.Argument(help="An .mcap file, a rosbag2 folder, or a .csv file.")],
+    src: Annotated[Path, typer.Argument(help="An .mcap file, a rosbag2 folder, a .csv file, or an .hdf5 file "
+                                        "(FILE.hdf5#demo_N: one demo).")],
     json_out: JsonOpt = False,
 ) -> None:
-    """Channels, schemas, counts, rates and numeric field paths of a recording (columns of a CSV).
+    """Channels, schemas, counts, rates and numeric field paths of a recording (columns of a CSV; demos,
+    datasets and MuJoCo sites, bodies, joints of an HDF5 file).
 
     Example: itmcd inspect data/sample/mcap/red_000.mcap
     """
@@ -135,14 +137,16 @@ def inspect_cmd(
 @app.command("ingest")
 @guarded
 def ingest_cmd(
-    sources: Annotated[list[Path], typer.Argument(help="Recordings: .mcap files, rosbag2 folders, .csv files.")],
+    sources: Annotated[list[Path], typer.Argument(help="Recordings: .mcap files, rosbag2 folders, .csv files, "
+                                                  ".hdf5 files (FILE.hdf5#demo_N: one demo).")],
     mapping: Annotated[Path, typer.Option("--mapping", help="Mapping YAML (schemas/mapping.schema.json).")],
     out: OutOpt,
     strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged recordings instead of salvaging.")] = False,
     quiet: Quiet = False,
     force: Force = False,
 ) -> None:
-    """Turn recordings into a demo set, one demo per source, resampled onto the mapping's clock.
+    """Turn recordings into a demo set, one demo per source (per data/demo_N of an HDF5 file), resampled onto
+    the mapping's clock.
 
     Example: itmcd ingest data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml --out out/demos
     """
