@@ -123,7 +123,8 @@ def _xyz(prefix: str, path: str) -> list[tuple[str, str]]:
     return [(f"{prefix}_{a}", f"{path}[{i}]") for i, a in enumerate("xyz")]
 
 
-@pytest.mark.parametrize("src, key, name", [(LIFT, "demo_1", "lift"), (DOOR, "demo_1", "door")])
+@pytest.mark.parametrize("src, key, name", [(LIFT, "demo_1", "lift"), (DOOR, "demo_1", "door"),
+                                            (HANDOVER, "demo_4", "handover")])
 def test_site_and_body_positions_match_the_chain_of_mjcf_transforms(tmp_path, src, key, name):
     states, xml = _demo(src, key)
     ds = _ingest_one(tmp_path, f"{src}#{key}",
@@ -356,3 +357,20 @@ def test_without_the_extra_the_line_says_how_to_install(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     one_error_line(r, "lift.hdf5", "pip install 'itmcd[hdf5]'")
     assert listing(tmp_path) == before
+
+
+def test_a_clock_or_rows_that_do_not_fit(tmp_path):
+    f = tmp_path / "bare.hdf5"
+    with h5py.File(LIFT, "r") as src, h5py.File(f, "w") as out:
+        g = out.create_group("data").create_group("demo_1")
+        g.create_dataset("actions", data=src["data/demo_1/actions"][()])
+        g.create_dataset("obs/short", data=np.zeros((10, 3)))
+    m = write_mapping(tmp_path / "a.yaml", state=[("a0", "/actions[0]")])
+    _refused(tmp_path, f, m, "bare.hdf5#demo_1", "no states dataset", "env_kwargs.control_freq")
+    with h5py.File(f, "a") as out:  # robosuite's env_info names the rate too
+        out["data"].attrs["env_info"] = json.dumps({"env_name": "Lift", "control_freq": 10})
+    ingest([f], m, tmp_path / "ok", quiet=True)
+    d = read_demoset(tmp_path / "ok").demos[0]
+    assert d.source["clock"] == "step / control_freq (10 Hz)" and d.steps == 2 * 482 - 1  # 10 Hz steps on 20 Hz
+    short = write_mapping(tmp_path / "s.yaml", state=[("a0", "/actions[0]"), ("s", "/obs/short[1]")])
+    _refused(tmp_path, f, short, "$.state[1].path", "has 10 rows; the demo has 482 steps")
