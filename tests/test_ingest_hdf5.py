@@ -213,6 +213,9 @@ def test_robomimic_layout_ingests_to_the_raw_files_arrays(tmp_path, with_states)
         assert x.steps == y.steps and np.allclose(x.t, y.t, atol=1e-9, rtol=0)
         assert np.array_equal(x.states, y.states) and np.array_equal(x.actions, y.actions)
     assert a.demos[0].source["clock"] == ("states[:, 0]" if with_states else "step / control_freq (20 Hz)")
+    text = format_inspect(inspect_source(rm))  # no model_file: the datasets are still listed
+    assert "/obs/robot0_eef_pos  (482, 3)" in text and "lift_rm_demo_1" in text
+    assert "none usable" in text and "no model_file attribute" in text
 
 
 def test_demos_are_sorted_by_number_and_one_can_be_picked(tmp_path):

@@ -426,19 +426,23 @@ def inspect_hdf5(src: Path | str) -> dict:
         ]
         attrs = {k: _short(v) for k, v in f["data"].attrs.items()}
         rate = control_freq(f["data"].attrs)
-        kin = first.kinematics()
-        model = {
-            "from": first.model_from,
-            "nq": kin.nq,
-            "nv": kin.nv,
-            "sites": [n for n in kin.names["site"] if n],
-            "bodies": [n for n in kin.names["body"] if n],
-            "joints": [
-                {"name": n, "type": joint_type(kin, j), "qpos": len(kin.joint_columns(j, "qpos")),
-                 "qvel": len(kin.joint_columns(j, "qvel"))}
-                for j, n in enumerate(kin.names["joint"]) if n
-            ],
-        }
+        try:
+            kin = first.kinematics()
+        except ItmcdError as exc:  # dataset paths still work without a model
+            model = {"error": str(exc)}
+        else:
+            model = {
+                "from": first.model_from,
+                "nq": kin.nq,
+                "nv": kin.nv,
+                "sites": [n for n in kin.names["site"] if n],
+                "bodies": [n for n in kin.names["body"] if n],
+                "joints": [
+                    {"name": n, "type": joint_type(kin, j), "qpos": len(kin.joint_columns(j, "qpos")),
+                     "qvel": len(kin.joint_columns(j, "qvel"))}
+                    for j, n in enumerate(kin.names["joint"]) if n
+                ],
+            }
     return {
         "source": str(src),
         "kind": "hdf5",
@@ -469,6 +473,9 @@ def format_hdf5(info: dict, table) -> str:
                    [[f"  {d['path']}", "(" + ", ".join(map(str, d["shape"])) + ")", d["dtype"]]
                     for d in info["datasets"]], set())
     m = info["model"]
+    if "error" in m:
+        lines += ["", f"MuJoCo model of {info['datasets_of']}: none usable, /mujoco/... paths will fail ({m['error']})"]
+        return "\n".join(lines)
     lines += ["", f"MuJoCo model of {info['datasets_of']} (nq {m['nq']}, nv {m['nv']}; from {m['from']}):"]
     lines += ["  sites (a 3-vector; [i] picks a component):"] + [f"    /mujoco/site/{n}/pos" for n in m["sites"]]
     lines += ["  bodies:"] + [f"    /mujoco/body/{n}/pos" for n in m["bodies"]]
