@@ -217,7 +217,9 @@ class _Demo:
                     "attributes (env_args: env_kwargs.control_freq, or env_info: control_freq)",
                     where=self.where,
                 )
-            first = self.datasets.get("/actions") or next((v for v in self.datasets.values() if v.ndim), None)
+            first = self.datasets.get("/actions")
+            if first is None:
+                first = next((v for v in self.datasets.values() if v.ndim), None)
             self.steps = int(first.shape[0]) if first is not None else 0
             t = np.arange(self.steps) / rate
             self.clock = f"step / control_freq ({rate:g} Hz)"
