@@ -135,10 +135,12 @@ def echo_json(obj: object) -> None:
 @guarded
 def inspect_cmd(
     src: Annotated[Path, typer.Argument(
-        help="An .mcap file, a rosbag2 folder (mcap or sqlite3), a ROS 1 .bag file, or a .csv file.")],
+        help="An .mcap file, a rosbag2 folder (mcap or sqlite3), a ROS 1 .bag file, a .csv file, or an .hdf5 file "
+             "(FILE.hdf5#demo_N: one demo).")],
     json_out: JsonOpt = False,
 ) -> None:
-    """Channels, schemas, counts, rates and numeric field paths of a recording (columns of a CSV).
+    """Channels, schemas, counts, rates and numeric field paths of a recording (columns of a CSV; demos,
+    datasets and MuJoCo sites, bodies, joints of an HDF5 file).
 
     Reads MCAP, rosbag2 folders (mcap or sqlite3 storage, from metadata.yaml), ROS 1 .bag files and CSV.
 
@@ -155,14 +157,16 @@ def inspect_cmd(
 @guarded
 def ingest_cmd(
     sources: Annotated[list[Path], typer.Argument(
-        help="Recordings: .mcap files, rosbag2 folders, ROS 1 .bag files, .csv files.")],
+        help="Recordings: .mcap files, rosbag2 folders, ROS 1 .bag files, .csv files, .hdf5 files "
+             "(FILE.hdf5#demo_N: one demo).")],
     mapping: Annotated[Path, typer.Option("--mapping", help="Mapping YAML (schemas/mapping.schema.json).")],
     out: OutOpt,
     strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged recordings instead of salvaging.")] = False,
     quiet: Quiet = False,
     force: Force = False,
 ) -> None:
-    """Turn recordings into a demo set, one demo per source, resampled onto the mapping's clock.
+    """Turn recordings into a demo set, one demo per source (per data/demo_N of an HDF5 file), resampled onto
+    the mapping's clock.
 
     Sources: MCAP, rosbag2 folders (mcap or sqlite3 storage), ROS 1 .bag (the same message paths), CSV.
 
