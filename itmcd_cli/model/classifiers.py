@@ -358,8 +358,8 @@ def fit_initiation(
                 nu = 2.0
                 break
             lam, nu = lam * nu, 2.0 * nu
-            if pred <= 1e-15 * (1.0 + abs(J)):  # no ascent even for a tiny step: at the optimum to precision
-                return InitiationFit(Wt, True, it, gmax)
+            if pred <= 1e-15 * (1.0 + abs(J)):  # no ascent even for a tiny step: as far as precision goes
+                return InitiationFit(Wt, gmax <= tol, it, gmax)
         Wt, J, g = cand, Jc, gc
         gmax = float(np.abs(g[free]).max())
     return InitiationFit(Wt, gmax <= tol, it, gmax)
