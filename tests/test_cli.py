@@ -48,8 +48,13 @@ def test_score_json_on_shipped_data():
     steps = manifest_steps()
     assert [d["id"] for d in out["demos"]] == list(steps)
     for d in out["demos"]:
-        assert set(d) == {"id", "loglik", "viterbi_loglik", "path"}
+        assert {"id", "loglik", "viterbi_loglik", "path"} <= set(d)  # DESIGN §2's fields (more may be added)
         assert len(d["path"]) == steps[d["id"]] - 1
+        # the segments (added) are the path's runs, with the node names
+        assert sum(s["transitions"] for s in d["segments"]) == len(d["path"])
+        assert [s["node"] for s in d["segments"]] == [int(x) for i, x in enumerate(d["path"])
+                                                        if i == 0 or d["path"][i - 1] != x]
+        assert {s["name"] for s in d["segments"]} <= {"right", "up", "left"}
         assert set(d["path"]) <= {0, 1, 2}
         # the chain is only walked forwards, starting at its start node
         assert d["path"][0] == 0 and all(step in (0, 1) for step in np.diff(d["path"]))

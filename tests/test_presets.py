@@ -79,3 +79,16 @@ def test_unknown_preset_is_an_itmcd_error(demos):
     with pytest.raises(api.ItmcdError, match="--preset: expected one of recommended, paper, got 'fast'"):
         api.select(demos / "demos", out=demos / "x", models=[demos / "R-default"], preset="fast")
     assert not (demos / "x").exists()
+
+
+def test_score_reports_label_agreement_on_labelled_demos(demos):
+    """The blocksort demos carry step labels: score names the nodes and compares the segmentation with them."""
+    r = itmcd("score", "--model", "R-default", "--demos", "demos", "--json", cwd=demos)
+    assert r.returncode == 0, r.stderr
+    for d in json.loads(r.stdout)["demos"]:
+        lab = d["labels"]
+        assert 0.0 <= lab["accuracy"] <= 1.0
+        assert set(lab["matching"].values()) <= {"grasp", "sort_red", "return"}
+        assert {s["name"] for s in d["segments"]} <= {"grasp", "sort_red", "return"}
+    text = itmcd("score", "--model", "R-default", "--demos", "demos", cwd=demos).stdout
+    assert "labels:" in text and "grasp×" in text

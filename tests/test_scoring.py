@@ -89,4 +89,32 @@ def test_model_score_text_prints_inf():
     assert total.split()[-1] == "inf"
     row_a = next(line for line in text.splitlines() if line.startswith("a "))
     assert float(row_a.split()[4]) == pytest.approx(2 * 4 + 4.0)
-    assert "0x2 1x1" in row_a
+    assert "0×2 1×1" in row_a
+
+
+def test_score_names_the_nodes_in_the_path():
+    sc = ModelScore("M", 4, [DemoScore("a", -1.0, -2.0, [0, 0, 1])], {0: "reach", 1: "push"})
+    assert "reach×2 push×1" in sc.to_text()
+    seg = sc.to_json()["demos"][0]["segments"]
+    assert seg == [{"node": 0, "name": "reach", "transitions": 2}, {"node": 1, "name": "push", "transitions": 1}]
+
+
+def test_label_agreement_against_hand_values():
+    from itmcd_cli.select.scoring import label_agreement
+
+    names = ("grasp", "sort", "return")
+    # labels:  g g g g s s s s r r   (indices 0 0 0 0 1 1 1 1 2 2), -1 for the last (unused) sample
+    labels = np.array([0, 0, 0, 0, 1, 1, 1, 1, 2, 2, -1])
+    # path: node 7 for 5 steps, node 3 for 3, node 9 for 2: one step of "sort" given to node 7
+    path = [7, 7, 7, 7, 7, 3, 3, 3, 9, 9]
+    ag = label_agreement(path, labels, names)
+    assert ag.matching == {3: "sort", 7: "grasp", 9: "return"}
+    assert ag.accuracy == pytest.approx(9 / 10)
+    assert ag.boundary_errors == [1, 0]  # label changes at 4 (node change at 5) and 8 (node change at 8)
+    # two nodes share one label: the best one-to-one matching leaves one of them unmatched
+    ag2 = label_agreement([1, 1, 2, 2, 2, 2, 2, 2, 2, 2], labels, names)
+    assert ag2.matching == {1: "grasp", 2: "sort"}
+    assert ag2.accuracy == pytest.approx(6 / 10)
+    assert ag2.boundary_errors == [2, 6]
+    # no labelled step
+    assert label_agreement([0, 0], np.array([-1, -1, -1]), names) is None

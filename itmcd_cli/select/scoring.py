@@ -6,7 +6,7 @@ k is eqs. 12-13 (:func:`itmcd_cli.model.task.n_params`). Likelihoods leave out P
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -53,11 +53,53 @@ def mixed(loglik: float, k_known: float, k_learned: float, n_steps: int) -> floa
 
 
 @dataclass(frozen=True)
+class LabelAgreement:
+    """How a Viterbi segmentation agrees with a demo's step labels (steps with a label only).
+
+    ``accuracy``: share of labelled steps whose node is the one matched to their label, under the best
+    one-to-one matching of nodes to labels (Hungarian, on the node x label contingency table); ``matching``
+    node id -> label name; ``boundary_errors``: per label change, the distance in steps to the nearest
+    change of node (None when the path never changes)."""
+
+    accuracy: float
+    matching: dict[int, str]
+    boundary_errors: list[int | None]
+
+    def to_json(self) -> dict:
+        return {"accuracy": self.accuracy, "matching": {str(k): v for k, v in self.matching.items()},
+                "boundary_errors": self.boundary_errors}
+
+
+def label_agreement(path: list[int], labels: np.ndarray, label_names: tuple[str, ...]) -> LabelAgreement | None:
+    """Agreement of ``path (N,)`` (node ids per step) with ``labels`` (>= N,) indices into ``label_names``
+    (-1: none; step t carries the label of the state it starts from). None without labelled steps."""
+    from scipy.optimize import linear_sum_assignment
+
+    lab = np.asarray(labels)[: len(path)]
+    p = np.asarray(path)
+    keep = (lab >= 0) & (p >= 0)
+    if not keep.any():
+        return None
+    nodes, ni = np.unique(p[keep], return_inverse=True)
+    labs, li = np.unique(lab[keep], return_inverse=True)
+    table = np.zeros((len(nodes), len(labs)), int)
+    np.add.at(table, (ni, li), 1)
+    rows, cols = linear_sum_assignment(-table)
+    accuracy = float(table[rows, cols].sum() / keep.sum())
+    matching = {int(nodes[r]): label_names[int(labs[c])] for r, c in zip(rows, cols, strict=True)}
+    node_changes = np.flatnonzero(np.diff(p) != 0) + 1
+    lab_changes = [t for t in range(1, len(lab)) if lab[t] >= 0 and lab[t - 1] >= 0 and lab[t] != lab[t - 1]]
+    errors = [int(np.abs(node_changes - t).min()) if node_changes.size else None for t in lab_changes]
+    return LabelAgreement(accuracy, matching, errors)
+
+
+@dataclass(frozen=True)
 class DemoScore:
     id: str
     loglik: float          # marginal (forward) log-likelihood
     viterbi_loglik: float  # joint log-probability of the Viterbi path
-    path: list[int]        # node ids, one per step (N = T - 1)
+    path: list[int]        # node ids, one per transition (N = T - 1)
+    labels: LabelAgreement | None = None
 
 
 @dataclass(frozen=True)
@@ -65,6 +107,7 @@ class ModelScore:
     model: str
     k: int
     demos: list[DemoScore]
+    node_names: dict[int, str] = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -74,35 +117,51 @@ class ModelScore:
     def viterbi_loglik(self) -> float:
         return float(sum(d.viterbi_loglik for d in self.demos))
 
+    def runs(self, path: list[int]) -> str:
+        """``reach×44 push×42 retract×65``: the path as runs of node names (ids when unnamed)."""
+        return " ".join(f"{self.node_names.get(v, v)}×{b - a}" for v, a, b in fsa.runs(path))
+
     def to_json(self) -> dict:
-        return {"k": self.k, "demos": [
-            {"id": d.id, "loglik": d.loglik, "viterbi_loglik": d.viterbi_loglik, "path": d.path}
-            for d in self.demos]}
+        out = []
+        for d in self.demos:
+            entry = {"id": d.id, "loglik": d.loglik, "viterbi_loglik": d.viterbi_loglik, "path": d.path,
+                     "segments": [{"node": v, "name": self.node_names.get(v), "transitions": b - a}
+                                  for v, a, b in fsa.runs(d.path)]}
+            if d.labels is not None:
+                entry["labels"] = d.labels.to_json()
+            out.append(entry)
+        return {"k": self.k, "demos": out}
 
     def to_text(self) -> str:
         lines = [f"model {self.model}: k = {self.k}  (likelihoods leave out P(s_1) and P(a_t))",
-                 f"{'demo':<24} {'steps':>6} {'loglik':>14} {'viterbi':>14} {'AIC':>14}  path"]
+                 f"{'demo':<24} {'transitions':>11} {'loglik':>14} {'viterbi':>14} {'AIC':>14}  path"]
         for d in self.demos:
-            lines.append(f"{d.id:<24} {len(d.path):>6} {d.loglik:>14.2f} {d.viterbi_loglik:>14.2f} "
-                         f"{aic(d.viterbi_loglik, self.k):>14.2f}  {_runs(d.path)}")
+            lines.append(f"{d.id:<24} {len(d.path):>11} {d.loglik:>14.2f} {d.viterbi_loglik:>14.2f} "
+                         f"{aic(d.viterbi_loglik, self.k):>14.2f}  {self.runs(d.path)}")
+            if d.labels is not None:
+                errs = [e for e in d.labels.boundary_errors if e is not None]
+                bound = (f"label changes {len(d.labels.boundary_errors)}, nearest node change off by mean "
+                         f"{np.mean(errs):.1f}, max {max(errs)} transitions" if errs else "no node change")
+                match = ", ".join(f"{self.node_names.get(k, k)}={v}" for k, v in d.labels.matching.items())
+                lines.append(f"{'':<24} labels: {100 * d.labels.accuracy:.1f}% of labelled steps agree ({match}); "
+                             + bound)
         total = self.viterbi_loglik
-        lines.append(f"{'total':<24} {self.n_steps:>6} {'':>14} {total:>14.2f} {aic(total, self.k):>14.2f}")
+        lines.append(f"{'total':<24} {self.n_steps:>11} {'':>14} {total:>14.2f} {aic(total, self.k):>14.2f}")
         return "\n".join(lines)
 
 
-def _runs(path: list[int]) -> str:
-    """``0x12 1x30 2x8``: the path as runs of node ids."""
-    return " ".join(f"{v}x{b - a}" for v, a, b in fsa.runs(path))
-
-
 def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "") -> ModelScore:
-    """Marginal and Viterbi log-likelihood of each demo of ``ds`` under T(i) = {i} ∪ children(i)."""
+    """Marginal and Viterbi log-likelihood of each demo of ``ds`` under T(i) = {i} ∪ children(i); with the
+    demo set's step labels, the segmentation's agreement with them."""
     check_demos(model, ds, f"{demos_path}/manifest.yaml" if demos_path else "demos")
     structure = starhmm.fsa_structure(model)
     steps = starhmm.prepare(model, ds.demos)
     ids = np.array([nd.id for nd in model.nodes])
     demos = []
     for d, (ll, path, vll) in zip(ds.demos, starhmm.score(model.nodes, structure, steps), strict=True):
-        demos.append(DemoScore(d.id, float(ll), float(vll),
-                               [int(ids[p]) if p >= 0 else -1 for p in path]))
-    return ModelScore(model.name, n_params(model), demos)
+        path_ids = [int(ids[p]) if p >= 0 else -1 for p in path]
+        agree = None
+        if d.labels is not None and ds.label_names and path_ids and path_ids[0] >= 0:
+            agree = label_agreement(path_ids, d.labels, ds.label_names)
+        demos.append(DemoScore(d.id, float(ll), float(vll), path_ids, agree))
+    return ModelScore(model.name, n_params(model), demos, {nd.id: nd.name for nd in model.nodes})
