@@ -322,7 +322,7 @@ class SelectResult:
     def decision_lines(self) -> list[str]:
         from itmcd_cli.select.selection import decision_lines
 
-        return decision_lines(self.table, self.criterion)
+        return decision_lines(self.table, self.criterion, self.models)
 
 
 def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None, models: Sequence[PathLike] = (),

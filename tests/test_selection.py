@@ -103,7 +103,7 @@ def test_select_reproduces_hand_computed_scores(hand, criterion):
         return pen - 2 * ll
 
     report = json.loads((out / "report.json").read_text())
-    assert set(report) == {"criterion", "selected", "models"}
+    assert {"criterion", "selected", "models"} <= set(report)  # DESIGN §2's fields (more may be added)
     assert report["criterion"] == criterion
     assert [m["name"] for m in report["models"]] == ["good", "half", "rigid"]
     for m in report["models"]:
@@ -135,6 +135,10 @@ def test_select_reproduces_hand_computed_scores(hand, criterion):
     gap = crit(sum(hand["ll"]["half"].values()), hand["steps"]) - crit(sum(hand["ll"]["good"].values()),
                                                                        hand["steps"])
     assert f"selected: good ({criterion.upper()} margin {gap:.2f} over half)" in r.stdout
+    # and the report keeps the decision's diagnostics: runner-up, margin, whether it is a near tie
+    assert report["runner_up"] == "half" and report["margin"] == pytest.approx(gap, rel=1e-9)
+    assert report["lower_is_better"] is True and report["near_tie"] == (gap < selection.NEAR_TIE)
+    assert set(report["changes"]) == {"good", "half", "rigid"}  # no `no-update` base: sizes only
 
 
 def test_mixed_criterion_prices_learned_parameters_at_log_steps():
@@ -263,3 +267,32 @@ def test_select_demos_with_other_names(cands, tmp_path):
     r = itmcd("select", "--candidates", cands["cands"], "--demos", demos, "--out", tmp_path / "sel")
     one_error_line(r, str(demos / "manifest.yaml"), "$.state_names")
     assert listing(tmp_path) == before
+
+
+def test_describe_names_what_a_candidate_changed():
+    base = Model("no-update", ("s0", "s1"), ("a0",), Features(np.zeros(2), np.ones(2)),
+                 tuple(Node(i, nm, np.zeros(3), np.zeros(3), Dynamics(np.eye(2), np.zeros((2, 1)), np.eye(2)))
+                       for i, nm in ((0, "grasp"), (1, "sort_red"), (2, "return"))), ((0, 1), (1, 2)), (0,))
+    new = Node(3, "new_1", np.zeros(3), np.zeros(3), Dynamics(np.eye(2), np.zeros((2, 1)), np.eye(2)))
+    cand = base.with_(name="edge+add1", nodes=(*base.nodes, new), edges=((0, 1), (1, 2), (3, 0), (0, 2)),
+                      start=(3,), refit={"demos": {}, "share": {1: 0.25, 0: 0.0}, "new": [3]})
+    text = selection.describe(cand, base)
+    assert "adds node new_1 (START → new_1 → grasp)" in text
+    assert "adds edge grasp → return" in text
+    assert "drops edge START → grasp" in text
+    assert "refits sort_red 25%" in text and "grasp 0%" not in text
+    assert selection.describe(base, base) == "no change"
+    same = cand.with_(name="add1")
+    assert selection.identical_fsas([base, cand, same]) == [["edge+add1", "add1"]]
+
+
+def test_near_tie_is_flagged_in_the_decision():
+    table = selection.Table(["a", "b"], ["d"], {"a": 10, "b": 10}, {"a": {"d": -97.0}, "b": {"d": -100.0}},
+                            {"d": 50})
+    lines = selection.decision_lines(table, "aic")
+    assert lines[0].startswith("scores: lower is better")
+    assert "selected: a (AIC margin 6.00 over b)" in lines
+    assert any(line.startswith("  near tie: margin 6.00 < 10") for line in lines)
+    far = selection.Table(["a", "b"], ["d"], {"a": 10, "b": 10}, {"a": {"d": -80.0}, "b": {"d": -100.0}},
+                          {"d": 50})
+    assert not any("near tie" in line for line in selection.decision_lines(far, "aic"))

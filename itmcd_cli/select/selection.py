@@ -185,22 +185,84 @@ def _fmt_csv(x: float) -> str:
     return "inf" if x == math.inf else repr(float(x))
 
 
-def report(table: Table, criterion: str) -> dict:
-    """Exactly the object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value, which
-    under ``--penalty refit`` uses k + k_refit; k_refit itself is in scores.csv)."""
-    selected, _, _ = table.decision(criterion)
-    return {"criterion": criterion, "selected": selected,
-            "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
-                       for m in table.models]}
+NEAR_TIE = 10.0  # a margin below this (score units, 2 x nats) is flagged: the runner-up is not clearly worse
 
 
-def decision_lines(table: Table, criterion: str) -> list[str]:
-    out = []
+def describe(model: Model, base: Model | None) -> str:
+    """What a candidate changed relative to ``base`` (the unchanged model), in words: nodes and edges added
+    or removed (with their neighbours), and which existing nodes were refitted on the scored demos."""
+    if base is None or model.name == base.name:
+        return "no change" if base is not None else f"{model.kappa} nodes, {len(model.edges)} edges"
+    name = {nd.id: nd.name for nd in (*base.nodes, *model.nodes)}
+
+    def arcs(m: Model) -> set[tuple[str, str]]:
+        return {(name[a], name[b]) for a, b in m.edges} | {("START", name[s]) for s in m.start}
+
+    old_ids = {nd.id for nd in base.nodes}
+    parts = []
+    new_arcs, lost = arcs(model) - arcs(base), arcs(base) - arcs(model)
+    for nd in model.nodes:
+        if nd.id not in old_ids:
+            ins = sorted(a for a, b in new_arcs if b == nd.name)
+            outs = sorted(b for a, b in new_arcs if a == nd.name)
+            parts.append(f"adds node {nd.name} ({', '.join(ins) or '-'} → {nd.name} → {', '.join(outs) or '-'})")
+    new_names = {nd.name for nd in model.nodes if nd.id not in old_ids}
+    parts += [f"adds edge {a} → {b}" for a, b in sorted(new_arcs) if a not in new_names and b not in new_names]
+    parts += [f"drops edge {a} → {b}" for a, b in sorted(lost)]
+    share = (model.refit or {}).get("share", {})
+    refitted = [f"{name[i]} {100 * s:.0f}%" for i, s in share.items() if s > 0 and i in old_ids]
+    if refitted:
+        parts.append("refits " + ", ".join(refitted) + " (share of its weight from the corrective demos)")
+    return "; ".join(parts) or "no change"
+
+
+def identical_fsas(models: list[Model]) -> list[list[str]]:
+    """Groups (2 or more) of models whose FSAs have the same node ids, edges and start nodes."""
+    groups: dict[tuple, list[str]] = {}
+    for m in models:
+        key = (tuple(sorted(nd.id for nd in m.nodes)), tuple(sorted(map(tuple, m.edges))), tuple(sorted(m.start)))
+        groups.setdefault(key, []).append(m.name)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def report(table: Table, criterion: str, models: list[Model] | None = None) -> dict:
+    """The object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value, which under
+    ``--penalty refit`` uses k + k_refit; k_refit itself is in scores.csv), plus the decision's diagnostics:
+    margin, runner-up, near tie, each model's change in words and groups of identical FSAs."""
+    selected, margin, runner = table.decision(criterion)
+    out = {"criterion": criterion, "selected": selected,
+           "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
+                      for m in table.models],
+           "lower_is_better": True, "runner_up": runner, "margin": margin if math.isfinite(margin) else None,
+           "near_tie": bool(runner is not None and math.isfinite(margin) and margin < NEAR_TIE)}
+    if models:
+        base = next((m for m in models if m.name == NO_UPDATE), None)
+        out["changes"] = {m.name: describe(m, base) for m in models}
+        out["identical_fsas"] = identical_fsas(models)
+    return out
+
+
+def decision_lines(table: Table, criterion: str, models: list[Model] | None = None) -> list[str]:
+    """The decision under ``criterion`` (lower scores are better), what the selected and the runner-up
+    changed, near ties and identical FSAs, then what the other criteria would select."""
+    rep = report(table, criterion, models)
+    out = ["scores: lower is better (inf: the model cannot explain a demo)"]
     for crit in [criterion] + [c for c in CRITERIA if c != criterion]:
         sel, margin, runner = table.decision(crit)
         tail = f" ({crit.upper()} margin {_fmt(margin)} over {runner})" if runner else ""
         mark = "selected" if crit == criterion else f"with {crit.upper()}, would select"
         out.append(f"{mark}: {sel}{tail}")
+        if crit == criterion:
+            changes = rep.get("changes", {})
+            if sel in changes:
+                out.append(f"  {sel}: {changes[sel]}")
+            if runner in changes:
+                out.append(f"  runner-up {runner}: {changes[runner]}")
+            if rep["near_tie"]:
+                out.append(f"  near tie: margin {_fmt(margin)} < {NEAR_TIE:g} (lower is better; the runner-up is "
+                           "not clearly worse)")
+            for group in rep.get("identical_fsas", []):
+                out.append(f"  identical FSAs: {' = '.join(group)}")
     return out
 
 
@@ -213,9 +275,9 @@ def write_selection(folder: Path, table: Table, models: list[Model], criterion: 
     (folder / "scores.csv").write_text(scores_csv(table, criterion))
     others = [c for c in CRITERIA if c != criterion]
     md = markdown(table, criterion) + "".join("\n" + markdown(table, c) for c in others)
-    md += "\n" + "\n".join(decision_lines(table, criterion)) + "\n"
+    md += "\n" + "\n".join(decision_lines(table, criterion, models)) + "\n"
     (folder / "scores.md").write_text(md)
-    (folder / "report.json").write_text(json.dumps(report(table, criterion), indent=2) + "\n")
+    (folder / "report.json").write_text(json.dumps(report(table, criterion, models), indent=2) + "\n")
     selected = table.decision(criterion)[0]
     chosen = next(m for m in models if m.name == selected)
     sel = folder / "selected"
