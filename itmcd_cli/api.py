@@ -41,7 +41,7 @@ __all__ = [
     "PRESETS", "DEFAULT_PRESET", "Preset", "get_preset",
     "read_candidates", "read_scores", "parse_hyper", "CRITERIA", "PENALTIES", "NO_UPDATE", "plot_selection",
     "fsa", "objective_drop", "write_model", "write_views",
-    "inspect", "ingest", "init", "score", "correct", "select", "export", "simulate",
+    "inspect", "ingest", "cut", "init", "score", "correct", "select", "export", "simulate",
     "IngestResult", "InitResult", "CorrectResult", "SelectResult", "ExportResult",
 ]
 
@@ -167,6 +167,49 @@ def ingest(sources: Sequence[PathLike], *, mapping: PathLike, out: PathLike, str
     res = run([Path(s) for s in sources], Path(mapping), Path(out), strict=strict, quiet=quiet, force=force,
               command=_cmd(command, "ingest"))
     return IngestResult(Path(out), res.demoset, res.warnings)
+
+
+def cut(demos: PathLike, *, out: PathLike, end_step: dict[str, int] | Sequence[int] | None = None,
+        end_s: float | dict[str, float] | None = None, force: bool = False,
+        command: str | None = None) -> IngestResult:
+    """A demo set at ``out`` with each demo of ``demos`` truncated (its first steps kept, the rest dropped).
+
+    ``end_step``: per demo the number of steps kept, as ``{demo id: steps}`` (demos not named are kept
+    whole) or a list in the set's order; or ``end_s``: the time (seconds from the demo's first sample) up
+    to which samples are kept, one for all demos or ``{demo id: seconds}``. Each demo's source records the
+    cut (``source.cut``); the set's provenance names the input set."""
+    from itmcd_cli.io.demoset import cut_demoset, write_demoset
+
+    ds = read_demoset(Path(demos))
+    where = f"{demos}/manifest.yaml"
+    if (end_step is None) == (end_s is None):
+        raise ItmcdError("give exactly one of end_step and end_s", where="cut")
+    if end_step is not None:
+        if isinstance(end_step, dict):
+            ends = dict(end_step)
+        else:
+            ends = list(end_step)
+            if len(ends) != len(ds.demos):
+                raise ItmcdError(f"expected {len(ds.demos)} end steps (one per demo), got {len(ends)}", where=where,
+                                 field="$.demos")
+            ends = {d.id: e for d, e in zip(ds.demos, ends, strict=True)}
+    else:
+        times = end_s if isinstance(end_s, dict) else {d.id: end_s for d in ds.demos}
+        by_id = {d.id: d for d in ds.demos}
+        ends = {}
+        for k, v in times.items():
+            if k not in by_id:
+                raise ItmcdError(f"no demo {k!r} in the set", where=where, field="$.demos")
+            d = by_id[k]
+            ends[k] = int(np.searchsorted(d.t - d.t[0], float(v), side="right"))
+    res = cut_demoset(ds, ends)
+    check_output(Path(out), force=force)
+    prov = provenance([Path(demos)], command=_cmd(command, "cut"),
+                      cut={k: int(v) for k, v in ends.items()})
+    res = DemoSet(res.state_names, res.action_names, res.rate_hz, res.demos, res.label_names, prov)
+    with output_dir(Path(out), force=force) as tmp:
+        write_demoset(tmp, res)
+    return IngestResult(Path(out), read_demoset(Path(out)), [])
 
 
 # ---------------------------------------------------------------- init

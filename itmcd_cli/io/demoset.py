@@ -103,3 +103,24 @@ def write_demoset(folder: Path, ds: DemoSet) -> None:
     if ds.provenance:
         doc["provenance"] = ds.provenance
     (folder / "manifest.yaml").write_text(dump_yaml(doc))
+
+
+def cut_demoset(ds: DemoSet, ends: dict[str, int]) -> DemoSet:
+    """``ds`` with demo ``d`` keeping its first ``ends[d.id]`` steps (a demo not named is kept whole).
+
+    Every end must be at least 2 (a demo needs a transition) and at most the demo's length."""
+    where = f"{ds.path or 'demos'}/manifest.yaml"
+    unknown = sorted(set(ends) - {d.id for d in ds.demos})
+    if unknown:
+        raise ItmcdError(f"no demo {unknown[0]!r} in the set", where=where, field="$.demos")
+    demos = []
+    for d in ds.demos:
+        end = ends.get(d.id, d.steps)
+        if isinstance(end, bool) or not isinstance(end, (int, np.integer)) or not 2 <= int(end) <= d.steps:
+            raise ItmcdError(f"demo {d.id!r}: end must be an integer step in 2..{d.steps}, got {end!r}",
+                             where=where, field="$.demos")
+        end = int(end)
+        src = {**d.source, "cut": {"end_step": end, "of_steps": d.steps}} if end < d.steps else dict(d.source)
+        demos.append(Demo(d.id, d.t[:end], d.states[:end], d.actions[:end],
+                          None if d.labels is None else d.labels[:end], src))
+    return DemoSet(ds.state_names, ds.action_names, ds.rate_hz, tuple(demos), ds.label_names, dict(ds.provenance))
