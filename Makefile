@@ -14,7 +14,7 @@ OUT   ?= out
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover
 
 setup: $(STAMP)
 
@@ -129,6 +129,17 @@ pouring-heldout: $(PLOTS)
 reproduce-pouring-faithful: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring-faithful $(POUR_FLAGS) \
 		--preset paper
+
+# ITMCD on the real robosuite demos in data/real/ (rules pre-registered in itmcd_cli/experiments/real.py):
+# lift segmentation, leave-one-out growth and missing sub-task, handover segmentation -> results/real.json,
+# results/real.md, results/real/ (< 10 min on 2 cores).
+reproduce-real: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.real --out results --work $(OUT)/real --jobs 2
+
+# The handover leave-one-out and missing sub-task parts (long: 7 demos of 2,775 steps in all, 27 dimensions).
+reproduce-real-handover: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.real --out results --work $(OUT)/real --jobs 2 --label real-handover \
+		--parts handover:no_growth handover:missing_subtask
 
 clean:
 	rm -rf $(OUT) .pytest_cache
