@@ -40,7 +40,7 @@ __all__ = [
     "ItmcdError", "Demo", "DemoSet", "Model", "Node", "read_model", "read_demoset", "model_to_dict",
     "PRESETS", "DEFAULT_PRESET", "Preset", "get_preset",
     "read_candidates", "read_scores", "parse_hyper", "CRITERIA", "PENALTIES", "NO_UPDATE", "plot_selection",
-    "fsa", "objective_drop", "write_model", "write_views",
+    "fsa", "objective_drop", "write_model", "write_views", "plot",
     "inspect", "ingest", "cut", "init", "score", "correct", "select", "export", "simulate",
     "IngestResult", "InitResult", "CorrectResult", "SelectResult", "ExportResult",
 ]
@@ -432,22 +432,47 @@ def read_scores(path: PathLike):
     return read_scores_csv(Path(path))
 
 
+def plot(*, out: PathLike, demos: PathLike, model: PathLike | None = None, select_dir: PathLike | None = None,
+         formats: Sequence[str] | str = ("png",), title: str | None = None, force: bool = False) -> list[Path]:
+    """Pictures (matplotlib, ``pip install 'itmcd[plots]'``) in a new folder ``out``: per demo of ``demos``,
+    ``timeline_<demo>.<fmt>``, its segmentation under ``model`` (or, given ``select_dir``, the selected
+    model) with the step labels when the demos have them; for a ``select`` output also ``scores.<fmt>``, the
+    summed score per model. Returns the files written."""
+    if isinstance(formats, str):
+        formats = [f.strip() for f in formats.split(",") if f.strip()]
+    bad = [f for f in formats if f not in ("png", "svg")]
+    if bad or not formats:
+        raise ItmcdError(f"expected png and/or svg, got {','.join(formats) or '(none)'}", where="--format")
+    if (model is None) == (select_dir is None):
+        raise ItmcdError("give --model M or --select DIR (one of them)", where="plot")
+    m = read_model(_model_file(model) if model is not None else Path(select_dir) / "selected" / "model.yaml")
+    ds = read_demoset(Path(demos))
+    with output_dir(Path(out), force=force) as tmp:
+        names = _draw(tmp, m, ds, None if select_dir is None else Path(select_dir), formats, title)
+    return [Path(out) / n for n in names]
+
+
 def plot_selection(select_dir: PathLike, *, demos: PathLike, title: str | None = None) -> list[Path]:
-    """Pictures of a ``select`` output (matplotlib, ``pip install 'itmcd[plots]'``): ``scores.png`` (the
-    summed score per model) and, per demo, ``timeline_<demo>.png`` (its segmentation under the selected model)."""
+    """The pictures of :func:`plot` for a ``select`` output, added to its folder (PNG)."""
+    d = Path(select_dir)
+    names = _draw(d, read_model(d / "selected" / "model.yaml"), read_demoset(Path(demos)), d, ["png"], title)
+    return [d / n for n in names]
+
+
+def _draw(folder: Path, m: Model, ds: DemoSet, select_dir: Path | None, formats, title) -> list[str]:
     from itmcd_cli.io import plots
     from itmcd_cli.select.scoring import score_model
 
-    d = Path(select_dir)
-    written = [d / "scores.png"]
-    plots.score_bars(d / "scores.csv", written[0], title or d.name)
-    model = read_model(d / "selected" / "model.yaml")
-    ds = read_demoset(Path(demos))
-    for demo, s in zip(ds.demos, score_model(model, ds).demos, strict=True):
-        png = d / f"timeline_{demo.id}.png"
-        plots.timeline(model, demo, s.path, png, f"{model.name} on {demo.id}")
-        written.append(png)
-    return written
+    names = []
+    if select_dir is not None:
+        for fmt in formats:
+            names.append(f"scores.{fmt}")
+            plots.score_bars(select_dir / "scores.csv", folder / names[-1], title or select_dir.name)
+    for demo, s in zip(ds.demos, score_model(m, ds).demos, strict=True):
+        for fmt in formats:
+            names.append(f"timeline_{demo.id}.{fmt}")
+            plots.timeline(m, demo, s.path, folder / names[-1], f"{m.name} on {demo.id}", label_names=ds.label_names)
+    return names
 
 
 # ---------------------------------------------------------------- export

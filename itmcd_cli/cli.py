@@ -119,13 +119,30 @@ def root(version: Annotated[bool, typer.Option("--version", "-V", callback=versi
     demonstrations. Stages: ingest -> init -> correct -> select -> export."""
 
 
+def candidate_line(entry: dict) -> str:
+    """One candidate of ``correct``: its FSA's size, EM's iterations and whether it converged, and for new
+    nodes how many anomalous corrective steps seeded them and how many the FSA update kept."""
+    em = entry["em"]
+    conv = "" if em["converged"] else (" (max_iter, not converged)" if em["iterations"] >= em.get("max_iter", 0)
+                                       else " (not converged)")
+    line = (f"{entry['name']:<16} nodes {len(entry['nodes']):>2}  edges {len(entry['edges']):>2}  "
+            f"EM {em['iterations']:>3} it{conv}  loglik {em['loglik']:.2f}")
+    init = entry.get("new_node_init")
+    if init:
+        line += (f"  new nodes kept {init.get('new_nodes_kept', '?')}/{entry['n_new']} from "
+                 f"{init['anomalous_steps']} of {init['corrective_steps']} corrective steps "
+                 f"(the rule flags {100 * init['prior_steps_flagged']:.1f}% of the prior steps)")
+    return line
+
+
 def warn(lines) -> None:
     for line in lines:
         typer.echo(f"itmcd: warning: {line}", err=True)
 
 
 def echo_json(obj: object) -> None:
-    typer.echo(json.dumps(obj, indent=2, allow_nan=True))
+    """JSON on one line (long paths make an indented dump slow and long)."""
+    typer.echo(json.dumps(obj, allow_nan=True))
 
 
 # ---------------------------------------------------------------- commands, in pipeline order
@@ -220,7 +237,11 @@ def init_cmd(
     m, s = res.model, res.summary
     tail = ""
     if method == Method.gmm:
-        tail = f" (GMM {s['components']} components, EM {s['iterations']} iterations)"
+        rng = s.get("components_range")
+        searched = f" of {rng[0]}..{rng[1]} by BIC" if rng else ""
+        tail = (f" (GMM {s['components']} components{searched}; {s['segments_nodes']} segment types, "
+                f"{m.kappa} nodes after the merge; EM {s['iterations']} iterations"
+                f"{'' if s['converged'] else ', not converged'})")
     elif s:
         tail = f", EM {s['iterations']} iterations"
     typer.echo(f"wrote {res.path}: {m.kappa} nodes, {len(m.edges)} edges{tail}")
@@ -268,8 +289,7 @@ def correct_cmd(
                       command=command_line())
     warn(res.warnings)
     for entry in res.candidates:
-        typer.echo(f"{entry['name']:<16} nodes {len(entry['nodes']):>2}  edges {len(entry['edges']):>2}  "
-                   f"EM {entry['em']['iterations']:>3} it  loglik {entry['em']['loglik']:.2f}")
+        typer.echo(candidate_line(entry))
     typer.echo(f"wrote {out}: {len(res.candidates)} candidates + no-update")
 
 
@@ -317,6 +337,26 @@ def export_cmd(
     res = api.export(model, out=out, formats=fmt, force=force, command=command_line())
     warn(res.warnings)
     typer.echo(f"wrote {out}")
+
+
+@app.command("plot")
+@guarded
+def plot_cmd(
+    demos: DemosOpt,
+    out: OutOpt,
+    model: Annotated[Path | None, typer.Option("--model", "-m", help="Model whose segmentation to draw.")] = None,
+    select_dir: Annotated[Path | None, typer.Option("--select", help="A select output: its selected model's "
+                                                    "segmentations and the score chart.")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="Comma-separated: png,svg.")] = "png",
+    force: Force = False,
+) -> None:
+    """Draw each demo's segmentation (states over time, the Viterbi phases as bands, labels when present)
+    and, for a select output, the score chart (needs matplotlib: pip install 'itmcd[plots]').
+
+    Example: itmcd plot --model data/example/model.yaml --demos data/example/demos --out out/plots
+    """
+    files = api.plot(out=out, demos=demos, model=model, select_dir=select_dir, formats=fmt, force=force)
+    typer.echo(f"wrote {len(files)} pictures to {out}")
 
 
 class SimFormat(str, Enum):

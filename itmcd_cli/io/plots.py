@@ -45,29 +45,63 @@ def score_bars(scores_csv: Path, out_png: Path, title: str) -> None:
     plt.close(fig)
 
 
-def timeline(model, demo, path_ids: list[int], out_png: Path, title: str) -> None:
-    """State traces (standardised) with the Viterbi phase of each step as coloured bands."""
+def phase_colours(node_ids) -> dict[int, tuple]:
+    """The colour of each node id's band: tab10 in id order."""
+    cmap = plt.get_cmap("tab10")
+    return {i: cmap(k % 10) for k, i in enumerate(sorted(node_ids))}
+
+
+def timeline(model, demo, path_ids: list[int], out: Path, title: str, *, label_names=None) -> dict:
+    """Standardised state traces over time with the Viterbi phase of each transition as coloured bands
+    (named in the legend) and, when the demo has step labels, a strip of them above the plot.
+
+    Writes ``out`` (the suffix picks PNG or SVG). Returns the plot area in pixels of the PNG written at
+    the figure's dpi (``{"x0", "x1", "y0", "y1"}``, y from the top) and the band colours, so a reader (or
+    a test) can locate a phase's band."""
     z = (demo.states - model.features.mean) / model.features.scale
     t = demo.t
     names = {nd.id: nd.name for nd in model.nodes}
-    ids = sorted(names)
-    cmap = plt.get_cmap("tab10")
-    colour = {i: cmap(k % 10) for k, i in enumerate(ids)}
-    fig, ax = plt.subplots(figsize=(9, 3.2))
-    start = 0
-    for k in range(1, len(path_ids) + 1):
-        if k == len(path_ids) or path_ids[k] != path_ids[start]:
-            ax.axvspan(t[start], t[k], color=colour[path_ids[start]], alpha=0.25, linewidth=0)
-            start = k
+    colour = phase_colours(names)
+    labels = getattr(demo, "labels", None)
+    strip = labels is not None and label_names
+    fig, axes = plt.subplots(2 if strip else 1, 1, figsize=(9, 3.6 if strip else 3.2), sharex=True,
+                             gridspec_kw={"height_ratios": [1, 8]} if strip else None, squeeze=False)
+    ax = axes[-1, 0]
+    for v, a, b in _runs(path_ids):
+        ax.axvspan(t[a], t[b], color=colour.get(v, (0.5, 0.5, 0.5, 1.0)), alpha=0.25, linewidth=0)
     for j, nm in enumerate(model.state_names):
         ax.plot(t, z[:, j], linewidth=0.8, label=nm)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=colour[i], alpha=0.4) for i in ids]
-    leg1 = ax.legend(handles, [names[i] for i in ids], loc="upper left", fontsize=7, title="phase")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colour[i], alpha=0.4) for i in sorted(names)]
+    leg1 = ax.legend(handles, [names[i] for i in sorted(names)], loc="upper left", fontsize=7, title="phase")
     ax.add_artist(leg1)
     ax.legend(loc="upper right", fontsize=6, ncol=2)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("standardised state")
-    ax.set_title(title)
+    ax.set_xlim(t[0], t[-1])
+    if strip:
+        top = axes[0, 0]
+        lab_cmap = plt.get_cmap("Set2")
+        for v, a, b in _runs(list(labels[:-1])):
+            if v >= 0:
+                top.axvspan(t[a], t[b], color=lab_cmap(v % 8), linewidth=0)
+                top.text((t[a] + t[b]) / 2, 0.5, label_names[v], ha="center", va="center", fontsize=7)
+        top.set_yticks([])
+        top.set_ylabel("labels", fontsize=7)
+        top.set_title(title)
+    else:
+        ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
+    fig.canvas.draw()
+    box = ax.get_window_extent()
+    h = fig.get_figheight() * fig.dpi
+    area = {"x0": box.x0, "x1": box.x1, "y0": h - box.y1, "y1": h - box.y0}
+    fig.savefig(out, dpi=fig.dpi)
     plt.close(fig)
+    return {"area": area, "colours": {i: tuple(c) for i, c in colour.items()}}
+
+
+def _runs(seq) -> list[tuple[int, int, int]]:
+    """(value, start, stop) runs of ``seq`` (as :func:`itmcd_cli.model.fsa.runs`)."""
+    from itmcd_cli.model.fsa import runs
+
+    return runs(seq)

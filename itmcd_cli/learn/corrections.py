@@ -121,8 +121,11 @@ def init_new_nodes(
         term[0] = np.log(p_end / (1 - p_end))
         nodes.append(Node(first_id + j, f"new_{j + 1}", init, term, dyn))
     joined = mixture.join(gmm, sub, len(X_train), len(idx))
+    thr = mixture.anomaly_threshold(gmm, X_train, margin=hyper["anomaly_margin"])
     notes = {"gmm_fitted_on_prior": fitted, "anomalous_steps": int(len(idx)), "corrective_steps": int(len(X_corr)),
-             "new_node_steps": [int(np.sum(lab == j)) for j in range(n_new)]}
+             "new_node_steps": [int(np.sum(lab == j)) for j in range(n_new)],
+             # the same rule on the prior demos' own steps (in-sample: at most the quantile)
+             "prior_steps_flagged": float(np.mean(mixture.score_samples(gmm, X_train) < thr))}
     return nodes, joined, notes
 
 
@@ -203,6 +206,8 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
             nodes0 = nodes0 + tuple(new_nodes)
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback)
         updated, sequences = update_fsa(model, res.nodes, structure, corrective.demos, cand.name)
+    if cand.n_new:
+        notes["new_nodes_kept"] = updated.kappa - model.kappa  # the others no corrective path used
     refs = [dict(r) for r in model.trained_on]
     for ds in (prior, corrective):
         if ds.path and ds.ref() not in refs:
@@ -218,7 +223,8 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
         "nodes": [{"id": nd.id, "name": nd.name} for nd in updated.nodes],
         "edges": [list(e) for e in updated.edges],
         "start": list(updated.start),
-        "em": {"iterations": res.n_iter, "converged": res.converged, "loglik": res.loglik,
+        "em": {"iterations": res.n_iter, "converged": res.converged, "max_iter": int(hyper["max_iter"]),
+               "loglik": res.loglik,
                "loglik_trace": res.loglik_history, "objective_trace": res.history},
         "corrective_sequences": sequences,
         "runtime_s": round(time.perf_counter() - t0, 3),

@@ -211,6 +211,12 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
                "nodes": model.kappa, "iterations": res.n_iter, "converged": res.converged,
                "loglik_trace": res.loglik_history,
                "sequences": {d.id: seq for d, seq in zip(demos, seqs, strict=True)}}
+    if components == "auto":
+        lo, hi = AUTO_COMPONENTS[0], AUTO_COMPONENTS[-1]
+        summary["components_range"] = [lo, hi]
+        if summary["components"] in (lo, hi):
+            notes.append(f"--components auto chose {summary['components']}, the edge of the range searched "
+                         f"({lo}..{hi}): the best count may lie outside it; give --components N")
     return model, notes, summary
 
 

@@ -53,14 +53,12 @@ def allowed_fsa(node_ids: Sequence[int], edges, start) -> np.ndarray:
 
 def runs(seq: Iterable[int]) -> list[tuple[int, int, int]]:
     """The runs of equal consecutive values: ``(value, start, stop)``; ``1,1,2 -> (1,0,2), (2,2,3)``."""
-    out: list[tuple[int, int, int]] = []
-    for i, x in enumerate(seq):
-        x = int(x)
-        if out and out[-1][0] == x:
-            out[-1] = (x, out[-1][1], i + 1)
-        else:
-            out.append((x, i, i + 1))
-    return out
+    arr = np.asarray(seq if isinstance(seq, np.ndarray) else list(seq))
+    if arr.size == 0:
+        return []
+    arr = arr.astype(np.int64)
+    cuts = np.r_[0, np.flatnonzero(arr[1:] != arr[:-1]) + 1, arr.size]
+    return [(int(arr[a]), int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
 
 
 def collapse(seq: Iterable[int]) -> list[int]:

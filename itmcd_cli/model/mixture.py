@@ -73,6 +73,13 @@ def score_samples(gmm: GMM, X: np.ndarray) -> np.ndarray:
     return logsumexp(component_logpdf(gmm, X), axis=1)
 
 
+def anomaly_threshold(gmm: GMM, X_train: np.ndarray, quantile: float = ANOMALY_QUANTILE,
+                      margin: float = 0.0) -> float:
+    """The log-density below which a point is anomalous: the ``quantile`` of the training points' scores
+    minus ``margin`` nats."""
+    return float(np.quantile(score_samples(gmm, X_train), quantile) - float(margin))
+
+
 def anomalies(gmm: GMM, X_train: np.ndarray, X_new: np.ndarray, min_points: int,
               quantile: float = ANOMALY_QUANTILE, margin: float = 0.0) -> np.ndarray:
     """Indices of rows of ``X_new`` that score more than ``margin`` nats below the ``quantile`` of the
@@ -80,7 +87,7 @@ def anomalies(gmm: GMM, X_train: np.ndarray, X_new: np.ndarray, min_points: int,
 
     At least ``min_points`` rows are returned (the lowest-scoring ones), so a new-node GMM can be fitted.
     """
-    thr = np.quantile(score_samples(gmm, X_train), quantile) - float(margin)
+    thr = anomaly_threshold(gmm, X_train, quantile, margin)
     s = score_samples(gmm, X_new)
     idx = np.flatnonzero(s < thr)
     if len(idx) < min_points:

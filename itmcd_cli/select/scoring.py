@@ -159,7 +159,7 @@ def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "")
     ids = np.array([nd.id for nd in model.nodes])
     demos = []
     for d, (ll, path, vll) in zip(ds.demos, starhmm.score(model.nodes, structure, steps), strict=True):
-        path_ids = [int(ids[p]) if p >= 0 else -1 for p in path]
+        path_ids = np.where(path >= 0, ids[np.clip(path, 0, None)], -1).tolist()
         agree = None
         if d.labels is not None and ds.label_names and path_ids and path_ids[0] >= 0:
             agree = label_agreement(path_ids, d.labels, ds.label_names)
