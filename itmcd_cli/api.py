@@ -296,14 +296,18 @@ class CorrectResult:
 
 def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: PathLike, max_new: int,
             jobs: int = 1, dask: str | None = None, seed: int = 0, preset: str | None = None,
-            hyper: str | Iterable[str] | dict | None = None, force: bool = False, quiet: bool = True,
-            command: str | None = None) -> CorrectResult:
+            hyper: str | Iterable[str] | dict | None = None, resume: bool = False, force: bool = False,
+            quiet: bool = True, command: str | None = None) -> CorrectResult:
     """Fit all 4K+3 candidate corrections (node modification, up to K = ``max_new`` new nodes, edge addition)
     with EM on prior + corrective demos, update each FSA, write ``out/manifest.yaml`` and ``out/NAME/model.yaml``.
 
     Identical results for any ``jobs`` (one seed per candidate derived from ``seed``); ``dask`` = a scheduler
     address or ``"local"`` runs the same fan-out on a Dask cluster. The hyper-parameters are the model's
     (recorded by ``init``), replaced by a ``preset``'s when one is named, with ``hyper`` on top.
+
+    Each finished candidate is kept in ``.OUT.partial/`` beside ``out`` until the whole output is written;
+    ``resume=True`` reuses those of an interrupted run with the same inputs and settings (the results equal
+    an uninterrupted run's).
     """
     from itmcd_cli.learn import corrections
     from itmcd_cli.progress import Progress
@@ -325,12 +329,20 @@ def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: Path
         notes.append(f"--prior {prior} is not a demo set {mpath} was trained on (its sha256 {p.sha256[:12]}... is not "
                      "in the model's trained_on); the candidates are fitted on it all the same")
     progress = Progress(quiet=quiet).candidates(len(cands))
-    results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress)
+    key = {"model": sha256_file(mpath), "prior": p.sha256, "corrective": c.sha256, "seed": seed,
+           "max_new": max_new, "hyper": m.hyper}
+    from itmcd_cli.io.candidates import Partial
+
+    partial = Partial(Path(out), key)
+    done = partial.load() if resume else partial.start()
+    results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress,
+                                  done=done, on_result=partial.save)
     prov = provenance([mpath, Path(prior), Path(corrective)], command=_cmd(command, "correct"), seed=seed,
                       hyper=m.hyper)
     with output_dir(Path(out), force=force) as tmp:
         corrections.write_candidates(tmp, m, {"path": str(mpath), "sha256": sha256_file(mpath)}, p, c, results,
                                      max_new=max_new, seed=seed, prov=prov)
+    partial.remove()
     return CorrectResult(Path(out), [entry for _, entry in results], notes)
 
 

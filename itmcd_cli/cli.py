@@ -276,6 +276,8 @@ def correct_cmd(
                          "recommended or paper.")] = None,
     hyper: HyperOpt = None,
     seed: Seed = 0,
+    resume: Annotated[bool, typer.Option("--resume", help="Reuse the candidates an interrupted run with the same "
+                                         "inputs finished (kept in .OUT.partial/).")] = False,
     quiet: Quiet = False,
     force: Force = False,
 ) -> None:
@@ -285,7 +287,7 @@ def correct_cmd(
     --corrective data/example/demos -K 1 -o out/cands -j 2
     """
     res = api.correct(model, prior=prior, corrective=corrective, out=out, max_new=max_new, jobs=jobs, dask=dask,
-                      seed=seed, preset=_name(preset), hyper=hyper, quiet=quiet, force=force,
+                      seed=seed, preset=_name(preset), hyper=hyper, resume=resume, quiet=quiet, force=force,
                       command=command_line())
     warn(res.warnings)
     for entry in res.candidates:

@@ -268,43 +268,53 @@ def check_inputs(model: Model, prior, corrective) -> None:
 
 def correct(
     model: Model, prior, corrective, max_new: int, *, seed: int = 0, jobs: int = 1, dask: str | None = None,
-    progress=None,
+    progress=None, done: dict[str, tuple[Model, dict]] | None = None, on_result=None,
 ) -> list[tuple[Model, dict]]:
     """Fit every candidate (in parallel with joblib, or on a Dask cluster); results in candidate order.
 
-    Results are identical for any ``jobs`` and with Dask for the same ``seed``.
+    Results are identical for any ``jobs`` and with Dask for the same ``seed``. ``done`` (name -> result)
+    holds candidates finished earlier (``correct --resume``): they are not fitted again; ``on_result(model,
+    entry)`` is called in this process as each other candidate finishes.
     """
     import joblib
 
     check_inputs(model, prior, corrective)
     cands = candidates(max_new)
     seeds = candidate_seeds(seed, cands)
-    base = base_gmm(model, prior.demos, seed) if max_new else (model.gmm, False)
-    tasks = [joblib.delayed(run_candidate)(model, prior, corrective, c, s, base)
-             for c, s in zip(cands, seeds, strict=True)]
-    if jobs == 1 and dask is None:
-        out = []
-        for c, s in zip(cands, seeds, strict=True):
-            cb = progress.iteration(c.name) if progress else None
-            out.append(run_candidate(model, prior, corrective, c, s, base, callback=cb))
-            if progress:
-                progress.done(c.name, out[-1][1])
-        return out
-    if dask is not None:
-        return _run_dask(tasks, dask, jobs, progress)
-    # the largest candidates (most new nodes, most free parameters) first, so that the workers finish
-    # together; results go back into candidate order
-    order = sorted(range(len(cands)), key=lambda i: (-cands[i].n_new, not cands[i].node_mod, i))
-    results: list = [None] * len(cands)
-    for i, res in zip(order, joblib.Parallel(n_jobs=jobs, return_as="generator")(tasks[i] for i in order),
-                      strict=True):
+    done = dict(done or {})
+    todo = [i for i, c in enumerate(cands) if c.name not in done]
+    results: list = [done.get(c.name) for c in cands]
+
+    def finished(i: int, res) -> None:
         results[i] = res
+        if on_result is not None:
+            on_result(*res)
         if progress:
             progress.done(res[1]["name"], res[1])
+
+    if not todo:
+        return results
+    base = base_gmm(model, prior.demos, seed) if max_new else (model.gmm, False)
+    tasks = {i: joblib.delayed(run_candidate)(model, prior, corrective, cands[i], seeds[i], base) for i in todo}
+    if jobs == 1 and dask is None:
+        for i in todo:
+            cb = progress.iteration(cands[i].name) if progress else None
+            finished(i, run_candidate(model, prior, corrective, cands[i], seeds[i], base, callback=cb))
+        return results
+    if dask is not None:
+        for i, res in zip(todo, _run_dask([tasks[i] for i in todo], dask, jobs), strict=True):
+            finished(i, res)
+        return results
+    # the largest candidates (most new nodes, most free parameters) first, so that the workers finish
+    # together; results go back into candidate order
+    order = sorted(todo, key=lambda i: (-cands[i].n_new, not cands[i].node_mod, i))
+    for i, res in zip(order, joblib.Parallel(n_jobs=jobs, return_as="generator")(tasks[i] for i in order),
+                      strict=True):
+        finished(i, res)
     return results
 
 
-def _run_dask(tasks, address: str, jobs: int, progress) -> list:
+def _run_dask(tasks, address: str, jobs: int) -> list:
     import joblib
 
     try:
@@ -328,9 +338,6 @@ def _run_dask(tasks, address: str, jobs: int, progress) -> list:
         client.close()
         if cluster is not None:
             cluster.close()
-    if progress:
-        for _, entry in results:
-            progress.done(entry["name"], entry)
     return results
 
 
