@@ -35,13 +35,13 @@ app = typer.Typer(
 
 # ---------------------------------------------------------------- shared option types
 
-Force = Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")]
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar on stderr.")]
+Force = Annotated[bool, typer.Option("--force", metavar="", help="Overwrite an existing output.")]
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", metavar="", help="No progress bar on stderr.")]
 Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice.")]
 ModelOpt = Annotated[Path, typer.Option("--model", "-m", help="Model file (model.yaml).")]
 DemosOpt = Annotated[Path, typer.Option("--demos", "-d", help="Demo set folder.")]
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder (written atomically).")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")]
+JsonOpt = Annotated[bool, typer.Option("--json", metavar="", help="Print JSON for scripts.")]
 HyperOpt = Annotated[list[str] | None, typer.Option(
     "--hyper", help='Hyper-parameters on top of the preset\'s: a JSON object (\'{"ridge": 0.01}\') or KEY=VALUE, '
                     'repeatable; keys: itmcd_cli.model.starhmm.DEFAULT_HYPER.')]
@@ -113,7 +113,7 @@ def version_callback(value: bool) -> None:
 
 
 @app.callback()
-def root(version: Annotated[bool, typer.Option("--version", "-V", callback=version_callback, is_eager=True,
+def root(version: Annotated[bool, typer.Option("--version", "-V", metavar="", callback=version_callback, is_eager=True,
                                                help="Print the version and exit.")] = False) -> None:
     """ITMCD: correct a learned task model (an FSA of motion primitives) from a few corrective
     demonstrations. Stages: ingest -> init -> correct -> select -> export."""
@@ -178,7 +178,8 @@ def ingest_cmd(
              "(FILE.hdf5#demo_N: one demo).")],
     mapping: Annotated[Path, typer.Option("--mapping", help="Mapping YAML (schemas/mapping.schema.json).")],
     out: OutOpt,
-    strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged recordings instead of salvaging.")] = False,
+    strict: Annotated[bool, typer.Option("--strict", metavar="",
+                                         help="Refuse damaged recordings instead of salvaging.")] = False,
     quiet: Quiet = False,
     force: Force = False,
 ) -> None:
@@ -215,9 +216,9 @@ def init_cmd(
                                                       "(default 0.3).")] = None,
     structure: Annotated[str, typer.Option("--structure", help="gmm: transitions EM may use, 'all' (paper) or "
                                            "'forward' (left to right: the FSA has no loop).")] = "all",
-    unrolled: Annotated[bool, typer.Option("--unrolled", help="gmm: each occurrence of a GMM component in a demo "
-                                           "is its own segment type.")] = False,
-    no_refine: Annotated[bool, typer.Option("--no-refine", help="Skip the EM fine-tuning.")] = False,
+    unrolled: Annotated[bool, typer.Option("--unrolled", metavar="", help="gmm: each occurrence of a GMM component "
+                                           "in a demo is its own segment type.")] = False,
+    no_refine: Annotated[bool, typer.Option("--no-refine", metavar="", help="Skip the EM fine-tuning.")] = False,
     preset: PresetOpt = None,
     hyper: HyperOpt = None,
     seed: Seed = 0,
@@ -276,8 +277,8 @@ def correct_cmd(
                          "recommended or paper.")] = None,
     hyper: HyperOpt = None,
     seed: Seed = 0,
-    resume: Annotated[bool, typer.Option("--resume", help="Reuse the candidates an interrupted run with the same "
-                                         "inputs finished (kept in .OUT.partial/).")] = False,
+    resume: Annotated[bool, typer.Option("--resume", metavar="", help="Reuse the candidates an interrupted run "
+                                         "with the same inputs finished (kept in .OUT.partial/).")] = False,
     quiet: Quiet = False,
     force: Force = False,
 ) -> None:

@@ -93,3 +93,16 @@ def test_readme_walkthrough_runs(tmp_path):
         for token in shlex.split(block, comments=True):
             if token.startswith("data/"):
                 assert (root / token).exists(), token
+
+
+def test_flags_show_no_value_placeholder():
+    """A flag takes no value (``--json``, not ``--json <bool>``): the help must not suggest one (typer's own
+    ``--help`` line aside)."""
+    cmds = typer.main.get_command(app)
+    names = [[n] for n, c in cmds.commands.items() if not getattr(c, "commands", None)]
+    names += [["sim", n] for n in cmds.commands["sim"].commands]
+    for words in [[]] + names:
+        r = subprocess.run([sys.executable, "-m", "itmcd_cli", *words, "--help"], capture_output=True, text=True,
+                           env={**os.environ, "COLUMNS": "200"})
+        ours = [line for line in r.stdout.splitlines() if "--help" not in line]  # typer's own -h aside
+        assert r.returncode == 0 and not any("<bool>" in line for line in ours), words

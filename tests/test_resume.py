@@ -74,3 +74,23 @@ def test_resume_refuses_a_partial_run_of_other_inputs(tmp_path):
     r = subprocess.run(_args(out, "--resume"), capture_output=True, text=True)
     assert r.returncode == 2 and "other inputs or settings" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_ctrl_c_with_parallel_workers_is_one_line(tmp_path):
+    """Ctrl-C reaches the whole process group (parent and workers): one line, exit 130, no worker traceback."""
+    import os
+
+    out = tmp_path / "j2"
+    partial = tmp_path / ".j2.partial"
+    proc = subprocess.Popen(_args(out, "--jobs", "2"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while not list(partial.glob("*.entry.json")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        return  # finished first: nothing to check here
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and err.strip().splitlines() == ["itmcd: error: interrupted"], err

@@ -12,6 +12,7 @@ A candidate is (node_mod, edge_add, n_new) minus the all-off one: 4K + 3 candida
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -187,8 +188,14 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
     ``prior`` and ``corrective`` are DemoSets, ``base`` is :func:`base_gmm`'s result. Returns the candidate
     model and its manifest entry.
     """
+    import multiprocessing
+    import signal
+    import threading
+
     from threadpoolctl import threadpool_limits
 
+    if multiprocessing.parent_process() is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a --jobs worker: Ctrl-C is the parent's to handle
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     hyper = starhmm.hyper_of(model)
@@ -306,11 +313,18 @@ def correct(
             finished(i, res)
         return results
     # the largest candidates (most new nodes, most free parameters) first, so that the workers finish
-    # together; results go back into candidate order
+    # together; each result is taken as soon as it is done (kept for --resume) and put in candidate order
     order = sorted(todo, key=lambda i: (-cands[i].n_new, not cands[i].node_mod, i))
-    for i, res in zip(order, joblib.Parallel(n_jobs=jobs, return_as="generator")(tasks[i] for i in order),
-                      strict=True):
-        finished(i, res)
+    index = {cands[i].name: i for i in todo}
+    gen = joblib.Parallel(n_jobs=jobs, return_as="generator_unordered")(tasks[i] for i in order)
+    with warnings.catch_warnings():
+        # on Ctrl-C joblib reports the tasks it cancelled: the interrupt itself is reported once, by the CLI
+        warnings.filterwarnings("ignore", message=r".*(cancelled|not used)", category=UserWarning)
+        try:
+            for res in gen:
+                finished(index[res[1]["name"]], res)
+        finally:
+            gen.close()
     return results
 
 
