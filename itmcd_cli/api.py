@@ -473,6 +473,7 @@ def plot_selection(select_dir: PathLike, *, demos: PathLike, title: str | None =
 
 def _draw(folder: Path, m: Model, ds: DemoSet, select_dir: Path | None, formats, title) -> list[str]:
     from itmcd_cli.io import plots
+    from itmcd_cli.io.export import write_views
     from itmcd_cli.select.scoring import score_model
 
     names = []
@@ -480,6 +481,13 @@ def _draw(folder: Path, m: Model, ds: DemoSet, select_dir: Path | None, formats,
         for fmt in formats:
             names.append(f"scores.{fmt}")
             plots.score_bars(select_dir / "scores.csv", folder / names[-1], title or select_dir.name)
+        # the selected FSA beside the one it corrected (when Graphviz is installed; the .dot files always)
+        base = (m.provenance.get("base_model") or {}).get("path")
+        pairs = [("fsa_selected", m)] + ([("fsa_initial", read_model(Path(base)))] if base and Path(base).exists()
+                                         else [])
+        for stem, fsa_model in pairs:
+            write_views(folder, fsa_model, ["dot", *formats], stem=stem)
+            names += [f"{stem}.{ext}" for ext in ("dot", *formats) if (folder / f"{stem}.{ext}").exists()]
     for demo, s in zip(ds.demos, score_model(m, ds).demos, strict=True):
         for fmt in formats:
             names.append(f"timeline_{demo.id}.{fmt}")
