@@ -499,3 +499,21 @@ def test_base_gmm_is_fitted_once_per_call(monkeypatch):
     assert len(with_new) == 4
     for m in with_new:
         np.testing.assert_array_equal(m.gmm.means[:C], fitted.means)
+
+
+def test_correct_prints_and_keeps_the_em_and_new_node_diagnostics(tmp_path):
+    """EM stopped by max_iter is said so (text and manifest); new-node lines give the anomalous steps."""
+    root = Path(__file__).resolve().parents[1]
+    model, demos = root / "data" / "example" / "model.yaml", root / "data" / "example" / "demos"
+    r = itmcd("correct", "--model", model, "--prior", demos, "--corrective", demos, "--max-new", "1",
+              "--hyper", "max_iter=2", "--hyper", "tol=0", "--out", tmp_path / "c", "--quiet")
+    assert r.returncode == 0, r.stderr
+    lines = {line.split()[0]: line for line in r.stdout.splitlines() if line.startswith(("mod", "add1"))}
+    assert "EM   2 it (max_iter, not converged)" in lines["mod"]
+    assert "corrective steps" in lines["add1"] and "new nodes kept" in lines["add1"]
+    doc = yaml.safe_load((tmp_path / "c" / "manifest.yaml").read_text())
+    entry = {e["name"]: e for e in doc["candidates"]}
+    assert entry["mod"]["em"]["converged"] is False and entry["mod"]["em"]["max_iter"] == 2
+    init = entry["add1"]["new_node_init"]
+    assert 0 < init["anomalous_steps"] <= init["corrective_steps"] and 0.0 <= init["prior_steps_flagged"] <= 1.0
+    assert init["new_nodes_kept"] in (0, 1)
