@@ -292,6 +292,7 @@ class CorrectResult:
     out: Path
     candidates: list[dict] = field(default_factory=list)   # manifest entries: name, flags, nodes, edges, EM, ...
     warnings: list[str] = field(default_factory=list)
+    heldout_flagged: float | None = None   # held-out prior steps the new-node anomaly rule flags (share)
 
 
 def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: PathLike, max_new: int,
@@ -337,13 +338,14 @@ def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: Path
     done = partial.load() if resume else partial.start()
     results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress,
                                   done=done, on_result=partial.save)
+    heldout = corrections.heldout_anomaly_share(m, p, seed) if max_new else None
     prov = provenance([mpath, Path(prior), Path(corrective)], command=_cmd(command, "correct"), seed=seed,
                       hyper=m.hyper)
     with output_dir(Path(out), force=force) as tmp:
         corrections.write_candidates(tmp, m, {"path": str(mpath), "sha256": sha256_file(mpath)}, p, c, results,
-                                     max_new=max_new, seed=seed, prov=prov)
+                                     max_new=max_new, seed=seed, prov=prov, heldout_flagged=heldout)
     partial.remove()
-    return CorrectResult(Path(out), [entry for _, entry in results], notes)
+    return CorrectResult(Path(out), [entry for _, entry in results], notes, heldout)
 
 
 # ---------------------------------------------------------------- select

@@ -129,9 +129,8 @@ def candidate_line(entry: dict) -> str:
             f"EM {em['iterations']:>3} it{conv}  loglik {em['loglik']:.2f}")
     init = entry.get("new_node_init")
     if init:
-        line += (f"  new nodes kept {init.get('new_nodes_kept', '?')}/{entry['n_new']} from "
-                 f"{init['anomalous_steps']} of {init['corrective_steps']} corrective steps "
-                 f"(the rule flags {100 * init['prior_steps_flagged']:.1f}% of the prior steps)")
+        line += (f"  new nodes kept {init.get('new_nodes_kept', '?')}/{entry['n_new']}; "
+                 f"{init['anomalous_steps']} of {init['corrective_steps']} corrective steps anomalous")
     return line
 
 
@@ -293,6 +292,9 @@ def correct_cmd(
     warn(res.warnings)
     for entry in res.candidates:
         typer.echo(candidate_line(entry))
+    if res.heldout_flagged is not None:
+        typer.echo(f"the new-node anomaly rule flags {100 * res.heldout_flagged:.1f}% of held-out prior steps "
+                   "(leave one demo out; far above 1% means the mixture over-fits its demos)")
     typer.echo(f"wrote {out}: {len(res.candidates)} candidates + no-update")
 
 

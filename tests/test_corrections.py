@@ -517,3 +517,20 @@ def test_correct_prints_and_keeps_the_em_and_new_node_diagnostics(tmp_path):
     init = entry["add1"]["new_node_init"]
     assert 0 < init["anomalous_steps"] <= init["corrective_steps"] and 0.0 <= init["prior_steps_flagged"] <= 1.0
     assert init["new_nodes_kept"] in (0, 1)
+
+
+def test_heldout_anomaly_share_exposes_an_over_fitted_mixture():
+    """Leave one prior demo out (4 demos, ~210 steps): the more components the mixture has for these few
+    steps, the more of a held-out demo's ordinary steps the anomaly rule flags (measured 2%, 38%, 88% for
+    1, 12, 40 components)."""
+    from itmcd_cli.model import mixture
+
+    rng = np.random.default_rng(11)
+    prior = sample_set(FULL, 4, LEFT, "p", rng)
+    X = mixture.points(prior.demos)
+    share = {}
+    for C in (1, 12, 40):
+        model = FULL.with_(gmm=mixture.fit_gmm(X, C, np.random.default_rng(0)))
+        share[C] = corrections.heldout_anomaly_share(model, prior, seed=0)
+    assert share[1] < 0.1  # near the rule's 1% quantile: a mixture that generalises
+    assert share[1] < share[12] < share[40] and share[40] > 0.5

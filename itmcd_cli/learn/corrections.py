@@ -75,6 +75,15 @@ def base_gmm(model: Model, prior_demos, seed: int):
     return mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
 
 
+def heldout_anomaly_share(model: Model, prior, seed: int) -> float | None:
+    """The share of held-out prior steps (leave one prior demo out) that the new-node anomaly rule flags
+    with the model's mixture (or the one ``correct`` fits): a high share means the mixture over-fits, and
+    new nodes would start from ordinary steps. See :func:`itmcd_cli.model.mixture.heldout_flag_share`."""
+    gmm, _ = base_gmm(model, prior.demos, seed)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30, 1)))
+    return mixture.heldout_flag_share(gmm, list(prior.demos), rng, margin=starhmm.hyper_of(model)["anomaly_margin"])
+
+
 def init_new_nodes(
     model: Model, prior_demos, corr_demos, n_new: int, rng: np.random.Generator, hyper: dict,
     scales: starhmm.Scales, base: tuple,
@@ -356,7 +365,7 @@ def _run_dask(tasks, address: str, jobs: int) -> list:
 
 
 def write_candidates(folder, model: Model, model_ref: dict, prior, corrective, results, *, max_new: int,
-                     seed: int, prov: dict) -> None:
+                     seed: int, prov: dict, heldout_flagged: float | None = None) -> None:
     """Write ``manifest.yaml`` and ``NAME/model.yaml`` per candidate (plus ``no-update``) into ``folder``."""
     from pathlib import Path
 
@@ -380,4 +389,6 @@ def write_candidates(folder, model: Model, model_ref: dict, prior, corrective, r
         entries.append(entry)
     doc = {"format": "itmcd.candidates/1", "base_model": base, "prior": prior.ref(), "corrective": corrective.ref(),
            "max_new": max_new, "seed": seed, "candidates": entries, "provenance": prov}
+    if heldout_flagged is not None:  # new nodes' anomaly rule on held-out prior steps (over-fit check)
+        doc["heldout_prior_steps_flagged"] = heldout_flagged
     (folder / "manifest.yaml").write_text(dump_yaml(doc))

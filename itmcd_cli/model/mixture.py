@@ -95,6 +95,24 @@ def anomalies(gmm: GMM, X_train: np.ndarray, X_new: np.ndarray, min_points: int,
     return idx
 
 
+def heldout_flag_share(gmm: GMM, demos, rng: np.random.Generator, *, quantile: float = ANOMALY_QUANTILE,
+                       margin: float = 0.0) -> float | None:
+    """How often the anomaly rule flags ordinary steps it has not seen: leave each demo out, fit a mixture
+    with ``gmm``'s number of components (and standardisation) on the others' points, and count the left-out
+    demo's points below that mixture's threshold; the pooled share (None with fewer than 2 demos). Near the
+    quantile for a mixture that generalises; far above it when the mixture over-fits its demos."""
+    if len(demos) < 2:
+        return None
+    flagged = total = 0
+    for i in range(len(demos)):
+        X_tr = points([d for j, d in enumerate(demos) if j != i])
+        X_te = points([demos[i]])
+        g = fit_gmm(X_tr, min(len(gmm.weights), len(X_tr)), rng, center=gmm.center, scale=gmm.scale)
+        flagged += int(np.sum(score_samples(g, X_te) < anomaly_threshold(g, X_tr, quantile, margin)))
+        total += len(X_te)
+    return flagged / total
+
+
 def join(old: GMM, new: GMM, n_old: int, n_new: int) -> GMM:
     """The components of ``new`` (fitted in its own standardisation) added to ``old``.
 
