@@ -52,8 +52,9 @@ def phase_colours(node_ids) -> dict[int, tuple]:
 
 
 def timeline(model, demo, path_ids: list[int], out: Path, title: str, *, label_names=None) -> dict:
-    """Standardised state traces over time with the Viterbi phase of each transition as coloured bands
-    (named in the legend) and, when the demo has step labels, a strip of them above the plot.
+    """Standardised state traces (solid) and action channels (dashed) over time, with the Viterbi phase of
+    each transition as coloured bands (named in the legend) and, when the demo has step labels, a strip of
+    them above the plot.
 
     Writes ``out`` (the suffix picks PNG or SVG). Returns the plot area in pixels of the PNG written at
     the figure's dpi (``{"x0", "x1", "y0", "y1"}``, y from the top) and the band colours, so a reader (or
@@ -71,6 +72,12 @@ def timeline(model, demo, path_ids: list[int], out: Path, title: str, *, label_n
         ax.axvspan(t[a], t[b], color=colour.get(v, (0.5, 0.5, 0.5, 1.0)), alpha=0.25, linewidth=0)
     for j, nm in enumerate(model.state_names):
         ax.plot(t, z[:, j], linewidth=0.8, label=nm)
+    acts = np.asarray(demo.actions, float)  # the commands (gripper, velocities), dashed, each standardised
+    if acts.size:
+        sd = acts.std(axis=0)
+        za = (acts - acts.mean(axis=0)) / np.where(sd > 0, sd, 1.0)
+        for j, nm in enumerate(model.action_names):
+            ax.plot(t, za[:, j], linewidth=0.8, linestyle="--", label=f"{nm} (action)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=colour[i], alpha=0.4) for i in sorted(names)]
     leg1 = ax.legend(handles, [names[i] for i in sorted(names)], loc="upper left", fontsize=7, title="phase")
     ax.add_artist(leg1)
