@@ -83,6 +83,33 @@ def logistic_objective(X: np.ndarray, pos: np.ndarray, neg: np.ndarray, w: np.nd
 
 
 @numba.njit(cache=True)
+def _step_sigmoids(Wt, Phi, t, ls, sg, om, st):
+    """Step t's initiation sigmoids of every node, stably: ``ls = log sigmoid(z)``, ``sg = sigmoid(z)``,
+    ``om = sigmoid(-z)``, ``st = exp(ls - max ls)``; returns the max (the shift)."""
+    K, d = Wt.shape
+    shift = -np.inf
+    for k in range(K):
+        z = 0.0
+        for j in range(d):
+            z += Wt[k, j] * Phi[t, j]
+        if z >= 0:
+            e = np.exp(-z)
+            ls[k] = -np.log1p(e)
+            sg[k] = 1.0 / (1.0 + e)
+            om[k] = e / (1.0 + e)
+        else:
+            e = np.exp(z)
+            ls[k] = z - np.log1p(e)
+            sg[k] = e / (1.0 + e)
+            om[k] = 1.0 / (1.0 + e)
+        if ls[k] > shift:
+            shift = ls[k]
+    for k in range(K):
+        st[k] = np.exp(ls[k] - shift)
+    return shift
+
+
+@numba.njit(cache=True)
 def _initiation_terms(Wt, Phi, enter, rows, W):
     """J (without penalty) and dJ/dWt of :func:`initiation_objective`, one fused pass over the steps."""
     N, d = Phi.shape
@@ -92,27 +119,11 @@ def _initiation_terms(Wt, Phi, enter, rows, W):
     J = 0.0
     ls = np.empty(K)
     st = np.empty(K)
+    sg = np.empty(K)
     om = np.empty(K)
     ratio = np.empty(R)
     for t in range(N):
-        shift = -np.inf
-        for k in range(K):
-            z = 0.0
-            for j in range(d):
-                z += Wt[k, j] * Phi[t, j]
-            # log sigmoid(z) and sigmoid(-z), stably
-            if z >= 0:
-                e = np.exp(-z)
-                ls[k] = -np.log1p(e)
-                om[k] = e / (1.0 + e)
-            else:
-                e = np.exp(z)
-                ls[k] = z - np.log1p(e)
-                om[k] = 1.0 / (1.0 + e)
-            if ls[k] > shift:
-                shift = ls[k]
-        for k in range(K):
-            st[k] = np.exp(ls[k] - shift)
+        shift = _step_sigmoids(Wt, Phi, t, ls, sg, om, st)
         for i in range(R):
             ratio[i] = 0.0
             if rows[t, i] > 0:
@@ -161,25 +172,7 @@ def _logit_hessians_nb(Wt, Phi, enter, rows, W, fi, WW):
     alpha = np.empty(R)
     acc = np.empty(P)
     for t in range(N):
-        shift = -np.inf
-        for k in range(K):
-            z = 0.0
-            for j in range(d):
-                z += Wt[k, j] * Phi[t, j]
-            if z >= 0:
-                e = np.exp(-z)
-                ls[k] = -np.log1p(e)
-                sg[k] = 1.0 / (1.0 + e)
-                om[k] = e / (1.0 + e)
-            else:
-                e = np.exp(z)
-                ls[k] = z - np.log1p(e)
-                sg[k] = e / (1.0 + e)
-                om[k] = 1.0 / (1.0 + e)
-            if ls[k] > shift:
-                shift = ls[k]
-        for k in range(K):
-            st[k] = np.exp(ls[k] - shift)
+        _step_sigmoids(Wt, Phi, t, ls, sg, om, st)
         for a in range(F):
             c[a] = 0.0
         for p in range(P):
