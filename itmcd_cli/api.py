@@ -33,7 +33,7 @@ from itmcd_cli.io.model_file import model_to_dict, read_model, write_model
 from itmcd_cli.model import fsa
 from itmcd_cli.model.demos import Demo, DemoSet
 from itmcd_cli.model.starhmm import objective_drop
-from itmcd_cli.model.task import Model, Node
+from itmcd_cli.model.task import Model, Node, check_likelihood
 from itmcd_cli.select.selection import CRITERIA, NO_UPDATE, PENALTIES
 
 __all__ = [
@@ -99,6 +99,7 @@ def parse_hyper(items: str | Iterable[str] | dict | None) -> dict:
     ``ridge=0.01``, ``offset=true``), a list mixing both, or a dict; keys checked against
     :data:`itmcd_cli.model.starhmm.DEFAULT_HYPER`."""
     from itmcd_cli.model.starhmm import DEFAULT_HYPER
+    from itmcd_cli.model.task import bad_likelihood
 
     if items is None:
         return {}
@@ -122,6 +123,9 @@ def parse_hyper(items: str | Iterable[str] | dict | None) -> dict:
                 try:
                     doc[key.strip()] = json.loads(raw.lower() if raw in ("True", "False") else raw)
                 except json.JSONDecodeError:
+                    if isinstance(DEFAULT_HYPER.get(key.strip()), str):  # a word: likelihood=joint
+                        doc[key.strip()] = raw
+                        continue
                     raise ItmcdError(f"{key.strip()}: value {raw!r} is not a number, true/false or a JSON "
                                      "value", where="--hyper") from None
             elif text:
@@ -129,6 +133,8 @@ def parse_hyper(items: str | Iterable[str] | dict | None) -> dict:
     unknown = sorted(set(doc) - set(DEFAULT_HYPER))
     if unknown:
         raise ItmcdError(f"unknown key {unknown[0]!r}; known: {', '.join(DEFAULT_HYPER)}", where="--hyper")
+    if (why := bad_likelihood(doc)) is not None:
+        raise ItmcdError(why, where="--hyper")
     return doc
 
 
@@ -321,6 +327,7 @@ def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: Path
     if preset is not None or hyper:
         base = get_preset(preset).hyper if preset is not None else m.hyper
         m = m.with_(hyper={**base, **parse_hyper(hyper)})
+        check_likelihood(m, str(mpath))
     p, c = read_demoset(Path(prior)), read_demoset(Path(corrective))
     corrections.check_inputs(m, p, c)
     check_output(Path(out), force=force)

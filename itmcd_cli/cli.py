@@ -92,11 +92,24 @@ def guarded(fn):
         except typer.Exit:
             raise
         except Exception as exc:  # internal failure: say so, traceback only on request
+            if _interrupted(exc):  # Ctrl-C inside compiled code surfaces as e.g. SystemError from numba
+                fail("interrupted", 130)
             if os.environ.get("ITMCD_DEBUG"):
                 raise
             fail(f"internal error: {exc.__class__.__name__}: {exc} (set ITMCD_DEBUG=1 for a traceback)", 1)
 
     return wrapper
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is among the causes or contexts of ``exc``."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def command_line() -> str:

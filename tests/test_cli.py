@@ -322,3 +322,19 @@ def test_invalid_yaml_model(tmp_path):
     proc = run("score", "--model", model, "--demos", DEMOS)
     assert proc.returncode == 2
     assert_one_line(proc, f"{model}: not valid YAML")
+
+
+def test_an_interrupt_inside_compiled_code_counts_as_an_interrupt():
+    """Ctrl-C during a numba call surfaces as SystemError caused by KeyboardInterrupt: exit 130, not 'internal'."""
+    from itmcd_cli.cli import _interrupted
+
+    def compiled_call():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            raise SystemError("CPUDispatcher(...) returned a result with an exception set") from ki
+
+    with pytest.raises(SystemError) as e:
+        compiled_call()
+    assert _interrupted(e.value)
+    assert not _interrupted(ValueError("a real bug"))

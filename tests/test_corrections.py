@@ -454,10 +454,11 @@ def test_min_phase_keeps_every_phase_of_the_fsa_update_that_long():
     held = [p for p, _ in starhmm.viterbi(FULL.nodes, st, steps, [5, 5, 5])]
     assert min(min(_run_lengths(p)) for p in held) >= 5
     model = FULL.with_(hyper={**FULL.hyper, "min_phase": 0.25})
-    _, seqs = corrections.update_fsa(model, model.nodes, st, demos, "x")
+    scales = starhmm.Scales.of(steps, starhmm.hyper_of(FULL))
+    _, seqs = corrections.update_fsa(model, model.nodes, st, demos, "x", scales)
     ids = np.array([nd.id for nd in FULL.nodes])
     assert list(seqs.values()) == [_collapse(ids[p]) for p in held]
-    _, plain = corrections.update_fsa(FULL, FULL.nodes, st, demos, "x")
+    _, plain = corrections.update_fsa(FULL, FULL.nodes, st, demos, "x", scales)
     assert list(plain.values()) == [_collapse(ids[p]) for p in free]
 
 

@@ -110,21 +110,22 @@ def below_floor_start(seed: int = 5):
     model, structure, demos, _ = sampled(seed=seed, n_demos=4)
     steps = starhmm.prepare(model, demos)
     hyper = {**starhmm.hyper_of(model), "cov_floor": 1.0}
-    floor = starhmm.Scales.of(steps, hyper).floor
-    return structure, steps, hyper, floor, tuple(model.nodes)
+    scales = starhmm.Scales.of(steps, hyper)
+    return structure, steps, hyper, scales, tuple(model.nodes)
 
 
 def test_project_onto_floor_moves_only_free_nodes_below_it():
-    structure, steps, hyper, floor, start = below_floor_start()
+    structure, steps, hyper, scales, start = below_floor_start()
     from itmcd_cli.model import dynamics
+    floor = scales.floor
     assert not any(dynamics.above_floor(nd.dynamics.Sigma, floor) for nd in start)
-    out = starhmm.project_onto_floor(start, np.array([True, True, False]), floor)
+    out = starhmm.project_onto_floor(start, np.array([True, True, False]), scales, False)
     assert dynamics.above_floor(out[0].dynamics.Sigma, floor) and dynamics.above_floor(out[1].dynamics.Sigma, floor)
     # a diagonal Sigma below the floor in every direction lands on the floor
     assert np.allclose(np.diag(np.diag(start[1].dynamics.Sigma)), start[1].dynamics.Sigma)
     np.testing.assert_allclose(np.diag(out[1].dynamics.Sigma), floor, rtol=1e-9)
     assert out[2] is start[2]  # fixed nodes are never touched
-    same = starhmm.project_onto_floor(out, np.ones(3, bool), floor)
+    same = starhmm.project_onto_floor(out, np.ones(3, bool), scales, False)
     assert same[0] is out[0]  # already feasible: the very same node
 
 

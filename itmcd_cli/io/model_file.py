@@ -11,7 +11,7 @@ import numpy as np
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.files import dump_yaml, read_validated, validate
-from itmcd_cli.model.task import GMM, Dynamics, Features, Model, Node, Policy
+from itmcd_cli.model.task import GMM, Dynamics, Features, Model, Node, Policy, check_likelihood
 
 
 def _arr(x) -> list:
@@ -136,7 +136,7 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
             _check_pd(covs[c], where, f"$.gmm.covariances[{c}]")
         gmm = GMM(_matrix(g, "weights", (C,), where, "$.gmm"), _matrix(g, "means", (C, n + m), where, "$.gmm"),
                   covs, center, gscale)
-    return Model(
+    model = Model(
         name=doc["name"],
         state_names=tuple(doc["state_names"]),
         action_names=tuple(doc["action_names"]),
@@ -151,6 +151,8 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
         refit=_refit(doc, ids, where),
         provenance=dict(doc.get("provenance") or {}),
     )
+    check_likelihood(model, where)
+    return model
 
 
 def _refit(doc: dict, ids: set[int], where: str) -> dict:

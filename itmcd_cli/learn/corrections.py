@@ -129,7 +129,7 @@ def init_new_nodes(
         p_end = min(0.5, 1.0 / dur)
         term = np.zeros(model.n + 1)
         term[0] = np.log(p_end / (1 - p_end))
-        nodes.append(Node(first_id + j, f"new_{j + 1}", init, term, dyn))
+        nodes.append(Node(first_id + j, f"new_{j + 1}", init, term, dyn, scales.policy(S, A, w, hyper["ridge"])))
     joined = mixture.join(gmm, sub, len(X_train), len(idx))
     thr = mixture.anomaly_threshold(gmm, X_train, margin=hyper["anomaly_margin"])
     notes = {"gmm_fitted_on_prior": fitted, "anomalous_steps": int(len(idx)), "corrective_steps": int(len(X_corr)),
@@ -153,6 +153,7 @@ def _fresh_names(taken: set[str], count: int) -> list[str]:
 
 def update_fsa(
     model: Model, nodes: tuple[Node, ...], structure: starhmm.Structure, corr_demos, name: str,
+    scales: starhmm.Scales,
 ) -> tuple[Model, dict[str, list[int]]]:
     """Viterbi (the candidate's T) on each corrective demo, collapse, merge into the model's FSA.
 
@@ -160,7 +161,8 @@ def update_fsa(
     whose every phase lasts at least that long (:func:`itmcd_cli.model.kernels.viterbi`, ``min_steps``).
 
     New nodes no sequence uses are dropped; kept new nodes get consecutive ids and fresh names
-    ``new_1``, ...; their policies are fitted on the steps Viterbi assigned to them.
+    ``new_1``, ...; their policies are fitted on the steps Viterbi assigned to them (with the dynamics
+    likelihood: :func:`starhmm.segment_policy`; ``scales`` are EM's).
     Returns the updated model and each corrective demo's collapsed node-id sequence.
     """
     kappa = model.kappa
@@ -174,12 +176,11 @@ def update_fsa(
     names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
     ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
     kept = list(nodes[:kappa])
+    ridge = starhmm.hyper_of(model)["ridge"]
     for rank, q in enumerate(used_new):
         ids[q] = first_id + rank
-        w = np.concatenate([(p == q).astype(float) for p in paths])
-        S = np.vstack([st.S for st in steps])
-        A = np.vstack([st.A for st in steps])
-        kept.append(replace(nodes[q], id=first_id + rank, name=names[rank], policy=dynamics.fit_policy(S, A, w)))
+        nd = starhmm.segment_policy(nodes[q], q, steps, paths, scales, ridge)
+        kept.append(replace(nd, id=first_id + rank, name=names[rank]))
     sequences = [[ids[int(q)] for q in fsa.collapse(p)] for p in paths]
     node_ids, edges, start = fsa.merge([nd.id for nd in model.nodes], model.edges, model.start, sequences)
     assert set(node_ids) == {nd.id for nd in kept}
@@ -221,7 +222,7 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
                                                    scales, base)
             nodes0 = nodes0 + tuple(new_nodes)
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback)
-        updated, sequences = update_fsa(model, res.nodes, structure, corrective.demos, cand.name)
+        updated, sequences = update_fsa(model, res.nodes, structure, corrective.demos, cand.name, scales)
     if cand.n_new:
         notes["new_nodes_kept"] = updated.kappa - model.kappa  # the others no corrective path used
     refs = [dict(r) for r in model.trained_on]

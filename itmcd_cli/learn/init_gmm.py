@@ -28,7 +28,7 @@ from dataclasses import replace
 import numpy as np
 
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.model import dynamics, fsa, kernels, mixture, starhmm
+from itmcd_cli.model import fsa, kernels, mixture, starhmm
 from itmcd_cli.model.task import Dynamics, Features, Model, Node
 
 AUTO_COMPONENTS = range(2, 13)  # component counts tried by BIC with ``components="auto"``
@@ -205,7 +205,7 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
     paths = [p for p, _ in starhmm.viterbi(res.nodes, structure, steps, mins)]
     if any(p.size and p[0] < 0 for p in paths):
         raise ItmcdError("a demo has zero likelihood under the fitted STARHMM", where=where)
-    model = fsa_from_paths(base, res.nodes, steps, paths)
+    model = fsa_from_paths(base, res.nodes, steps, paths, scales)
     seqs = model_sequences(paths)
     summary = {"components": int(len(gmm.weights)), "segments_nodes": K, "min_steps": min_steps,
                "nodes": model.kappa, "iterations": res.n_iter, "converged": res.converged,
@@ -234,18 +234,17 @@ def _order_of_use(paths: list[np.ndarray]) -> list[int]:
     return sorted(first, key=lambda q: (float(np.mean(first[q])), q))
 
 
-def fsa_from_paths(base: Model, nodes, steps, paths) -> Model:
-    """Merge the collapsed Viterbi paths into an FSA with no prior nodes; unused nodes dropped."""
+def fsa_from_paths(base: Model, nodes, steps, paths, scales: starhmm.Scales) -> Model:
+    """Merge the collapsed Viterbi paths into an FSA with no prior nodes; unused nodes dropped; policies
+    on the Viterbi segments (:func:`starhmm.segment_policy`)."""
     order = _order_of_use(paths)
     new_id = {q: i for i, q in enumerate(order)}
     ids, edges, start = fsa.merge([], [], [], model_sequences(paths))
-    S = np.vstack([st.S for st in steps])
-    A = np.vstack([st.A for st in steps])
+    ridge = starhmm.hyper_of(base)["ridge"]
     kept = []
     for q in order:
-        w = np.concatenate([(p == q).astype(float) for p in paths])
-        nd = nodes[q]
-        kept.append(replace(nd, id=new_id[q], name=f"p{new_id[q]}", policy=dynamics.fit_policy(S, A, w)))
+        nd = starhmm.segment_policy(nodes[q], q, steps, paths, scales, ridge)
+        kept.append(replace(nd, id=new_id[q], name=f"p{new_id[q]}"))
     assert ids == [nd.id for nd in kept]
     return base.with_(nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
 

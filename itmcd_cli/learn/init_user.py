@@ -121,7 +121,7 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
             near = np.min(np.linalg.norm(Phi_all[:, None, 1:] - F[None, :, 1:], axis=2), axis=1) <= START_RADIUS
             pos += list(Phi_all[near]) + list(F)
         init = classifiers.fit_pu(np.array(pos), Phi_all, l2=hyper["l2"], rng=rng) if pos else np.zeros(n + 1)
-        nodes.append(Node(k, names[k], init, term, dyn, dynamics.fit_policy(S, A, w)))
+        nodes.append(Node(k, names[k], init, term, dyn, scales.policy(S, A, w, hyper["ridge"])))
     model = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
                   features=feats, nodes=tuple(nodes),
                   edges=tuple(sorted((names.index(a), names.index(b)) for a, b in task["edges"])),
@@ -139,22 +139,15 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
                 warnings.simplefilter("always")
                 res = starhmm.fit_em(model.nodes, structure, starhmm.prepare(model, covered), hyper)
             notes += [str(c.message) for c in caught]
-            model = model.with_(nodes=_refit_policies(res.nodes, model, covered, structure))
+            model = model.with_(nodes=_refit_policies(res.nodes, model, covered, structure, scales))
             summary = {"demos": [d.id for d in covered], "iterations": res.n_iter, "converged": res.converged,
                        "loglik_trace": res.loglik_history}
     return model, notes, summary
 
 
-def _refit_policies(nodes, model: Model, demos, structure) -> tuple[Node, ...]:
-    """Policies refitted on the Viterbi segments after EM (nodes without steps keep theirs)."""
-    from dataclasses import replace
-
+def _refit_policies(nodes, model: Model, demos, structure, scales) -> tuple[Node, ...]:
+    """Policies on the Viterbi segments after EM (:func:`starhmm.segment_policy`)."""
     steps = starhmm.prepare(model, demos)
     paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps)]
-    S = np.vstack([st.S for st in steps])
-    A = np.vstack([st.A for st in steps])
-    out = []
-    for i, nd in enumerate(nodes):
-        pol = dynamics.fit_policy(S, A, np.concatenate([(p == i).astype(float) for p in paths]))
-        out.append(replace(nd, policy=pol or nd.policy))
-    return tuple(out)
+    ridge = starhmm.hyper_of(model)["ridge"]
+    return tuple(starhmm.segment_policy(nd, i, steps, paths, scales, ridge) for i, nd in enumerate(nodes))

@@ -6,6 +6,9 @@ and Sigma is the weighted residual covariance constrained to Sigma >= diag(floor
 maximum-likelihood estimate (eigenvalues of the floor-whitened covariance clipped at 1). The floor is
 a fraction of each state dimension's one-step-increment variance, so a change of units changes no
 decision and constant channels cannot make Sigma singular.
+
+Policy: a_t ~ N(K s_t + k, Sigma), by the same penalised regression of a_t on the standardised s_t (k
+unpenalised) with Sigma >= diag(a fraction of each action dimension's variance).
 """
 
 from __future__ import annotations
@@ -30,6 +33,12 @@ def increment_floor(steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], frac
     return fraction * v
 
 
+def action_floor(A: np.ndarray, fraction: float) -> np.ndarray:
+    """``fraction`` × per-dimension variance of the actions ``A (N, m)``; a constant action falls back to 1."""
+    v = A.var(axis=0) if len(A) else np.ones(A.shape[1])
+    return fraction * np.where(v > 0, v, 1.0)
+
+
 def above_floor(Sigma: np.ndarray, floor: np.ndarray) -> bool:
     """Whether Sigma (n, n) >= diag(floor (n,)): the floor-whitened covariance has eigenvalues >= 1 (to 1e-9)."""
     f = np.sqrt(floor)
@@ -51,6 +60,28 @@ def _design(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
     return np.hstack(cols)
 
 
+def _ridge_fit(
+    X: np.ndarray, Y: np.ndarray, w: np.ndarray, lam: float, col_scale: np.ndarray, n_pen: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted ridge regression of ``Y (N, q)`` on ``X (N, p)``, the first ``n_pen`` columns penalised
+    (standardised by ``col_scale (p,)``), the rest (intercepts) free: maximises
+    sum_t w_t log N(y_t; C^T x_t, Sigma) - lam/2 tr(Sigma^-1 C_std^T C_std) over C and Sigma.
+
+    Returns ``coef (p, q)`` in the original units and the unconstrained optimum of Sigma, (weighted residual
+    scatter + lam C_std^T C_std) / sum(w).
+    """
+    Xs = X / col_scale
+    Xw = Xs * w[:, None]
+    G = Xw.T @ Xs
+    G[np.arange(n_pen), np.arange(n_pen)] += lam
+    coef_std = np.linalg.solve(G, Xw.T @ Y)  # (p, q)
+    coef = coef_std / col_scale[:, None]
+    R = Y - X @ coef
+    K = coef_std[:n_pen].T @ coef_std[:n_pen]
+    Sig = ((R * w[:, None]).T @ R + lam * K) / float(w.sum())
+    return coef, Sig
+
+
 def fit_dynamics(
     S: np.ndarray, A: np.ndarray, S1: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
     offset: bool, col_scale: np.ndarray | None = None, ref_weight: float | None = None,
@@ -67,27 +98,37 @@ def fit_dynamics(
     """
     n, m = S.shape[1], A.shape[1]
     X = _design(S, A, offset)
-    p = X.shape[1]
     W = float(w.sum())
-    if W < p + 1:
+    if W < X.shape[1] + 1:
         return None
     if col_scale is None:
         col_scale = regressor_scale(S, A, offset)
     lam = ridge * (W if ref_weight is None else ref_weight)
-    Xs = X / col_scale
-    Y = S1 - S
-    G = (Xs * w[:, None]).T @ Xs
-    reg = np.full(p, lam)
-    if offset:
-        reg[-1] = 0.0
-    G[np.diag_indices(p)] += reg
-    coef_std = np.linalg.solve(G, (Xs * w[:, None]).T @ Y)  # (p, n)
-    coef = coef_std / col_scale[:, None]
-    R = Y - X @ coef
-    K = coef_std[: n + m].T @ coef_std[: n + m]
-    Sig = ((R * w[:, None]).T @ R + lam * K) / W
+    coef, Sig = _ridge_fit(X, S1 - S, w, lam, col_scale, n + m)
     return Dynamics(np.eye(n) + coef[:n].T, coef[n:n + m].T, floor_covariance(Sig, floor),
                     coef[-1] if offset else None)
+
+
+def fit_policy(
+    S: np.ndarray, A: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
+    col_scale: np.ndarray | None = None, ref_weight: float | None = None,
+) -> Policy | None:
+    """Linear-Gaussian policy a = K s + k + noise: the same penalised weighted least squares as
+    :func:`fit_dynamics` (ridge ``ridge × ref_weight`` on the standardised K in the Sigma^-1 metric, k
+    free, Sigma >= diag(floor (m,))), regressing ``A (N, m)`` on ``S (N, n)`` with weights ``w (N,)``.
+    ``col_scale (n,)``: the states' std (default: their unweighted std). None when the weights carry less
+    than one effective sample per regressor, or there are no actions.
+    """
+    n, m = S.shape[1], A.shape[1]
+    W = float(w.sum())
+    if W < n + 2 or m == 0:
+        return None
+    if col_scale is None:
+        col_scale = regressor_scale(S, S[:, :0], False)
+    lam = ridge * (W if ref_weight is None else ref_weight)
+    X = np.hstack([S, np.ones((len(S), 1))])
+    coef, Sig = _ridge_fit(X, A, w, lam, np.r_[col_scale[:n], 1.0], n)
+    return Policy(coef[:n].T, coef[n], floor_covariance(Sig, floor))
 
 
 def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:
@@ -99,43 +140,39 @@ def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:
     return float(0.5 * lam * np.trace(np.linalg.solve(dyn.Sigma, C.T @ C)))
 
 
+def policy_ridge_penalty(pol: Policy, col_scale: np.ndarray, lam: float) -> float:
+    """lam/2 tr(Sigma^-1 K_std^T K_std), K_std = K^T scaled by the states' std ``col_scale[:n]``."""
+    if lam == 0:
+        return 0.0
+    n = pol.K.shape[1]
+    C = pol.K.T * col_scale[:n, None]
+    return float(0.5 * lam * np.trace(np.linalg.solve(pol.Sigma, C.T @ C)))
+
+
 def regressor_scale(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
     X = _design(S, A, offset)
     sc = X.std(axis=0)
     return np.where(sc > 0, sc, 1.0)
 
 
+def log_normal(R: np.ndarray, Sigma: np.ndarray) -> np.ndarray:
+    """log N(r_t; 0, Sigma) of residuals ``R (N, q)``: (N,)."""
+    L = np.linalg.cholesky(Sigma)
+    Z = np.linalg.solve(L, R.T)
+    return -0.5 * (np.sum(Z * Z, axis=0) + R.shape[1] * LOG_2PI) - np.sum(np.log(np.diag(L)))
+
+
 def log_emission(dyns: list[Dynamics], S: np.ndarray, A: np.ndarray, S1: np.ndarray) -> np.ndarray:
     """log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i) for every step and node: (N, kappa)."""
-    N, n = S.shape
-    out = np.empty((N, len(dyns)))
+    out = np.empty((S.shape[0], len(dyns)))
     for i, dyn in enumerate(dyns):
-        L = np.linalg.cholesky(dyn.Sigma)
-        R = S1 - dyn.mean(S, A)
-        Z = np.linalg.solve(L, R.T)
-        out[:, i] = -0.5 * (np.sum(Z * Z, axis=0) + n * LOG_2PI) - np.sum(np.log(np.diag(L)))
+        out[:, i] = log_normal(S1 - dyn.mean(S, A), dyn.Sigma)
     return out
 
 
-def fit_policy(S: np.ndarray, A: np.ndarray, w: np.ndarray, *, ridge: float = 1e-3) -> Policy | None:
-    """Linear-Gaussian policy a = K s + k + noise by weighted ridge regression (standardised s).
-
-    S : (N, n), A : (N, m), w : (N,). None when there is too little weight.
-    """
-    n, m = S.shape[1], A.shape[1]
-    W = float(w.sum())
-    if W < 2 or m == 0:
-        return None
-    mu = (w @ S) / W
-    sc = np.sqrt((w @ (S - mu) ** 2) / W)
-    sc = np.where(sc > 0, sc, 1.0)
-    X = np.hstack([(S - mu) / sc, np.ones((len(S), 1))])
-    G = (X * w[:, None]).T @ X
-    G[np.arange(n), np.arange(n)] += ridge * W
-    coef = np.linalg.solve(G, (X * w[:, None]).T @ A)  # (n+1, m)
-    K = (coef[:n] / sc[:, None]).T
-    k = coef[n] - K @ mu
-    R = A - S @ K.T - k
-    Sig = (R * w[:, None]).T @ R / W
-    Sig = (Sig + Sig.T) / 2 + 1e-9 * np.eye(m) * max(1e-12, float(np.trace(Sig)) / m)
-    return Policy(K, k, Sig)
+def log_policy(pols: list[Policy], S: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """log N(a_t; K_i s_t + k_i, Sigma_i) for every step and node: (N, kappa)."""
+    out = np.empty((S.shape[0], len(pols)))
+    for i, pol in enumerate(pols):
+        out[:, i] = log_normal(A - S @ pol.K.T - pol.k, pol.Sigma)
+    return out

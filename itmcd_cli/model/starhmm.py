@@ -3,13 +3,16 @@
 Phases index the model's nodes. For step t (s_t, a_t) -> s_{t+1} of a demo (N = T - 1 steps):
 
     emission      log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i)
+                  (+ log N(a_t; K_i s_t + k_i, Sigma^pi_i) with the joint likelihood)
     termination   beta_i(s_t) = sigmoid(w_i^term . phi(s_t))
     initiation    Init_ij(s_t) = [j in T(i)] sigmoid(w_j^init . phi(s_t)) pi_ij / sum_k (same for k)
     transition    M_t[i, j] = (1 - beta_i) [i = j] + beta_i Init_ij          (t >= 1)
     first phase   Init_{START, j}(s_1)
 
 The allowed-transition function T and the transition weights pi are a :class:`Structure`; which nodes' parameters
-EM may move is its ``free`` mask. P(s_1) and P(a_t) are common to every model and left out.
+EM may move is its ``free`` mask. P(s_1) is common to every model and left out, and so is P(a_t) with the
+paper's dynamics-only likelihood (``likelihood: dynamics``); ``likelihood: joint`` models the actions too,
+with each node's policy (learned in the M-step like the dynamics).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import numpy as np
 
 from itmcd_cli.model import classifiers, dynamics, kernels
 from itmcd_cli.model.fsa import allowed_fsa
-from itmcd_cli.model.task import Model, Node
+from itmcd_cli.model.task import LIKELIHOODS, Model, Node, bad_likelihood  # noqa: F401 (re-exported)
 
 DEFAULT_HYPER = {
     "l2": 1.0,          # L2 penalty on standardised classifier weights (biases: none, initiation 1e-4)
@@ -33,6 +36,7 @@ DEFAULT_HYPER = {
     "max_iter": 50,
     "min_phase": 0.0,   # seconds: Viterbi paths that build an FSA keep every phase this long (0: the paper)
     "anomaly_margin": 0.0,  # nats: new-node points score this far below the training points' 1% quantile
+    "likelihood": "dynamics",  # "dynamics": the paper's emission; "joint": + each node's policy density
 }
 
 
@@ -43,14 +47,21 @@ def hyper_of(model: Model) -> dict:
     return {**DEFAULT_HYPER, **{k: v for k, v in model.hyper.items() if k in DEFAULT_HYPER}}
 
 
+def is_joint(hyper: dict) -> bool:
+    """Whether the hyper-parameters ask for the joint (dynamics + policy) likelihood."""
+    return hyper.get("likelihood", DEFAULT_HYPER["likelihood"]) == "joint"
+
+
 @dataclass(frozen=True)
 class Steps:
-    """One demo prepared for inference: ``S (N, n)``, ``A (N, m)``, ``S1 (N, n)``, ``Phi (N, d)``."""
+    """One demo prepared for inference: ``S (N, n)``, ``A (N, m)``, ``S1 (N, n)``, ``Phi (N, d)``; ``joint``:
+    the actions are emitted (each node's policy density is part of the emission) rather than given."""
 
     S: np.ndarray
     A: np.ndarray
     S1: np.ndarray
     Phi: np.ndarray
+    joint: bool = False
 
     @property
     def N(self) -> int:
@@ -58,11 +69,13 @@ class Steps:
 
 
 def prepare(model: Model, demos) -> list[Steps]:
-    """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2."""
+    """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2, under the model's
+    likelihood setting."""
+    joint = is_joint(hyper_of(model))
     out = []
     for d in demos:
         s, a = np.asarray(d.states, float), np.asarray(d.actions, float)
-        out.append(Steps(s[:-1], a[:-1], s[1:], model.features.phi(s[:-1])))
+        out.append(Steps(s[:-1], a[:-1], s[1:], model.features.phi(s[:-1]), joint))
     return out
 
 
@@ -93,6 +106,11 @@ def fsa_structure(model: Model) -> Structure:
 def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(log_emit, init_logit, term_logit), each (N, kappa), for one demo."""
     log_emit = dynamics.log_emission([nd.dynamics for nd in nodes], st.S, st.A, st.S1)
+    if st.joint:
+        missing = [nd.name for nd in nodes if nd.policy is None]
+        if missing:
+            raise ValueError(f"the joint likelihood needs every node's policy; {missing[0]!r} has none")
+        log_emit = log_emit + dynamics.log_policy([nd.policy for nd in nodes], st.S, st.A)
     init_logit = st.Phi @ np.array([nd.init for nd in nodes]).T
     term_logit = st.Phi @ np.array([nd.term for nd in nodes]).T
     return log_emit, init_logit, term_logit
@@ -136,30 +154,44 @@ def phase_steps(demos, seconds: float) -> list[int]:
     return out
 
 
-def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None) -> float:
+def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None,
+            joint: bool = False) -> float:
     """What EM's M-step subtracts from the log-likelihood: the classifiers' L2 penalty and, given the
-    scales and each node's ridge ``lams (kappa,)``, the dynamics' ridge penalty (dynamics.ridge_penalty)."""
+    scales and each node's ridge ``lams (kappa,)``, the dynamics' ridge penalty (dynamics.ridge_penalty)
+    and, with the ``joint`` likelihood, the policies' (dynamics.policy_ridge_penalty)."""
     out = sum(classifiers.initiation_penalty(nd.init, l2) + 0.5 * l2 * float(nd.term[1:] @ nd.term[1:])
               for nd in nodes)
     if scales is not None and lams is not None:
         out += sum(dynamics.ridge_penalty(nd.dynamics, scales.col_scale, lam)
                    for nd, lam in zip(nodes, lams, strict=True))
+        if joint:
+            out += sum(dynamics.policy_ridge_penalty(nd.policy, scales.col_scale, lam)
+                       for nd, lam in zip(nodes, lams, strict=True))
     return out
 
 
 @dataclass(frozen=True)
 class Scales:
-    """Data-derived scales fixed for one EM run: covariance floor (n,), regressor std (n+m(+1),)."""
+    """Data-derived scales fixed for one EM run: dynamics covariance floor (n,), regressor std (n+m(+1),),
+    policy covariance floor (m,)."""
 
     floor: np.ndarray
     col_scale: np.ndarray
+    action_floor: np.ndarray
 
     @staticmethod
     def of(steps: Sequence[Steps], hyper: dict) -> Scales:
         S = np.vstack([st.S for st in steps])
         A = np.vstack([st.A for st in steps])
         floor = dynamics.increment_floor([(st.S, st.A, st.S1) for st in steps], hyper["cov_floor"])
-        return Scales(floor, dynamics.regressor_scale(S, A, hyper["offset"]))
+        return Scales(floor, dynamics.regressor_scale(S, A, hyper["offset"]),
+                      dynamics.action_floor(A, hyper["cov_floor"]))
+
+    def policy(self, S: np.ndarray, A: np.ndarray, w: np.ndarray, ridge: float,
+               ref_weight: float | None = None):
+        """:func:`dynamics.fit_policy` on ``S (N, n)``, ``A (N, m)``, weights ``w (N,)`` with these scales."""
+        return dynamics.fit_policy(S, A, w, floor=self.action_floor, ridge=ridge, col_scale=self.col_scale,
+                                   ref_weight=ref_weight)
 
 
 def m_step(
@@ -172,6 +204,7 @@ def m_step(
     its first E-step, so the objective stays the same through a run); None uses the current weights.
     """
     free = np.asarray(structure.free, bool)
+    joint = _joint(steps, hyper)
     kappa = len(nodes)
     S = np.vstack([st.S for st in steps])
     A = np.vstack([st.A for st in steps])
@@ -194,6 +227,10 @@ def m_step(
         dyn = dynamics.fit_dynamics(S, A, S1, gamma[:, i], floor=scales.floor, ridge=hyper["ridge"],
                                     offset=hyper["offset"], col_scale=scales.col_scale,
                                     ref_weight=None if ref_weight is None else float(ref_weight[i]))
+        if joint:
+            pol = scales.policy(S, A, gamma[:, i], hyper["ridge"],
+                                None if ref_weight is None else float(ref_weight[i]))
+            nd = replace(nd, policy=pol if pol is not None else nd.policy)
         on = tall[:, i] > NEGLIGIBLE  # steps where node i may be active: the others weigh nothing
         term = classifiers.fit_logistic(tX[on], tpos[on, i], tall[on, i] - tpos[on, i], l2=hyper["l2"], w0=nd.term)
         new[i] = replace(nd, dynamics=dyn if dyn is not None else nd.dynamics, term=term)
@@ -205,6 +242,27 @@ def m_step(
                       f"max |gradient| {fit.grad_max:.3g} (not converged)", stacklevel=2)
     Wt = fit.Wt
     return tuple(replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(new))
+
+
+def segment_policy(nd: Node, q: int, steps: Sequence[Steps], paths: Sequence[np.ndarray], scales: Scales,
+                   ridge: float) -> Node:
+    """``nd`` with its policy fitted on the steps the Viterbi ``paths`` (N,) assign to its phase ``q``, as the
+    paper does after EM (dynamics likelihood: EM does not learn policies). Under the joint likelihood EM
+    learned the policy with everything else, and ``nd`` is returned unchanged; so is a node with too few
+    steps."""
+    if any(st.joint for st in steps):
+        return nd
+    w = np.concatenate([(p == q).astype(float) for p in paths])
+    pol = scales.policy(np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps]), w, ridge)
+    return replace(nd, policy=pol if pol is not None else nd.policy)
+
+
+def _joint(steps: Sequence[Steps], hyper: dict) -> bool:
+    joint = is_joint(hyper)
+    if any(st.joint != joint for st in steps):
+        raise ValueError("steps prepared for another likelihood than the hyper-parameters' "
+                         f"{hyper.get('likelihood')!r}")
+    return joint
 
 
 @dataclass(frozen=True)
@@ -225,18 +283,23 @@ def objective_drop(before: float, after: float) -> float:
     return float(drop) if drop > 1e-6 * max(1.0, abs(before)) else 0.0
 
 
-def project_onto_floor(nodes: Sequence[Node], free: np.ndarray, floor: np.ndarray) -> tuple[Node, ...]:
-    """Free nodes' Sigma moved onto {Sigma >= diag(floor)} (the M-step's feasible set), others unchanged.
+def project_onto_floor(nodes: Sequence[Node], free: np.ndarray, scales: Scales, joint: bool) -> tuple[Node, ...]:
+    """Free nodes' Sigma (and, with the ``joint`` likelihood, their policies' Sigma) moved onto
+    {Sigma >= diag(floor)} (the M-step's feasible set), others unchanged.
 
-    The floor comes from this run's data, so a node fitted earlier on other data (``correct`` refitting
-    an existing node on prior + corrective demos) can start below it; without this, the first M-step
+    The floors come from this run's data, so a node fitted earlier on other data (``correct`` refitting
+    an existing node on prior + corrective demos) can start below them; without this, the first M-step
     would make that move and EM's objective could drop at iteration 1.
     """
+    def lifted(Sigma: np.ndarray, floor: np.ndarray) -> np.ndarray | None:
+        return None if dynamics.above_floor(Sigma, floor) else dynamics.floor_covariance(Sigma, floor)
+
     out = []
     for nd, f in zip(nodes, np.asarray(free, bool), strict=True):
-        if f and not dynamics.above_floor(nd.dynamics.Sigma, floor):
-            Sig = dynamics.floor_covariance(nd.dynamics.Sigma, floor)
+        if f and (Sig := lifted(nd.dynamics.Sigma, scales.floor)) is not None:
             nd = replace(nd, dynamics=replace(nd.dynamics, Sigma=Sig))
+        if f and joint and nd.policy is not None and (Sig := lifted(nd.policy.Sigma, scales.action_floor)) is not None:
+            nd = replace(nd, policy=replace(nd.policy, Sigma=Sig))
         out.append(nd)
     return tuple(out)
 
@@ -264,16 +327,18 @@ def _fit_em(
     ``max_iter`` M-steps; warns if the objective drops by more than the optimiser's tolerance.
     """
     scales = Scales.of(steps, hyper)
+    joint = _joint(steps, hyper)
     n_steps = max(1, sum(st.N for st in steps))
-    nodes = project_onto_floor(nodes, structure.free, scales.floor)
+    nodes = project_onto_floor(nodes, structure.free, scales, joint)
     posts = e_step(nodes, structure, steps)
     ll = float(sum(p.loglik for p in posts))
     # each node's ridge is fixed for the run at ridge x its weight in the first E-step
     ref_weight = np.sum([p.gamma.sum(axis=0) for p in posts], axis=0) if np.isfinite(ll) else None
     lams = None if ref_weight is None else hyper["ridge"] * ref_weight
 
+
     def objective(nodes_, ll_):
-        return ll_ - penalty(nodes_, hyper["l2"], scales, lams)
+        return ll_ - penalty(nodes_, hyper["l2"], scales, lams, joint)
 
     obj = objective(nodes, ll)
     history, ll_hist = [obj], [ll]

@@ -16,6 +16,14 @@ import numpy as np
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.model.fsa import eta, graph
 
+LIKELIHOODS = ("dynamics", "joint")  # the emission: dynamics only (the paper), or dynamics + policy
+
+
+def bad_likelihood(hyper: dict) -> str | None:
+    """Why ``hyper['likelihood']`` is not a known setting (None when it is, or is absent)."""
+    v = hyper.get("likelihood", LIKELIHOODS[0])
+    return None if v in LIKELIHOODS else f"likelihood: expected one of {', '.join(LIKELIHOODS)}, got {v!r}"
+
 
 @dataclass(frozen=True)
 class Features:
@@ -60,7 +68,8 @@ class Dynamics:
 
 @dataclass(frozen=True)
 class Policy:
-    """``a ~ N(K s + k, Sigma)``: ``K (m, n)``, ``k (m,)``, ``Sigma (m, m)``. Not counted in AIC."""
+    """``a ~ N(K s + k, Sigma)``: ``K (m, n)``, ``k (m,)``, ``Sigma (m, m)``. Counted in k only under the joint
+    likelihood (where it is part of the emission)."""
 
     K: np.ndarray
     k: np.ndarray
@@ -131,6 +140,17 @@ class Model:
         return replace(self, **changes)
 
 
+def check_likelihood(model: Model, where: str) -> None:
+    """The model's likelihood setting is known, and under ``joint`` every node has a policy."""
+    if (why := bad_likelihood(model.hyper)) is not None:
+        raise ItmcdError(why, where=where, field="$.hyper.likelihood")
+    if model.hyper.get("likelihood") == "joint":
+        for i, nd in enumerate(model.nodes):
+            if nd.policy is None:
+                raise ItmcdError(f"node {nd.name!r} has no policy; the joint likelihood needs one", where=where,
+                                 field=f"$.nodes[{i}].policy")
+
+
 def check_demos(model: Model, ds, where: str) -> None:
     """A demo set must use the model's state and action names, in order, and (when the model records one)
     its sampling rate: dynamics fitted at one rate do not describe demos at another."""
@@ -146,14 +166,15 @@ def check_demos(model: Model, ds, where: str) -> None:
 
 
 def node_params(model: Model) -> dict[int, int]:
-    """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|).
+    """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|), and under
+    the joint likelihood (``hyper.likelihood: joint``) its policy's m(n + 1) + m(m + 1)/2.
 
-    eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START a parent of the start nodes; policies
-    are not counted.
+    eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START a parent of the start nodes.
     """
     g = graph([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
-    return {nd.id: eta(g, nd.id) * 2 * d + nd.dynamics.n_params for nd in model.nodes}
+    pol = model.m * (model.n + 1) + model.m * (model.m + 1) // 2 if model.hyper.get("likelihood") == "joint" else 0
+    return {nd.id: eta(g, nd.id) * 2 * d + nd.dynamics.n_params + pol for nd in model.nodes}
 
 
 def n_params(model: Model) -> int:

@@ -95,6 +95,12 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
         raise ItmcdError(f"two models are named {sorted(dup)[0]!r}; model names must differ", where="--model")
     for m in models:  # every model before any scoring
         check_demos(m, ds, demos_where)
+    kinds = {m.name: m.hyper.get("likelihood", "dynamics") for m in models}
+    if len(set(kinds.values())) > 1:
+        a, b = models[0].name, next(m.name for m in models if kinds[m.name] != kinds[models[0].name])
+        raise ItmcdError(f"models {a!r} ({kinds[a]}) and {b!r} ({kinds[b]}) use different likelihoods: their scores "
+                         "are not comparable (the joint one also scores the actions)", where="--model",
+                         field="$.hyper.likelihood")
     loglik, k = {}, {}
     for m in models:
         sc = scoring.score_model(m, ds)
