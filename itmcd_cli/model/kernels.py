@@ -41,7 +41,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-__all__ = ["Posterior", "forward_backward", "log_likelihood", "log_likelihood_and_viterbi", "viterbi"]
+__all__ = ["Posterior", "filtered", "forward_backward", "log_likelihood", "log_likelihood_and_viterbi",
+           "online_filter", "transition_weights", "viterbi"]
 
 # Below this Z_i (row normaliser with shifted sigmoids) the row is recomputed exactly in log space.
 _Z_RESCUE = 1e-250
@@ -204,6 +205,31 @@ def _start_scores(log_emit, logW, logsig, delta):
 
 
 @numba.njit(cache=True)
+def _prep_step(il, tl, W, logW, st, logsig, lq, l1b):
+    """One step's pieces of :func:`_prep` from its logits ``il, tl (K,)``: fills ``st = sig[t]``,
+    ``logsig``, ``lq``, ``l1b`` (each (K,)) and returns ``lmax[t]``."""
+    k = il.shape[0]
+    lm = _shifted_sigmoids(il, st, logsig)
+    for i in range(k):
+        zt = 0.0
+        for kk in range(k):
+            zt += W[i, kk] * st[kk]
+        b, ob = _sigmoid_pair(tl[i])
+        if zt >= _Z_RESCUE and b > _P_FLOOR and ob > _P_FLOOR:
+            lq[i] = math.log(b / zt) - lm
+            l1b[i] = math.log(ob)
+            continue
+        if zt >= _Z_RESCUE:
+            lz = lm + math.log(zt)
+        else:
+            lz = _row_logz(logW, i, logsig)
+        lb, lob = _log_sigmoid_pair(tl[i])
+        l1b[i] = lob
+        lq[i] = -np.inf if lz == -np.inf else lb - lz
+    return lm
+
+
+@numba.njit(cache=True)
 def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
     """Per-step log pieces for ``t >= 1`` (row 0 unused).
 
@@ -220,40 +246,96 @@ def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
         lq[0, j] = -np.inf
         l1b[0, j] = 0.0
     for t in range(1, n):
-        st = sig[t]
-        lm = _shifted_sigmoids(init_logit[t], st, logsig[t])
-        lmax[t] = lm
+        lmax[t] = _prep_step(init_logit[t], term_logit[t], W, logW, sig[t], logsig[t], lq[t], l1b[t])
+
+
+@numba.njit(cache=True)
+def _predict_step(la_prev, lq, l1b, logsig, sig, lmax, W, logW, pred_ptr, pred_idx, src, u, xs, ys, ex, lp):
+    """One step of the forward pass before the emission: ``lp[j] = log sum_i exp(la_prev_i) M_t[i, j]``
+    (``la_prev (K,)`` the previous max-normalised log alpha; ``lq, l1b, logsig, sig (K,)``, ``lmax``: step t's
+    pieces from :func:`_prep_step`; ``src, u, xs, ys, ex (K,)`` scratch). Returns the common shift ``sh``
+    (``-inf``: no phase reachable, ``lp`` then unfilled).
+
+    Inflow ``u_j = sum_i exp(la_i + lq_i - m) W_ij`` is a shifted probability-space product; a column
+    whose ``u_j`` is tiny (all its predecessors far below the best source) is redone exactly in log
+    space over its predecessors.
+    """
+    k = la_prev.shape[0]
+    mq = -np.inf
+    for i in range(k):
+        s = la_prev[i] + lq[i]
+        src[i] = s
+        if s > mq:
+            mq = s
+    for j in range(k):
+        u[j] = 0.0
+    if mq > -np.inf:
         for i in range(k):
-            zt = 0.0
-            for kk in range(k):
-                zt += W[i, kk] * st[kk]
-            b, ob = _sigmoid_pair(term_logit[t, i])
-            if zt >= _Z_RESCUE and b > _P_FLOOR and ob > _P_FLOOR:
-                lq[t, i] = math.log(b / zt) - lm
-                l1b[t, i] = math.log(ob)
-                continue
-            if zt >= _Z_RESCUE:
-                lz = lm + math.log(zt)
+            a = math.exp(src[i] - mq)
+            if a != 0.0:
+                for j in range(k):
+                    u[j] += a * W[i, j]
+    # stay branch xs_j = la_j + log(1 - beta_j); initiation branch ys_j (exact log for tiny u_j,
+    # else the upper bound log sigma_j + mq of log(sigma_j u_j) + mq, since u_j <= K)
+    sh = -np.inf
+    for j in range(k):
+        x = la_prev[j] + l1b[j]
+        xs[j] = x
+        if x > sh:
+            sh = x
+        if u[j] >= _U_SAFE:
+            ex[j] = False
+            y = logsig[j] + mq
+        else:
+            ex[j] = True
+            cm = -np.inf
+            for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                i = pred_idx[pp]
+                c = src[i] + logW[i, j]
+                if c > cm:
+                    cm = c
+            if cm == -np.inf:
+                y = -np.inf
             else:
-                lz = _row_logz(logW, i, logsig[t])
-            lb, lob = _log_sigmoid_pair(term_logit[t, i])
-            l1b[t, i] = lob
-            lq[t, i] = -np.inf if lz == -np.inf else lb - lz
+                s = 0.0
+                for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                    i = pred_idx[pp]
+                    s += math.exp(src[i] + logW[i, j] - cm)
+                y = logsig[j] + cm + math.log(s)
+        ys[j] = y
+        if y > sh:
+            sh = y
+    if sh == -np.inf:
+        return -np.inf
+    f = math.exp(mq + lmax - sh) if mq > -np.inf else 0.0
+    for j in range(k):
+        if ex[j]:
+            yj = math.exp(ys[j] - sh)
+        elif f < 1e300:
+            yj = sig[j] * u[j] * f
+        else:
+            yj = math.exp(ys[j] - sh) * u[j]
+        pj = math.exp(xs[j] - sh) + yj
+        if pj >= _P_SAFE:
+            lp[j] = math.log(pj) + sh
+        else:
+            # far below the step's best: combine exactly in log space
+            yl = ys[j] if ex[j] else (ys[j] + math.log(u[j]) if u[j] > 0.0 else -np.inf)
+            lp[j] = _logaddexp(xs[j], yl)
+    return sh
 
 
 @numba.njit(cache=True)
 def _forward(log_emit, init_logit, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr, pred_idx, la):
-    """Forward pass.  ``la[t] = log alpha_t - max_j log alpha_t`` (filtered, max-normalised).
-
-    Inflow ``u_j = sum_i exp(la_i + lq_i - m) W_ij`` is a shifted probability-space product; a column
-    whose ``u_j`` is tiny (all its predecessors far below the best source) is redone exactly in log
-    space over its predecessors.  Returns the log-likelihood (``-inf`` if impossible).
+    """Forward pass.  ``la[t] = log alpha_t - max_j log alpha_t`` (filtered, max-normalised); each step
+    is :func:`_predict_step` plus the emission.  Returns the log-likelihood (``-inf`` if impossible).
     """
     n, k = log_emit.shape
     src = np.empty(k)
     u = np.empty(k)
     xs = np.empty(k)
     ys = np.empty(k)
+    lp = np.empty(k)
     ex = np.empty(k, dtype=np.bool_)
     ls0 = np.empty(k)
     _fill_logsig(init_logit, 0, ls0)
@@ -264,68 +346,13 @@ def _forward(log_emit, init_logit, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr
         la[0, j] -= m
     ll = m
     for t in range(1, n):
-        mq = -np.inf
-        for i in range(k):
-            s = la[t - 1, i] + lq[t, i]
-            src[i] = s
-            if s > mq:
-                mq = s
-        for j in range(k):
-            u[j] = 0.0
-        if mq > -np.inf:
-            for i in range(k):
-                a = math.exp(src[i] - mq)
-                if a != 0.0:
-                    for j in range(k):
-                        u[j] += a * W[i, j]
-        # stay branch xs_j = la_j + log(1 - beta_j); initiation branch ys_j (exact log for tiny u_j,
-        # else the upper bound log sigma_j + mq of log(sigma_j u_j) + mq, since u_j <= K)
-        sh = -np.inf
-        for j in range(k):
-            x = la[t - 1, j] + l1b[t, j]
-            xs[j] = x
-            if x > sh:
-                sh = x
-            if u[j] >= _U_SAFE:
-                ex[j] = False
-                y = logsig[t, j] + mq
-            else:
-                ex[j] = True
-                cm = -np.inf
-                for pp in range(pred_ptr[j], pred_ptr[j + 1]):
-                    i = pred_idx[pp]
-                    c = src[i] + logW[i, j]
-                    if c > cm:
-                        cm = c
-                if cm == -np.inf:
-                    y = -np.inf
-                else:
-                    s = 0.0
-                    for pp in range(pred_ptr[j], pred_ptr[j + 1]):
-                        i = pred_idx[pp]
-                        s += math.exp(src[i] + logW[i, j] - cm)
-                    y = logsig[t, j] + cm + math.log(s)
-            ys[j] = y
-            if y > sh:
-                sh = y
+        sh = _predict_step(la[t - 1], lq[t], l1b[t], logsig[t], sig[t], lmax[t], W, logW, pred_ptr, pred_idx,
+                           src, u, xs, ys, ex, lp)
         if sh == -np.inf:
             return -np.inf
-        f = math.exp(mq + lmax[t] - sh) if mq > -np.inf else 0.0
         m = -np.inf
         for j in range(k):
-            if ex[j]:
-                yj = math.exp(ys[j] - sh)
-            elif f < 1e300:
-                yj = sig[t, j] * u[j] * f
-            else:
-                yj = math.exp(ys[j] - sh) * u[j]
-            pj = math.exp(xs[j] - sh) + yj
-            if pj >= _P_SAFE:
-                v = math.log(pj) + sh + log_emit[t, j]
-            else:
-                # far below the step's best: combine exactly in log space
-                yl = ys[j] if ex[j] else (ys[j] + math.log(u[j]) if u[j] > 0.0 else -np.inf)
-                v = _logaddexp(xs[j], yl) + log_emit[t, j]
+            v = lp[j] + log_emit[t, j]
             la[t, j] = v
             if v > m:
                 m = v
@@ -463,6 +490,97 @@ def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_p
         term_post[0, j] = 0.0
         enter_post[0, j] = la[0, j]
     return True
+
+
+# ----------------------------------------------------------------------------------------------
+# online filtering: one step of the forward pass at a time (the tracker)
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _online_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp):
+    """``lp[j] = log sum_i exp(la_prev_i) M_t[i, j]`` (t >= 1) or ``log Init_{START, j}`` (t = 0), up to a
+    common constant, from step t's logits ``il, tl (K,)``; ``work (9, K)`` and ``ex (K,)`` scratch.
+    Returns False when no phase is reachable.  The same arithmetic as :func:`_forward`'s step t."""
+    k = il.shape[0]
+    if t == 0:
+        ls0 = work[0]
+        for j in range(k):
+            ls0[j] = _log_sigmoid(il[j])
+        logz = _row_logz(logW, k, ls0)
+        if logz == -np.inf:
+            return False
+        for j in range(k):
+            lp[j] = logW[k, j] + ls0[j] - logz
+        return True
+    st, logsig, lq, l1b = work[0], work[1], work[2], work[3]
+    lm = _prep_step(il, tl, W, logW, st, logsig, lq, l1b)
+    sh = _predict_step(la_prev, lq, l1b, logsig, st, lm, W, logW, pred_ptr, pred_idx, work[4], work[5], work[6],
+                       work[7], ex, lp)
+    return sh > -np.inf
+
+
+@numba.njit(cache=True)
+def _online_step(t, la_prev, le, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp, la):
+    """Step t of the forward pass: ``lp`` as :func:`_online_predict`, then ``la = lp + le - max`` (the
+    filtered log alpha, max-normalised, exactly :func:`_forward`'s ``la[t]``).  Returns the max (the
+    step's log normaliser, ``-inf`` when the data are impossible)."""
+    k = le.shape[0]
+    if not _online_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp):
+        return -np.inf
+    m = -np.inf
+    for j in range(k):
+        v = lp[j] + le[j]
+        la[j] = v
+        if v > m:
+            m = v
+    if m == -np.inf:
+        return -np.inf
+    for j in range(k):
+        la[j] -= m
+    return m
+
+
+@numba.njit(cache=True)
+def _online_run(le, il, tl, W, logW, pred_ptr, pred_idx, pred, filt, inc):
+    """:func:`_online_step` over every row: ``pred (N, K)`` predictive and ``filt (N, K)`` filtered
+    probabilities, ``inc (N,)`` log p(x_t | x_<t); returns the number of steps done (< N: impossible)."""
+    n, k = le.shape
+    work = np.empty((9, k))
+    ex = np.empty(k, dtype=np.bool_)
+    lp = np.empty(k)
+    la_prev = np.zeros(k)
+    la = np.empty(k)
+    lse_prev = 0.0
+    for t in range(n):
+        m = _online_step(t, la_prev, le[t], il[t], tl[t], W, logW, pred_ptr, pred_idx, work, ex, lp, la)
+        if m == -np.inf:
+            return t
+        _normalise_log(lp, pred[t])
+        lse = _normalise_log(la, filt[t])
+        inc[t] = m + lse - (lse_prev if t > 0 else 0.0)
+        lse_prev = lse
+        for j in range(k):
+            la_prev[j] = la[j]
+    return n
+
+
+@numba.njit(cache=True)
+def _normalise_log(x, out):
+    """``out = exp(x - max x) / sum``; returns ``log sum_j exp(x_j)``."""
+    k = x.shape[0]
+    mx = -np.inf
+    for j in range(k):
+        if x[j] > mx:
+            mx = x[j]
+    s = 0.0
+    for j in range(k):
+        e = math.exp(x[j] - mx) if mx > -np.inf else 0.0
+        out[j] = e
+        s += e
+    for j in range(k):
+        out[j] /= s
+    return mx + math.log(s)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -646,7 +764,16 @@ def _validate(log_emit, init_logit, term_logit, allowed, pi):
         raise ValueError("log_emit must not contain +inf")
     il = _as_float_2d("init_logit", init_logit, (n, k))
     tl = _as_float_2d("term_logit", term_logit, (n, k))
+    W, logW = transition_weights(allowed, pi, k)
+    return le, il, tl, W, logW
+
+
+def transition_weights(allowed, pi, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Checked ``W = allowed * pi`` with each row scaled to max 1, and ``log W`` (``-inf`` where forbidden):
+    shapes (K + 1, K), row K the START."""
     al = np.asarray(allowed)
+    if k is None:
+        k = al.shape[1] if al.ndim == 2 else -1
     if al.shape != (k + 1, k):
         raise ValueError(f"allowed must have shape (K + 1, K) = {(k + 1, k)}, got {al.shape}")
     if al.dtype != np.bool_:
@@ -663,7 +790,7 @@ def _validate(log_emit, init_logit, term_logit, allowed, pi):
     W = np.ascontiguousarray(W / np.where(rmax > 0, rmax, 1.0)[:, None])
     with np.errstate(divide="ignore"):
         logW = np.log(W)
-    return le, il, tl, W, logW
+    return W, logW
 
 
 def _csr(mask):
@@ -795,3 +922,36 @@ def log_likelihood_and_viterbi(log_emit, init_logit, term_logit, allowed, pi,
     ll = _run_forward(le, il, tl, W, logW, pieces)[0]
     path, logp = _run_viterbi(le, il, logW, pieces, min_steps)
     return ll, path, logp
+
+
+def filtered(log_emit, init_logit, term_logit, allowed, pi) -> tuple[np.ndarray, float]:
+    """The forward pass's normalised messages ``P(rho_t = j | data of steps 0..t)``, shape (N, K), and the
+    log-likelihood (``-inf``, with every row NaN, when no path is possible)."""
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
+    ll, (_, _, _, la) = _run_forward(le, il, tl, W, logW)
+    if ll == -np.inf:
+        return np.full(le.shape, np.nan), ll
+    out = np.exp(la - la.max(axis=1, keepdims=True))
+    return out / out.sum(axis=1, keepdims=True), ll
+
+
+def predecessors(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(ptr, idx)`` of each phase's possible predecessors (START left out), from ``W (K + 1, K)``."""
+    k = W.shape[1]
+    return _csr((W[:k] > 0).T)
+
+
+def online_filter(log_emit, init_logit, term_logit, allowed, pi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The online filter over a whole demo, one step at a time: ``pred (N, K)`` with row t
+    ``P(rho_t | steps 0..t-1, s_t)`` (before step t's emission), ``filt (N, K)`` with row t
+    ``P(rho_t | steps 0..t)``, ``inc (N,)`` ``log p(x_t | x_<t)``; rows from an impossible step on are NaN."""
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
+    n, k = le.shape
+    ptr, idx = predecessors(W)
+    pred = np.full((n, k), np.nan)
+    filt = np.full((n, k), np.nan)
+    inc = np.full(n, np.nan)
+    done = _online_run(le, il, tl, W, logW, ptr, idx, pred, filt, inc)
+    if done < n:
+        inc[done] = -np.inf
+    return pred, filt, inc
