@@ -62,7 +62,9 @@ __all__ = [
     "generate",
     "over_bin",
     "parse_scenario",
+    "physics_step",
     "simulate",
+    "state_vectors",
 ]
 
 DOMAIN = "blocksort"
@@ -200,9 +202,7 @@ class _Script:
         rho, sigma = 0.8, 0.0008
         for i in range(1, T):
             noise[i] = rho * noise[i - 1] + self.rng.normal(0.0, sigma * np.sqrt(1 - rho**2), 2)
-        e = e + noise
-        e[:, 0] = np.clip(e[:, 0], TABLE_X[0], TABLE_X[1])
-        e[:, 1] = np.clip(e[:, 1], TABLE_Y[0], TABLE_Y[1])
+        e = clip_to_table(e + noise)
         k = np.array([*self.k, self.k[-1]], dtype=float)
         return e, k, [*self.labels, self.labels[-1]]
 
@@ -220,6 +220,25 @@ def _sample_in_start(rng: np.random.Generator) -> np.ndarray:
     return np.asarray(START_CENTRE) + r * np.array([np.cos(a), np.sin(a)])
 
 
+def physics_step(e: np.ndarray, e_next: np.ndarray, k: float, b: np.ndarray, holding: bool
+                 ) -> tuple[np.ndarray, bool, str | None]:
+    """The block over one step: gripper ``e (2,)`` -> ``e_next (2,)`` with command ``k``, block at ``b (2,)``.
+
+    Returns the block's next position, whether the gripper holds it after the step, and the colour of the
+    bin it was dropped into during the step (None: not dropped into a bin). The one physics of the domain:
+    the demonstrator (:func:`simulate`) and the environment (:class:`itmcd_cli.sim.env.BlockSortEnv`) both
+    step through it.
+    """
+    if k >= 0.5 and (holding or np.linalg.norm(e - b) <= GRASP_RADIUS):
+        return b + (e_next - e), True, None
+    if holding:
+        colour = over_bin(e)
+        if colour is not None:
+            c = _BIN_XY[colour]
+            return np.clip(b, c - _BIN_INTERIOR, c + _BIN_INTERIOR), False, colour
+    return b.copy(), False, None
+
+
 def _physics(e: np.ndarray, k: np.ndarray, b0: np.ndarray, held0: bool) -> tuple[np.ndarray, np.ndarray, str | None]:
     """Block positions (T, 2) and holding flags (T,) for gripper path ``e`` and commands ``k``."""
     T = e.shape[0]
@@ -228,21 +247,26 @@ def _physics(e: np.ndarray, k: np.ndarray, b0: np.ndarray, held0: bool) -> tuple
     b[0], holding[0] = b0, held0
     dropped_in: str | None = None
     for t in range(T - 1):
-        de = e[t + 1] - e[t]
-        if k[t] >= 0.5 and (holding[t] or np.linalg.norm(e[t] - b[t]) <= GRASP_RADIUS):
-            holding[t + 1] = True
-            b[t + 1] = b[t] + de
-        elif holding[t]:
-            colour = over_bin(e[t])
-            if colour is not None:
-                c = _BIN_XY[colour]
-                b[t + 1] = np.clip(b[t], c - _BIN_INTERIOR, c + _BIN_INTERIOR)
-                dropped_in = colour
-            else:
-                b[t + 1] = b[t]
-        else:
-            b[t + 1] = b[t]
+        b[t + 1], holding[t + 1], colour = physics_step(e[t], e[t + 1], k[t], b[t], bool(holding[t]))
+        dropped_in = colour or dropped_in
     return b, holding, dropped_in
+
+
+def clip_to_table(e: np.ndarray) -> np.ndarray:
+    """Gripper positions ``(..., 2)`` kept on the table."""
+    e = np.array(e, dtype=float)
+    e[..., 0] = np.clip(e[..., 0], TABLE_X[0], TABLE_X[1])
+    e[..., 1] = np.clip(e[..., 1], TABLE_Y[0], TABLE_Y[1])
+    return e
+
+
+def state_vectors(e: np.ndarray, b: np.ndarray, colour: np.ndarray) -> np.ndarray:
+    """States ``(T, 11)`` (:data:`STATE_NAMES`) from gripper ``e (T, 2)``, block ``b (T, 2)``, colour (3,)."""
+    e, b = np.atleast_2d(e), np.atleast_2d(b)
+    T = e.shape[0]
+    d_bins = [np.linalg.norm(e - _BIN_XY[c], axis=1) for c in ("red", "green", "blue")]
+    d_block = np.linalg.norm(e - b, axis=1)
+    return np.column_stack([e, b, np.tile(colour, (T, 1)), *d_bins, d_block])
 
 
 def simulate(scenario: str, rng: np.random.Generator) -> Episode:
@@ -288,9 +312,7 @@ def simulate(scenario: str, rng: np.random.Generator) -> Episode:
         raise RuntimeError(f"blocksort demonstrator dropped the block in {dropped_in!r}")  # pragma: no cover
 
     T = e.shape[0]
-    d_bins = [np.linalg.norm(e - _BIN_XY[c], axis=1) for c in ("red", "green", "blue")]
-    d_block = np.linalg.norm(e - b, axis=1)
-    states = np.column_stack([e, b, np.tile(colour, (T, 1)), *d_bins, d_block])
+    states = state_vectors(e, b, colour)
     de = np.zeros((T, 2))
     de[:-1] = np.diff(e, axis=0)
     actions = np.column_stack([de, k])
