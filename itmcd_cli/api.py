@@ -41,8 +41,8 @@ __all__ = [
     "PRESETS", "DEFAULT_PRESET", "Preset", "get_preset",
     "read_candidates", "read_scores", "parse_hyper", "CRITERIA", "PENALTIES", "NO_UPDATE", "plot_selection",
     "fsa", "objective_drop", "write_model", "write_views", "plot",
-    "inspect", "ingest", "cut", "init", "score", "correct", "select", "export", "simulate",
-    "IngestResult", "InitResult", "CorrectResult", "SelectResult", "ExportResult",
+    "inspect", "ingest", "cut", "init", "score", "correct", "select", "export", "simulate", "track", "rollout",
+    "IngestResult", "InitResult", "CorrectResult", "SelectResult", "ExportResult", "TrackResult", "RolloutResult",
 ]
 
 PathLike = str | Path
@@ -539,3 +539,190 @@ def simulate(domain: str, variant: str, *, n: int, seed: int, out: PathLike, fmt
     with output_dir(Path(out), force=force) as tmp:
         write_dataset(tmp, episodes, domain=domain, fmt=fmt)
     return Path(out)
+
+
+# ---------------------------------------------------------------- online tracking and closed-loop execution
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """The tracker over each demo of a source: ``tracks[i]`` (:class:`itmcd_cli.model.tracking.Track`) for
+    ``demos[i]``; ``viterbi_agreement[i]``: share of steps whose filtered most probable phase is the offline
+    Viterbi path's."""
+
+    model: Model
+    demos: list[Demo]
+    tracks: list
+    viterbi_agreement: list[float]
+
+    def rows(self):
+        """One dict per step: demo, t (step index), time (s, of s_t), phase (node id), name, p (its filtered
+        probability), predicted (node id of the predictive argmax), filtered / predicted / term (per node,
+        node order), loglik (log p(step | past))."""
+        ids = [nd.id for nd in self.model.nodes]
+        names = [nd.name for nd in self.model.nodes]
+        for demo, tr in zip(self.demos, self.tracks, strict=True):
+            for t in range(tr.phase.shape[0]):
+                ph = int(tr.phase[t])
+                yield {"demo": demo.id, "t": t, "time": float(demo.t[t]),
+                       "phase": ids[ph] if ph >= 0 else None, "name": names[ph] if ph >= 0 else None,
+                       "p": float(tr.filtered[t, ph]) if ph >= 0 else None,
+                       "predicted": ids[int(np.nanargmax(tr.predicted[t]))] if ph >= 0 else None,
+                       "filtered": [float(x) for x in tr.filtered[t]],
+                       "predicted_p": [float(x) for x in tr.predicted[t]],
+                       "term": [float(x) for x in tr.term[t]], "loglik": float(tr.loglik[t])}
+
+    def lines(self) -> list[str]:
+        out = []
+        names = [nd.name for nd in self.model.nodes]
+        for r in self.rows():
+            if r["phase"] is None:
+                out.append(f"{r['demo']} {r['t']:>5} {r['time']:8.2f}s  lost (no phase explains the data)")
+                continue
+            i = names.index(r["name"])
+            pred = names[[nd.id for nd in self.model.nodes].index(r["predicted"])]
+            out.append(f"{r['demo']} {r['t']:>5} {r['time']:8.2f}s  {r['name']:<12} p {r['p']:.3f}  "
+                       f"predicted {pred:<12} term {r['term'][i]:.3f}  loglik {r['loglik']:9.2f}")
+        for demo, agree in zip(self.demos, self.viterbi_agreement, strict=True):
+            out.append(f"{demo.id}: filtered phase = offline Viterbi on {100 * agree:.1f}% of steps")
+        return out
+
+
+def track(model: PathLike | Model, source: PathLike, *, mapping: PathLike | None = None) -> TrackResult:
+    """Replay demos through the online tracker (:class:`itmcd_cli.model.tracking.Tracker`): ``source`` a demo
+    set folder, or a recording (MCAP, bag, CSV, HDF5) read with ``mapping`` as ``ingest`` would."""
+    from itmcd_cli.model.starhmm import fsa_structure, prepare, viterbi
+    from itmcd_cli.model.task import check_demos
+    from itmcd_cli.model.tracking import Tracker
+
+    m = model if isinstance(model, Model) else read_model(_model_file(model))
+    src = Path(source)
+    if src.is_dir() and (src / "manifest.yaml").exists():
+        ds, where = read_demoset(src), f"{src}/manifest.yaml"
+    else:
+        if mapping is None:
+            raise ItmcdError("a recording needs --mapping MAP (or give a demo set folder)", where=str(src))
+        from itmcd_cli.ingest.source import read_demos
+
+        ds, _ = read_demos([src], Path(mapping))
+        where = str(mapping)
+    check_demos(m, ds, where)
+    demos = [d for d in ds.demos if d.steps >= 2]
+    tracker = Tracker(m)
+    tracks = [tracker.replay(d.states, d.actions) for d in demos]
+    paths = viterbi(m.nodes, fsa_structure(m), prepare(m, demos)) if demos else []
+    agree = [float(np.mean(tr.phase == p)) for tr, (p, _) in zip(tracks, paths, strict=True)]
+    return TrackResult(m, demos, tracks, agree)
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    out: Path
+    report: dict
+    episodes: list
+    warnings: list[str]
+
+    @property
+    def success_rate(self) -> float:
+        return float(self.report["success_rate"])
+
+
+def _phase_runs(m: Model, phase: np.ndarray) -> list[dict]:
+    runs = []
+    for i, p in enumerate(phase):
+        if i == 0 or phase[i - 1] != p:
+            runs.append({"node": int(m.nodes[p].id), "name": m.nodes[p].name, "steps": 0})
+        runs[-1]["steps"] += 1
+    return runs
+
+
+def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike, sim: str = "blocksort",
+            stochastic: bool = False, time_limit_s: float = 40.0, demos: PathLike | None = None,
+            lost_margin: float = 50.0, pictures: bool = True, force: bool = False,
+            command: str | None = None) -> RolloutResult:
+    """Execute a model in a simulated environment ``n`` times (episode seeds ``seed .. seed + n - 1``): each
+    step the tracker's predictive phase acts with its node's policy (its mean; ``stochastic``: a draw); an
+    episode ends on success, on the time limit or ``lost`` (:mod:`itmcd_cli.model.execute`). The lost
+    threshold is the lowest best-node log emission of any step of ``demos`` (default: the demo sets the model
+    was trained on, when they can be read) minus ``lost_margin`` nats; without demos only impossible steps
+    are lost. Writes ``out/report.json`` (schemas/rollout.schema.json), per episode ``episode_<seed>.npz``
+    (states, actions, phase) and ``timeline_<seed>.png``."""
+    from itmcd_cli.io.files import validate
+    from itmcd_cli.model.execute import execute, lowest_best_emission
+    from itmcd_cli.model.task import check_demos
+    from itmcd_cli.sim.env import ENVIRONMENTS
+
+    mpath = _model_file(model)
+    m = read_model(mpath)
+    if sim not in ENVIRONMENTS:
+        raise ItmcdError(f"unknown environment {sim!r}; known: {', '.join(ENVIRONMENTS)}", where="--sim")
+    if n < 1:
+        raise ItmcdError(f"must be >= 1, got {n}", where="--n")
+    if not time_limit_s > 0:
+        raise ItmcdError(f"must be > 0, got {time_limit_s}", where="--time-limit")
+    env = ENVIRONMENTS[sim](time_limit_s)
+    try:
+        env.check_scenario(scenario)
+    except ValueError as exc:
+        raise ItmcdError(str(exc), where="--scenario") from None
+    for what, mine, theirs in (("state", m.state_names, env.state_names), ("action", m.action_names,
+                                                                           env.action_names)):
+        if tuple(mine) != tuple(theirs):
+            raise ItmcdError(f"{what} names {list(mine)} differ from the {sim} environment's {list(theirs)}",
+                             where=str(mpath), field=f"$.{what}_names")
+    if m.rate_hz is not None and not np.isclose(float(m.rate_hz), env.rate_hz):
+        raise ItmcdError(f"the model was trained at {m.rate_hz:g} Hz, the {sim} environment steps at "
+                         f"{env.rate_hz:g} Hz", where=str(mpath), field="$.rate_hz")
+    for i, nd in enumerate(m.nodes):
+        if nd.policy is None:
+            raise ItmcdError(f"node {nd.name!r} has no policy: it cannot act", where=str(mpath),
+                             field=f"$.nodes[{i}].policy")
+    check_output(Path(out), force=force)
+    notes, sets = [], []
+    if demos is not None:
+        sets = [Path(demos)]
+    else:
+        sets = [Path(t["path"]) for t in m.trained_on if t.get("path") and (Path(t["path"]) / "manifest.yaml").exists()]
+    threshold = -np.inf
+    if sets:
+        train = []
+        for p in sets:
+            ds = read_demoset(p)
+            check_demos(m, ds, f"{p}/manifest.yaml")
+            train += [d for d in ds.demos if d.steps >= 2]
+        threshold = lowest_best_emission(m, train) - float(lost_margin)
+    else:
+        notes.append("no training demos to calibrate 'lost' (give --demos SET): only impossible steps end an "
+                     "episode as lost")
+    seeds = list(range(int(seed), int(seed) + int(n)))
+    eps = execute(m, env, scenario, seeds, stochastic=stochastic, lost_threshold=threshold)
+    episodes = []
+    for ep in eps:
+        entry = {"seed": ep.seed, "success": ep.success, "steps": ep.steps, "end": ep.end, "lost_at": ep.lost_at,
+                 "phases": _phase_runs(m, ep.phase)}
+        if pictures:
+            entry["timeline"] = f"timeline_{ep.seed}.png"
+        episodes.append(entry)
+    ends = {e: sum(ep.end == e for ep in eps) for e in ("success", "timeout", "lost")}
+    prov = provenance([mpath, *sets], command=_cmd(command, "rollout"), seed=seed)
+    report = {"format": "itmcd.rollout/1", "success_rate": ends["success"] / len(eps),
+              "model": {"name": m.name, "path": str(mpath), "sha256": sha256_file(mpath)}, "sim": sim,
+              "scenario": scenario, "stochastic": bool(stochastic), "time_limit_s": float(time_limit_s),
+              "lost_threshold": float(threshold) if np.isfinite(threshold) else None, "ends": ends,
+              "episodes": episodes, "provenance": prov}
+    validate(report, "rollout", "report.json")
+    with output_dir(Path(out), force=force) as tmp:
+        (tmp / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+        for ep in eps:
+            np.savez_compressed(tmp / f"episode_{ep.seed}.npz", states=ep.states, actions=ep.actions,
+                                phase=np.array([m.nodes[p].id for p in ep.phase], dtype=np.int64),
+                                max_log_emit=ep.max_log_emit)
+        if pictures:
+            from itmcd_cli.io import plots
+
+            for ep in eps:
+                demo = Demo(f"{scenario}_{ep.seed}", np.arange(ep.states.shape[0]) / env.rate_hz, ep.states,
+                            ep.actions)
+                plots.timeline(m, demo, [m.nodes[p].id for p in ep.phase], tmp / f"timeline_{ep.seed}.png",
+                               f"{m.name} on {scenario}, seed {ep.seed}: {ep.end} after {ep.steps} steps")
+    return RolloutResult(Path(out), report, eps, notes)

@@ -364,6 +364,70 @@ def plot_cmd(
     typer.echo(f"wrote {len(files)} pictures to {out}")
 
 
+@app.command("track")
+@guarded
+def track_cmd(
+    model: ModelOpt,
+    src: Annotated[Path, typer.Argument(help="A demo set folder, or a recording (.mcap, rosbag2 folder, .bag, .csv, "
+                                             ".hdf5) read with --mapping.")],
+    mapping: Annotated[Path | None, typer.Option("--mapping", help="Mapping YAML for a recording.")] = None,
+    json_out: Annotated[bool, typer.Option("--json", metavar="", help="One JSON object per step (JSON lines): "
+                                           "phase, filtered and predictive probabilities, termination "
+                                           "probabilities, loglik.")] = False,
+) -> None:
+    """Replay demos through the online phase tracker: one line per step with the most probable phase given the
+    data up to that step (the forward pass's filtered probability), the phase predicted before the step's
+    action, the current phase's termination probability and the step's log-likelihood; then, per demo, how
+    often the filtered phase agrees with the offline Viterbi path.
+
+    Example: itmcd track --model out/R/model.yaml data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml
+    """
+    res = api.track(model, src, mapping=mapping)
+    if json_out:
+        for row in res.rows():
+            echo_json(row)
+    else:
+        for line in res.lines():
+            typer.echo(line)
+
+
+@app.command("rollout")
+@guarded
+def rollout_cmd(
+    model: ModelOpt,
+    scenario: Annotated[str, typer.Option("--scenario", help="<colour>[-left|-right][-held], e.g. red, red-left.")],
+    out: OutOpt,
+    sim: Annotated[str, typer.Option("--sim", help="Environment: blocksort.")] = "blocksort",
+    n: Annotated[int, typer.Option("--n", "-n", help="Episodes (seeds SEED .. SEED+N-1).")] = 20,
+    seed: Seed = 0,
+    stochastic: Annotated[bool, typer.Option("--stochastic", metavar="", help="Sample each action from the "
+                                             "node's policy (default: its mean).")] = False,
+    time_limit: Annotated[float, typer.Option("--time-limit", help="Seconds per episode.")] = 40.0,
+    demos: Annotated[Path | None, typer.Option("--demos", "-d", help="Demo set calibrating 'lost' (default: "
+                                               "the sets the model was trained on).")] = None,
+    lost_margin: Annotated[float, typer.Option("--lost-margin", help="Nats below the worst training step's best "
+                                               "node emission at which a step is 'lost'.")] = 50.0,
+    force: Force = False,
+) -> None:
+    """Execute a model in a simulator: each step the online tracker's predicted phase acts with its node's
+    policy; an episode ends on success, on the time limit, or lost (no node explains the observed transition).
+    Writes OUT/report.json (success rate, per episode seed, steps, end), a timeline picture and the
+    trajectory (npz) per episode.
+
+    Example: itmcd rollout --model out/R/model.yaml --sim blocksort --scenario red --n 2 --seed 0 --out out/rollout
+    """
+    res = api.rollout(model, scenario=scenario, n=n, seed=seed, out=out, sim=sim, stochastic=stochastic,
+                      time_limit_s=time_limit, demos=demos, lost_margin=lost_margin, force=force,
+                      command=command_line())
+    warn(res.warnings)
+    for ep in res.report["episodes"]:
+        phases = " ".join(f"{p['name']}x{p['steps']}" for p in ep["phases"])
+        typer.echo(f"seed {ep['seed']:>4}  {ep['end']:<8} {ep['steps']:>4} steps  {phases}")
+    ends = res.report["ends"]
+    typer.echo(f"success rate {res.success_rate:.2f} ({ends['success']} success, {ends['timeout']} timeout, "
+               f"{ends['lost']} lost); wrote {out}")
+
+
 class SimFormat(str, Enum):
     mcap = "mcap"
     csv = "csv"

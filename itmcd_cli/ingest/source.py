@@ -199,8 +199,20 @@ def ingest(
     """Read every source, resample each into a demo, write the demo set to ``out`` atomically."""
     if not sources:
         raise ItmcdError("no sources given", where="SRC")
-    m = load_mapping(mapping)
+    load_mapping(mapping)  # a bad mapping is reported before an existing output
     check_output(out, force=force)
+    ds, warnings = read_demos(sources, mapping, strict=strict, quiet=quiet, command=command)
+    with output_dir(Path(out), force=force) as tmp:
+        write_demoset(tmp, ds)
+    return IngestResult(ds, warnings)
+
+
+def read_demos(sources: list[Path], mapping: Path, *, strict: bool = False, quiet: bool = True,
+               command: str | None = None) -> tuple[DemoSet, list[str]]:
+    """Read and resample every source into an in-memory demo set (what :func:`ingest` writes)."""
+    if not sources:
+        raise ItmcdError("no sources given", where="SRC")
+    m = load_mapping(mapping)
     ids: dict[str, Path] = {}
     for src in sources:
         if not _exists(src):
@@ -235,8 +247,4 @@ def ingest(
         tuple(label_names) if m.labels is not None else None,
         prov,
     )
-    with output_dir(Path(out), force=force) as tmp:
-        write_demoset(tmp, ds)
-    return IngestResult(ds, warnings)
-
-
+    return ds, warnings

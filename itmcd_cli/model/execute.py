@@ -1,0 +1,119 @@
+"""Closed-loop execution of a task model in an environment (pure math; the environment is any object with
+``reset(scenario, seed) -> state``, ``step(action) -> state``, ``success``, ``timeout``, ``max_steps``).
+
+Per step t, at state s_t:
+
+1. the tracker's predictive distribution P(rho_t | s_0..s_t, a_0..a_{t-1}) (:mod:`itmcd_cli.model.tracking`)
+   picks the acting node, its argmax (the FSA's switch: a phase changes when the tracker says the current
+   node has terminated and another initiated);
+2. that node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi));
+3. the environment returns s_{t+1}; the tracker takes the step (s_t, a_t, s_{t+1}).
+
+The episode ends with ``success`` (the environment's test), ``timeout`` (its time limit), or ``lost``: no node
+explains the observed transition, i.e. the largest per-node log emission of the step,
+max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller derives it from
+the training demos: the lowest such value on any training step, minus a margin), or the step is impossible
+under every phase the FSA allows (the forward pass's probability 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from itmcd_cli.model.task import Model
+from itmcd_cli.model.tracking import Tracker
+
+ENDS = ("success", "timeout", "lost")
+
+
+@dataclass
+class Episode:
+    """One rollout: ``states (T, n)``, ``actions (T, m)`` (last row repeats the last action), ``phase (T-1,)``
+    (the acting phase index of each step), ``filtered (T-1,)`` (argmax of the filtered distribution),
+    ``max_log_emit (T-1,)``; ``end`` one of :data:`ENDS`."""
+
+    seed: int
+    end: str
+    states: np.ndarray
+    actions: np.ndarray
+    phase: np.ndarray
+    filtered: np.ndarray
+    max_log_emit: np.ndarray
+    lost_at: int | None = None
+    notes: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return int(self.phase.shape[0])
+
+    @property
+    def success(self) -> bool:
+        return self.end == "success"
+
+
+def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+    pol = model.nodes[i].policy
+    mean = pol.K @ s + pol.k
+    if rng is None:
+        return mean
+    return rng.multivariate_normal(mean, pol.Sigma)
+
+
+def lowest_best_emission(model: Model, demos) -> float:
+    """min over the steps of ``demos`` of max_i log emission: the worst step the model explains in training."""
+    tracker = Tracker(model)
+    worst = np.inf
+    for d in demos:
+        rep = tracker.replay(d.states, d.actions)
+        worst = min(worst, float(rep.log_emit.max(axis=1).min()))
+    return worst
+
+
+def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool = False,
+                lost_threshold: float = -np.inf, tracker: Tracker | None = None) -> Episode:
+    """One episode of ``scenario`` from ``env.reset(scenario, seed)`` (see the module docstring)."""
+    tracker = tracker or Tracker(model)
+    tracker.reset()
+    rng = np.random.default_rng([seed, 1]) if stochastic else None
+    s = np.asarray(env.reset(scenario, seed), float)
+    states, actions, phases, filt, best = [s], [], [], [], []
+    end, lost_at = "timeout", None
+    for _t in range(env.max_steps):
+        pred = tracker.predict(s)
+        if not np.isfinite(pred).all():
+            end, lost_at = "lost", len(phases)
+            break
+        i = int(np.argmax(pred))
+        a = policy_action(model, i, s, rng)
+        s1 = np.asarray(env.step(a), float)
+        step = tracker.update(s, a, s1)
+        phases.append(i)
+        actions.append(a)
+        states.append(s1)
+        filt.append(step.phase)
+        best.append(float(np.max(step.log_emit)))
+        s = s1
+        if not np.isfinite(step.loglik) or best[-1] < lost_threshold:
+            end, lost_at = "lost", len(phases) - 1
+            break
+        if env.success:
+            end = "success"
+            break
+    m = model.m
+    acts = np.array(actions).reshape(-1, m)
+    acts = np.vstack([acts, acts[-1:] if len(acts) else np.zeros((1, m))])
+    return Episode(seed, end, np.array(states), acts, np.array(phases, dtype=np.int64),
+                   np.array(filt, dtype=np.int64), np.array(best), lost_at)
+
+
+def execute(model: Model, env, scenario: str, seeds, *, stochastic: bool = False,
+            lost_threshold: float = -np.inf) -> list[Episode]:
+    """One :func:`run_episode` per seed. Every node needs a policy."""
+    missing = [nd.name for nd in model.nodes if nd.policy is None]
+    if missing:
+        raise ValueError(f"nodes without a policy cannot act: {', '.join(missing)}")
+    tracker = Tracker(model)
+    return [run_episode(model, env, scenario, int(sd), stochastic=stochastic, lost_threshold=lost_threshold,
+                        tracker=tracker) for sd in seeds]
