@@ -1,0 +1,172 @@
+"""Closed-loop execution: a hand-built block-sorting model that must succeed and one that must time out;
+report.json against its schema; `itmcd rollout` and `itmcd track` bad input (exit 2, one line, nothing written)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from itmcd_cli import api
+from itmcd_cli.io.model_file import write_model
+from itmcd_cli.model.execute import execute
+from itmcd_cli.model.task import Dynamics, Features, Model, Node, Policy
+from itmcd_cli.sim import blocksort as bs
+from itmcd_cli.sim.env import BlockSortEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+NAMES = bs.STATE_NAMES
+IX = {nm: i for i, nm in enumerate(NAMES)}
+
+
+def weights(const: float = 0.0, **coef) -> np.ndarray:
+    """Classifier weights over phi = [1, s] (features: mean 0, scale 1)."""
+    w = np.zeros(len(NAMES) + 1)
+    w[0] = const
+    for nm, c in coef.items():
+        w[1 + IX[nm]] = c
+    return w
+
+
+def go_to(target, k: float, gain: float = 0.3, follow_block: bool = False) -> Policy:
+    """de = gain (target - e) (target the block when ``follow_block``), gripper command k."""
+    K = np.zeros((3, len(NAMES)))
+    K[0, IX["e_x"]] = K[1, IX["e_y"]] = -gain
+    kk = np.array([0.0, 0.0, k])
+    if follow_block:
+        K[0, IX["b_x"]] = K[1, IX["b_y"]] = gain
+    else:
+        kk[:2] = gain * np.asarray(target)
+    return Policy(K, kk, 1e-6 * np.eye(3))
+
+
+def dynamics(carry: bool) -> Dynamics:
+    n = len(NAMES)
+    B = np.zeros((n, 3))
+    B[0, 0] = B[1, 1] = 1.0
+    if carry:
+        B[2, 0] = B[3, 1] = 1.0
+    Sig = np.diag([1e-6] * 7 + [1e-3] * 4)
+    return Dynamics(np.eye(n), B, Sig)
+
+
+def hand_model(return_to=bs.START_CENTRE, name="hand") -> Model:
+    """grasp (reach the block, open) -> sort_red (closed, to the red bin) -> return (open, to ``return_to``)."""
+    nodes = (
+        Node(0, "grasp", weights(-5.0), weights(12.0, d_block=-2000.0), dynamics(False),
+             go_to(None, 0.0, follow_block=True)),
+        Node(1, "sort_red", weights(-3.0, d_red=30.0), weights(12.0, d_red=-2000.0), dynamics(True),
+             go_to(bs.BIN_CENTRES["red"], 1.0)),
+        Node(2, "return", weights(5.0), weights(-20.0), dynamics(False), go_to(return_to, 0.0)),
+    )
+    feats = Features(np.zeros(len(NAMES)), np.ones(len(NAMES)))
+    return Model(name, NAMES, bs.ACTION_NAMES, feats, nodes, ((0, 1), (1, 2)), (0,), rate_hz=bs.RATE_HZ)
+
+
+def test_hand_built_model_succeeds():
+    eps = execute(hand_model(), BlockSortEnv(), "red", range(10))
+    assert [e.end for e in eps] == ["success"] * 10
+    for e in eps:
+        runs = [int(p) for i, p in enumerate(e.phase) if i == 0 or e.phase[i - 1] != p]
+        assert runs == [0, 1, 2], runs  # grasp, sort, return: the FSA walked in order
+        assert e.steps < BlockSortEnv().max_steps
+
+
+def test_hand_built_model_that_returns_elsewhere_times_out():
+    eps = execute(hand_model(return_to=(0.9, 0.1)), BlockSortEnv(time_limit_s=20.0), "red", range(3))
+    assert [e.end for e in eps] == ["timeout"] * 3
+    assert all(e.steps == 200 for e in eps)
+
+
+def test_a_model_for_red_fails_on_green():
+    """The red model sorts a green block into the red bin: never a success."""
+    eps = execute(hand_model(), BlockSortEnv(time_limit_s=20.0), "green", range(3))
+    assert not any(e.success for e in eps)
+
+
+def test_lost_when_no_node_explains_a_step():
+    eps = execute(hand_model(), BlockSortEnv(), "red", [0], lost_threshold=1e9)
+    assert eps[0].end == "lost" and eps[0].lost_at == 0
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("m")
+    write_model(d / "model.yaml", hand_model())
+    return d / "model.yaml"
+
+
+def test_rollout_report_matches_its_schema(model_file, tmp_path):
+    res = api.rollout(model_file, scenario="red", n=3, seed=5, out=tmp_path / "ro")
+    doc = json.loads((tmp_path / "ro" / "report.json").read_text())
+    schema = json.loads((ROOT / "schemas" / "rollout.schema.json").read_text())
+    jsonschema.Draft202012Validator(schema).validate(doc)
+    assert doc["success_rate"] == 1.0 == res.success_rate
+    assert [e["seed"] for e in doc["episodes"]] == [5, 6, 7]
+    assert {"tool", "version", "command", "inputs"} <= set(doc["provenance"])
+    for e in doc["episodes"]:
+        assert (tmp_path / "ro" / e["timeline"]).stat().st_size > 0
+        z = np.load(tmp_path / "ro" / f"episode_{e['seed']}.npz")
+        assert z["states"].shape == (e["steps"] + 1, len(NAMES)) and z["phase"].shape == (e["steps"],)
+    # the schema can fail
+    bad = dict(doc, episodes=[dict(doc["episodes"][0], end="crashed")])
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.Draft202012Validator(schema).validate(bad)
+
+
+def run(*args):
+    env = {k: v for k, v in os.environ.items() if k != "ITMCD_DEBUG"}
+    return subprocess.run([sys.executable, "-m", "itmcd_cli", *map(str, args)], capture_output=True, text=True,
+                          env=env, timeout=300)
+
+
+def test_rollout_unknown_scenario(model_file, tmp_path):
+    r = run("rollout", "--model", model_file, "--scenario", "purple", "--n", "1", "--out", tmp_path / "o")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--scenario" in r.stderr and "purple" in r.stderr
+    assert not (tmp_path / "o").exists() and list(tmp_path.iterdir()) == []
+
+
+def test_rollout_model_with_other_state_names(tmp_path):
+    m = hand_model()
+    m = m.with_(state_names=("x",) + NAMES[1:])
+    write_model(tmp_path / "model.yaml", m)
+    r = run("rollout", "--model", tmp_path / "model.yaml", "--scenario", "red", "--out", tmp_path / "o")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert str(tmp_path / "model.yaml") in r.stderr and "$.state_names" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_rollout_unknown_sim_and_existing_output(model_file, tmp_path):
+    r = run("rollout", "--model", model_file, "--sim", "kitchen", "--scenario", "red", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "--sim" in r.stderr and not (tmp_path / "o").exists()
+    (tmp_path / "o").mkdir()
+    r = run("rollout", "--model", model_file, "--scenario", "red", "--n", "1", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "already exists" in r.stderr and list((tmp_path / "o").iterdir()) == []
+
+
+def test_rollout_cli_prints_episodes(model_file, tmp_path):
+    r = run("rollout", "--model", model_file, "--scenario", "red", "--n", "2", "--seed", "1", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    assert "success rate 1.00" in r.stdout and r.stdout.count("success ") >= 2
+
+
+def test_track_cli_json_and_bad_input(tmp_path):
+    model = ROOT / "data" / "example" / "model.yaml"
+    demos = ROOT / "data" / "example" / "demos"
+    r = run("track", "--model", model, demos, "--json")
+    assert r.returncode == 0, r.stderr
+    rows = [json.loads(line) for line in r.stdout.splitlines()]
+    assert rows and {"demo", "t", "phase", "filtered", "predicted_p", "term", "loglik"} <= set(rows[0])
+    assert all(abs(sum(x["filtered"]) - 1) < 1e-9 for x in rows)
+    r = run("track", "--model", model, ROOT / "data" / "sample" / "csv" / "red_000.csv")  # a recording, no mapping
+    assert r.returncode == 2 and "--mapping" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = run("track", "--model", model, ROOT / "data" / "sample" / "csv" / "red_000.csv", "--mapping",
+            ROOT / "data" / "sample" / "csv" / "mapping.yaml")  # the example model has other state names
+    assert r.returncode == 2 and "$.state_names" in r.stderr and len(r.stderr.strip().splitlines()) == 1
