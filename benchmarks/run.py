@@ -20,6 +20,7 @@ SECTIONS = [
     ("ingest_hdf5", [str(HERE / "bench_ingest_hdf5.py")]),
     ("correct", [str(HERE / "bench_correct.py")]),
     ("score_process", [str(HERE / "bench_score.py")]),
+    ("tracker", [str(HERE / "bench_track.py")]),
 ]
 
 
@@ -39,6 +40,8 @@ def main() -> int:
             return proc.returncode
         text = proc.stdout
         result.update(json.loads(text[text.index("{"):]))
+    if a.only and a.out.exists():  # a partial run updates its sections and keeps the others' keys
+        result = {**json.loads(a.out.read_text()), **result}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

@@ -205,27 +205,32 @@ def _start_scores(log_emit, logW, logsig, delta):
 
 
 @numba.njit(cache=True)
-def _prep_step(il, tl, W, logW, st, logsig, lq, l1b):
-    """One step's pieces of :func:`_prep` from its logits ``il, tl (K,)``: fills ``st = sig[t]``,
-    ``logsig``, ``lq``, ``l1b`` (each (K,)) and returns ``lmax[t]``."""
-    k = il.shape[0]
-    lm = _shifted_sigmoids(il, st, logsig)
+def _prep_step(init_logit, term_logit, t, W, logW, sig, logsig, lq, l1b):
+    """Row t of :func:`_prep`'s pieces from row t of the logits (2-D arrays, row index t): fills
+    ``sig[t]``, ``logsig[t]``, ``lq[t]``, ``l1b[t]`` and returns ``lmax[t]``.
+
+    The same operations, in the same order, as :func:`_prep`'s loop body (and :func:`_predict_step` as
+    :func:`_forward`'s): the online filter's results are the forward pass's, bit for bit (tests/test_tracking.py).
+    The batch loops keep their own inlined copies: calling these per step made the batch forward pass
+    ~25% slower."""
+    k = init_logit.shape[1]
+    lm = _shifted_sigmoids(init_logit[t], sig[t], logsig[t])
     for i in range(k):
         zt = 0.0
         for kk in range(k):
-            zt += W[i, kk] * st[kk]
-        b, ob = _sigmoid_pair(tl[i])
+            zt += W[i, kk] * sig[t, kk]
+        b, ob = _sigmoid_pair(term_logit[t, i])
         if zt >= _Z_RESCUE and b > _P_FLOOR and ob > _P_FLOOR:
-            lq[i] = math.log(b / zt) - lm
-            l1b[i] = math.log(ob)
+            lq[t, i] = math.log(b / zt) - lm
+            l1b[t, i] = math.log(ob)
             continue
         if zt >= _Z_RESCUE:
             lz = lm + math.log(zt)
         else:
-            lz = _row_logz(logW, i, logsig)
-        lb, lob = _log_sigmoid_pair(tl[i])
-        l1b[i] = lob
-        lq[i] = -np.inf if lz == -np.inf else lb - lz
+            lz = _row_logz(logW, i, logsig[t])
+        lb, lob = _log_sigmoid_pair(term_logit[t, i])
+        l1b[t, i] = lob
+        lq[t, i] = -np.inf if lz == -np.inf else lb - lz
     return lm
 
 
@@ -246,24 +251,42 @@ def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
         lq[0, j] = -np.inf
         l1b[0, j] = 0.0
     for t in range(1, n):
-        lmax[t] = _prep_step(init_logit[t], term_logit[t], W, logW, sig[t], logsig[t], lq[t], l1b[t])
+        st = sig[t]
+        lm = _shifted_sigmoids(init_logit[t], st, logsig[t])
+        lmax[t] = lm
+        for i in range(k):
+            zt = 0.0
+            for kk in range(k):
+                zt += W[i, kk] * st[kk]
+            b, ob = _sigmoid_pair(term_logit[t, i])
+            if zt >= _Z_RESCUE and b > _P_FLOOR and ob > _P_FLOOR:
+                lq[t, i] = math.log(b / zt) - lm
+                l1b[t, i] = math.log(ob)
+                continue
+            if zt >= _Z_RESCUE:
+                lz = lm + math.log(zt)
+            else:
+                lz = _row_logz(logW, i, logsig[t])
+            lb, lob = _log_sigmoid_pair(term_logit[t, i])
+            l1b[t, i] = lob
+            lq[t, i] = -np.inf if lz == -np.inf else lb - lz
 
 
 @numba.njit(cache=True)
-def _predict_step(la_prev, lq, l1b, logsig, sig, lmax, W, logW, pred_ptr, pred_idx, src, u, xs, ys, ex, lp):
-    """One step of the forward pass before the emission: ``lp[j] = log sum_i exp(la_prev_i) M_t[i, j]``
-    (``la_prev (K,)`` the previous max-normalised log alpha; ``lq, l1b, logsig, sig (K,)``, ``lmax``: step t's
-    pieces from :func:`_prep_step`; ``src, u, xs, ys, ex (K,)`` scratch). Returns the common shift ``sh``
+def _predict_step(la, tp, lq, l1b, logsig, sig, t, lmax, W, logW, pred_ptr, pred_idx, src, u, xs, ys, ex, lp):
+    """One step of the forward pass before the emission: ``lp[j] = log sum_i exp(la[tp, i]) M_t[i, j]``
+    (``la[tp]`` the previous max-normalised log alpha; rows t of ``lq, l1b, logsig, sig`` and ``lmax``: step
+    t's pieces from :func:`_prep_step`; 2-D arrays and row indices, so no row views are made per step; ``src, u, xs, ys, ex (K,)`` scratch). Returns the common shift ``sh``
     (``-inf``: no phase reachable, ``lp`` then unfilled).
 
     Inflow ``u_j = sum_i exp(la_i + lq_i - m) W_ij`` is a shifted probability-space product; a column
     whose ``u_j`` is tiny (all its predecessors far below the best source) is redone exactly in log
     space over its predecessors.
     """
-    k = la_prev.shape[0]
+    k = la.shape[1]
     mq = -np.inf
     for i in range(k):
-        s = la_prev[i] + lq[i]
+        s = la[tp, i] + lq[t, i]
         src[i] = s
         if s > mq:
             mq = s
@@ -279,13 +302,13 @@ def _predict_step(la_prev, lq, l1b, logsig, sig, lmax, W, logW, pred_ptr, pred_i
     # else the upper bound log sigma_j + mq of log(sigma_j u_j) + mq, since u_j <= K)
     sh = -np.inf
     for j in range(k):
-        x = la_prev[j] + l1b[j]
+        x = la[tp, j] + l1b[t, j]
         xs[j] = x
         if x > sh:
             sh = x
         if u[j] >= _U_SAFE:
             ex[j] = False
-            y = logsig[j] + mq
+            y = logsig[t, j] + mq
         else:
             ex[j] = True
             cm = -np.inf
@@ -301,7 +324,7 @@ def _predict_step(la_prev, lq, l1b, logsig, sig, lmax, W, logW, pred_ptr, pred_i
                 for pp in range(pred_ptr[j], pred_ptr[j + 1]):
                     i = pred_idx[pp]
                     s += math.exp(src[i] + logW[i, j] - cm)
-                y = logsig[j] + cm + math.log(s)
+                y = logsig[t, j] + cm + math.log(s)
         ys[j] = y
         if y > sh:
             sh = y
@@ -312,7 +335,7 @@ def _predict_step(la_prev, lq, l1b, logsig, sig, lmax, W, logW, pred_ptr, pred_i
         if ex[j]:
             yj = math.exp(ys[j] - sh)
         elif f < 1e300:
-            yj = sig[j] * u[j] * f
+            yj = sig[t, j] * u[j] * f
         else:
             yj = math.exp(ys[j] - sh) * u[j]
         pj = math.exp(xs[j] - sh) + yj
@@ -327,15 +350,17 @@ def _predict_step(la_prev, lq, l1b, logsig, sig, lmax, W, logW, pred_ptr, pred_i
 
 @numba.njit(cache=True)
 def _forward(log_emit, init_logit, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr, pred_idx, la):
-    """Forward pass.  ``la[t] = log alpha_t - max_j log alpha_t`` (filtered, max-normalised); each step
-    is :func:`_predict_step` plus the emission.  Returns the log-likelihood (``-inf`` if impossible).
+    """Forward pass.  ``la[t] = log alpha_t - max_j log alpha_t`` (filtered, max-normalised).
+
+    Inflow ``u_j = sum_i exp(la_i + lq_i - m) W_ij`` is a shifted probability-space product; a column
+    whose ``u_j`` is tiny (all its predecessors far below the best source) is redone exactly in log
+    space over its predecessors.  Returns the log-likelihood (``-inf`` if impossible).
     """
     n, k = log_emit.shape
     src = np.empty(k)
     u = np.empty(k)
     xs = np.empty(k)
     ys = np.empty(k)
-    lp = np.empty(k)
     ex = np.empty(k, dtype=np.bool_)
     ls0 = np.empty(k)
     _fill_logsig(init_logit, 0, ls0)
@@ -346,13 +371,68 @@ def _forward(log_emit, init_logit, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr
         la[0, j] -= m
     ll = m
     for t in range(1, n):
-        sh = _predict_step(la[t - 1], lq[t], l1b[t], logsig[t], sig[t], lmax[t], W, logW, pred_ptr, pred_idx,
-                           src, u, xs, ys, ex, lp)
+        mq = -np.inf
+        for i in range(k):
+            s = la[t - 1, i] + lq[t, i]
+            src[i] = s
+            if s > mq:
+                mq = s
+        for j in range(k):
+            u[j] = 0.0
+        if mq > -np.inf:
+            for i in range(k):
+                a = math.exp(src[i] - mq)
+                if a != 0.0:
+                    for j in range(k):
+                        u[j] += a * W[i, j]
+        # stay branch xs_j = la_j + log(1 - beta_j); initiation branch ys_j (exact log for tiny u_j,
+        # else the upper bound log sigma_j + mq of log(sigma_j u_j) + mq, since u_j <= K)
+        sh = -np.inf
+        for j in range(k):
+            x = la[t - 1, j] + l1b[t, j]
+            xs[j] = x
+            if x > sh:
+                sh = x
+            if u[j] >= _U_SAFE:
+                ex[j] = False
+                y = logsig[t, j] + mq
+            else:
+                ex[j] = True
+                cm = -np.inf
+                for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                    i = pred_idx[pp]
+                    c = src[i] + logW[i, j]
+                    if c > cm:
+                        cm = c
+                if cm == -np.inf:
+                    y = -np.inf
+                else:
+                    s = 0.0
+                    for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                        i = pred_idx[pp]
+                        s += math.exp(src[i] + logW[i, j] - cm)
+                    y = logsig[t, j] + cm + math.log(s)
+            ys[j] = y
+            if y > sh:
+                sh = y
         if sh == -np.inf:
             return -np.inf
+        f = math.exp(mq + lmax[t] - sh) if mq > -np.inf else 0.0
         m = -np.inf
         for j in range(k):
-            v = lp[j] + log_emit[t, j]
+            if ex[j]:
+                yj = math.exp(ys[j] - sh)
+            elif f < 1e300:
+                yj = sig[t, j] * u[j] * f
+            else:
+                yj = math.exp(ys[j] - sh) * u[j]
+            pj = math.exp(xs[j] - sh) + yj
+            if pj >= _P_SAFE:
+                v = math.log(pj) + sh + log_emit[t, j]
+            else:
+                # far below the step's best: combine exactly in log space
+                yl = ys[j] if ex[j] else (ys[j] + math.log(u[j]) if u[j] > 0.0 else -np.inf)
+                v = _logaddexp(xs[j], yl) + log_emit[t, j]
             la[t, j] = v
             if v > m:
                 m = v
@@ -500,30 +580,30 @@ def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_p
 @numba.njit(cache=True)
 def _online_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp):
     """``lp[j] = log sum_i exp(la_prev_i) M_t[i, j]`` (t >= 1) or ``log Init_{START, j}`` (t = 0), up to a
-    common constant, from step t's logits ``il, tl (K,)``; ``work (9, K)`` and ``ex (K,)`` scratch.
-    Returns False when no phase is reachable.  The same arithmetic as :func:`_forward`'s step t."""
-    k = il.shape[0]
+    common constant, from step t's logits ``il, tl (1, K)``; ``la_prev (1, K)``; ``work (9, K)`` and ``ex (K,)``
+    scratch.  Returns False when no phase is reachable.  The same arithmetic as :func:`_forward`'s step t."""
+    k = il.shape[1]
     if t == 0:
         ls0 = work[0]
         for j in range(k):
-            ls0[j] = _log_sigmoid(il[j])
+            ls0[j] = _log_sigmoid(il[0, j])
         logz = _row_logz(logW, k, ls0)
         if logz == -np.inf:
             return False
         for j in range(k):
             lp[j] = logW[k, j] + ls0[j] - logz
         return True
-    st, logsig, lq, l1b = work[0], work[1], work[2], work[3]
-    lm = _prep_step(il, tl, W, logW, st, logsig, lq, l1b)
-    sh = _predict_step(la_prev, lq, l1b, logsig, st, lm, W, logW, pred_ptr, pred_idx, work[4], work[5], work[6],
-                       work[7], ex, lp)
+    st, logsig, lq, l1b = work[0:1], work[1:2], work[2:3], work[3:4]
+    lm = _prep_step(il, tl, 0, W, logW, st, logsig, lq, l1b)
+    sh = _predict_step(la_prev, 0, lq, l1b, logsig, st, 0, lm, W, logW, pred_ptr, pred_idx, work[4], work[5],
+                       work[6], work[7], ex, lp)
     return sh > -np.inf
 
 
 @numba.njit(cache=True)
 def _online_step(t, la_prev, le, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp, la):
     """Step t of the forward pass: ``lp`` as :func:`_online_predict`, then ``la = lp + le - max`` (the
-    filtered log alpha, max-normalised, exactly :func:`_forward`'s ``la[t]``).  Returns the max (the
+    filtered log alpha ``(1, K)``, max-normalised, exactly :func:`_forward`'s ``la[t]``).  Returns the max (the
     step's log normaliser, ``-inf`` when the data are impossible)."""
     k = le.shape[0]
     if not _online_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp):
@@ -531,13 +611,13 @@ def _online_step(t, la_prev, le, il, tl, W, logW, pred_ptr, pred_idx, work, ex, 
     m = -np.inf
     for j in range(k):
         v = lp[j] + le[j]
-        la[j] = v
+        la[0, j] = v
         if v > m:
             m = v
     if m == -np.inf:
         return -np.inf
     for j in range(k):
-        la[j] -= m
+        la[0, j] -= m
     return m
 
 
@@ -549,19 +629,19 @@ def _online_run(le, il, tl, W, logW, pred_ptr, pred_idx, pred, filt, inc):
     work = np.empty((9, k))
     ex = np.empty(k, dtype=np.bool_)
     lp = np.empty(k)
-    la_prev = np.zeros(k)
-    la = np.empty(k)
+    la_prev = np.zeros((1, k))
+    la = np.empty((1, k))
     lse_prev = 0.0
     for t in range(n):
-        m = _online_step(t, la_prev, le[t], il[t], tl[t], W, logW, pred_ptr, pred_idx, work, ex, lp, la)
+        m = _online_step(t, la_prev, le[t], il[t:t + 1], tl[t:t + 1], W, logW, pred_ptr, pred_idx, work, ex, lp, la)
         if m == -np.inf:
             return t
         _normalise_log(lp, pred[t])
-        lse = _normalise_log(la, filt[t])
+        lse = _normalise_log(la[0], filt[t])
         inc[t] = m + lse - (lse_prev if t > 0 else 0.0)
         lse_prev = lse
         for j in range(k):
-            la_prev[j] = la[j]
+            la_prev[0, j] = la[0, j]
     return n
 
 

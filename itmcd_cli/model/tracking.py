@@ -46,7 +46,7 @@ class PhaseFilter:
     def reset(self) -> None:
         """Forget the past: the next step is step 0 (its phase drawn from START)."""
         self.t = 0
-        self._la = np.zeros(self.K)   # filtered log alpha of the last step, max-normalised
+        self._la = np.zeros((1, self.K))   # filtered log alpha of the last step, max-normalised
         self._lse = 0.0               # log sum exp of it
         self.loglik = 0.0             # log p(steps 0..t-1)
         self.lost = False             # a step had probability 0 under every phase: the filter has stopped
@@ -54,8 +54,8 @@ class PhaseFilter:
     def predict(self, init_logit: np.ndarray, term_logit: np.ndarray) -> np.ndarray:
         """Predictive ``(K,)`` for the next step from its logits at s_t (``(K,)`` each); the state is unchanged.
         All NaN when no phase is reachable."""
-        il = np.ascontiguousarray(init_logit, float)
-        tl = np.ascontiguousarray(term_logit, float)
+        il = np.ascontiguousarray(init_logit, float).reshape(1, self.K)
+        tl = np.ascontiguousarray(term_logit, float).reshape(1, self.K)
         ok = not self.lost and kernels._online_predict(self.t, self._la, il, tl, self.W, self.logW, self._ptr,
                                                        self._idx, self._work, self._ex, self._lp)
         if not ok:
@@ -69,10 +69,10 @@ class PhaseFilter:
         """Advance by one step: ``(predictive (K,), filtered (K,), log p(step | past))``. Once a step is
         impossible under every phase (``-inf``) the filter is ``lost``: NaN arrays until :meth:`reset`."""
         le = np.ascontiguousarray(log_emit, float)
-        il = np.ascontiguousarray(init_logit, float)
-        tl = np.ascontiguousarray(term_logit, float)
+        il = np.ascontiguousarray(init_logit, float).reshape(1, self.K)
+        tl = np.ascontiguousarray(term_logit, float).reshape(1, self.K)
         pred, filt = np.empty(self.K), np.empty(self.K)
-        la = np.empty(self.K)
+        la = np.empty((1, self.K))
         m = -np.inf if self.lost else kernels._online_step(self.t, self._la, le, il, tl, self.W, self.logW,
                                                            self._ptr, self._idx, self._work, self._ex, self._lp, la)
         if m == -np.inf:
@@ -80,7 +80,7 @@ class PhaseFilter:
             self.t += 1
             return np.full(self.K, np.nan), np.full(self.K, np.nan), -np.inf
         kernels._normalise_log(self._lp, pred)
-        lse = kernels._normalise_log(la, filt)
+        lse = kernels._normalise_log(la[0], filt)
         inc = m + lse - (self._lse if self.t > 0 else 0.0)
         self._la, self._lse = la, lse
         self.loglik += inc
@@ -141,6 +141,8 @@ class Tracker:
         structure = structure if structure is not None else starhmm.fsa_structure(model)
         self.filter = PhaseFilter(*structure.kernel_args())
         self.K = model.kappa
+        self._init = np.array([nd.init for nd in model.nodes])
+        self._term = np.array([nd.term for nd in model.nodes])
 
     def reset(self) -> None:
         self.filter.reset()
@@ -154,11 +156,11 @@ class Tracker:
         return self.filter.lost
 
     def logits(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Initiation and termination logits ``(K,)`` each at state ``s (n,)``: the rows of
-        :func:`starhmm.phase_inputs` (which needs a whole step; these need only s)."""
-        s = np.asarray(s, float)
-        _, il, tl = step_inputs(self.model, s, np.zeros(self.model.m), s)
-        return il, tl
+        """Initiation and termination logits ``(K,)`` each at state ``s (n,)``: w . phi(s), the rows
+        :func:`starhmm.phase_inputs` gives a step starting at s (a test checks they agree), without the
+        emission, which needs the step's action and next state."""
+        phi = self.model.features.phi(np.asarray(s, float)[None])[0]
+        return self._init @ phi, self._term @ phi
 
     def predict(self, s: np.ndarray) -> np.ndarray:
         """P(rho_t | s_0..s_t, a_0..a_{t-1}), ``(K,)``, at the current state ``s = s_t``, before a_t."""
