@@ -276,7 +276,8 @@ def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
 def _predict_step(la, tp, lq, l1b, logsig, sig, t, lmax, W, logW, pred_ptr, pred_idx, src, u, xs, ys, ex, lp):
     """One step of the forward pass before the emission: ``lp[j] = log sum_i exp(la[tp, i]) M_t[i, j]``
     (``la[tp]`` the previous max-normalised log alpha; rows t of ``lq, l1b, logsig, sig`` and ``lmax``: step
-    t's pieces from :func:`_prep_step`; 2-D arrays and row indices, so no row views are made per step; ``src, u, xs, ys, ex (K,)`` scratch). Returns the common shift ``sh``
+    t's pieces from :func:`_prep_step`; 2-D arrays and row indices, so no row views are made per step;
+    ``src, u, xs, ys, ex (K,)`` scratch). Returns the common shift ``sh``
     (``-inf``: no phase reachable, ``lp`` then unfilled).
 
     Inflow ``u_j = sum_i exp(la_i + lq_i - m) W_ij`` is a shifted probability-space product; a column
