@@ -116,12 +116,13 @@ def init_new_nodes(
     for j in range(n_new):
         w = np.zeros(len(S))
         w[idx[lab == j]] = 1.0
+        w_fit = w
         dyn = dynamics.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
                                     col_scale=scales.col_scale)
         if dyn is None:  # too few points in this component: fit on all anomalous points
-            w_all = np.zeros(len(S))
-            w_all[idx] = 1.0
-            dyn = dynamics.fit_dynamics(S, A, S1, w_all, floor=scales.floor, ridge=hyper["ridge"],
+            w_fit = np.zeros(len(S))
+            w_fit[idx] = 1.0
+            dyn = dynamics.fit_dynamics(S, A, S1, w_fit, floor=scales.floor, ridge=hyper["ridge"],
                                         offset=hyper["offset"], col_scale=scales.col_scale)
         init = classifiers.fit_logistic(Phi, w, 1 - w, l2=hyper["l2"])
         runs = [b - a for v, a, b in fsa.runs(w > 0) if v]
@@ -129,7 +130,7 @@ def init_new_nodes(
         p_end = min(0.5, 1.0 / dur)
         term = np.zeros(model.n + 1)
         term[0] = np.log(p_end / (1 - p_end))
-        nodes.append(Node(first_id + j, f"new_{j + 1}", init, term, dyn, scales.policy(S, A, w, hyper["ridge"])))
+        nodes.append(Node(first_id + j, f"new_{j + 1}", init, term, dyn, scales.policy(S, A, w_fit, hyper["ridge"])))
     joined = mixture.join(gmm, sub, len(X_train), len(idx))
     thr = mixture.anomaly_threshold(gmm, X_train, margin=hyper["anomaly_margin"])
     notes = {"gmm_fitted_on_prior": fitted, "anomalous_steps": int(len(idx)), "corrective_steps": int(len(X_corr)),

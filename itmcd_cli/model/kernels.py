@@ -41,7 +41,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-__all__ = ["Posterior", "forward_backward", "log_likelihood", "log_likelihood_and_viterbi", "viterbi"]
+__all__ = ["Posterior", "filtered", "forward_backward", "log_likelihood", "log_likelihood_and_viterbi",
+           "online_filter", "transition_weights", "viterbi"]
 
 # Below this Z_i (row normaliser with shifted sigmoids) the row is recomputed exactly in log space.
 _Z_RESCUE = 1e-250
@@ -204,6 +205,36 @@ def _start_scores(log_emit, logW, logsig, delta):
 
 
 @numba.njit(cache=True)
+def _prep_step(init_logit, term_logit, t, W, logW, sig, logsig, lq, l1b):
+    """Row t of :func:`_prep`'s pieces from row t of the logits (2-D arrays, row index t): fills
+    ``sig[t]``, ``logsig[t]``, ``lq[t]``, ``l1b[t]`` and returns ``lmax[t]``.
+
+    The same operations, in the same order, as :func:`_prep`'s loop body (and :func:`_predict_step` as
+    :func:`_forward`'s): the online filter's results are the forward pass's, bit for bit (tests/test_tracking.py).
+    The batch loops keep their own inlined copies: calling these per step made the batch forward pass
+    ~25% slower."""
+    k = init_logit.shape[1]
+    lm = _shifted_sigmoids(init_logit[t], sig[t], logsig[t])
+    for i in range(k):
+        zt = 0.0
+        for kk in range(k):
+            zt += W[i, kk] * sig[t, kk]
+        b, ob = _sigmoid_pair(term_logit[t, i])
+        if zt >= _Z_RESCUE and b > _P_FLOOR and ob > _P_FLOOR:
+            lq[t, i] = math.log(b / zt) - lm
+            l1b[t, i] = math.log(ob)
+            continue
+        if zt >= _Z_RESCUE:
+            lz = lm + math.log(zt)
+        else:
+            lz = _row_logz(logW, i, logsig[t])
+        lb, lob = _log_sigmoid_pair(term_logit[t, i])
+        l1b[t, i] = lob
+        lq[t, i] = -np.inf if lz == -np.inf else lb - lz
+    return lm
+
+
+@numba.njit(cache=True)
 def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
     """Per-step log pieces for ``t >= 1`` (row 0 unused).
 
@@ -239,6 +270,83 @@ def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
             lb, lob = _log_sigmoid_pair(term_logit[t, i])
             l1b[t, i] = lob
             lq[t, i] = -np.inf if lz == -np.inf else lb - lz
+
+
+@numba.njit(cache=True)
+def _predict_step(la, tp, lq, l1b, logsig, sig, t, lmax, W, logW, pred_ptr, pred_idx, src, u, xs, ys, ex, lp):
+    """One step of the forward pass before the emission: ``lp[j] = log sum_i exp(la[tp, i]) M_t[i, j]``
+    (``la[tp]`` the previous max-normalised log alpha; rows t of ``lq, l1b, logsig, sig`` and ``lmax``: step
+    t's pieces from :func:`_prep_step`; 2-D arrays and row indices, so no row views are made per step;
+    ``src, u, xs, ys, ex (K,)`` scratch). Returns the common shift ``sh``
+    (``-inf``: no phase reachable, ``lp`` then unfilled).
+
+    Inflow ``u_j = sum_i exp(la_i + lq_i - m) W_ij`` is a shifted probability-space product; a column
+    whose ``u_j`` is tiny (all its predecessors far below the best source) is redone exactly in log
+    space over its predecessors.
+    """
+    k = la.shape[1]
+    mq = -np.inf
+    for i in range(k):
+        s = la[tp, i] + lq[t, i]
+        src[i] = s
+        if s > mq:
+            mq = s
+    for j in range(k):
+        u[j] = 0.0
+    if mq > -np.inf:
+        for i in range(k):
+            a = math.exp(src[i] - mq)
+            if a != 0.0:
+                for j in range(k):
+                    u[j] += a * W[i, j]
+    # stay branch xs_j = la_j + log(1 - beta_j); initiation branch ys_j (exact log for tiny u_j,
+    # else the upper bound log sigma_j + mq of log(sigma_j u_j) + mq, since u_j <= K)
+    sh = -np.inf
+    for j in range(k):
+        x = la[tp, j] + l1b[t, j]
+        xs[j] = x
+        if x > sh:
+            sh = x
+        if u[j] >= _U_SAFE:
+            ex[j] = False
+            y = logsig[t, j] + mq
+        else:
+            ex[j] = True
+            cm = -np.inf
+            for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                i = pred_idx[pp]
+                c = src[i] + logW[i, j]
+                if c > cm:
+                    cm = c
+            if cm == -np.inf:
+                y = -np.inf
+            else:
+                s = 0.0
+                for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+                    i = pred_idx[pp]
+                    s += math.exp(src[i] + logW[i, j] - cm)
+                y = logsig[t, j] + cm + math.log(s)
+        ys[j] = y
+        if y > sh:
+            sh = y
+    if sh == -np.inf:
+        return -np.inf
+    f = math.exp(mq + lmax - sh) if mq > -np.inf else 0.0
+    for j in range(k):
+        if ex[j]:
+            yj = math.exp(ys[j] - sh)
+        elif f < 1e300:
+            yj = sig[t, j] * u[j] * f
+        else:
+            yj = math.exp(ys[j] - sh) * u[j]
+        pj = math.exp(xs[j] - sh) + yj
+        if pj >= _P_SAFE:
+            lp[j] = math.log(pj) + sh
+        else:
+            # far below the step's best: combine exactly in log space
+            yl = ys[j] if ex[j] else (ys[j] + math.log(u[j]) if u[j] > 0.0 else -np.inf)
+            lp[j] = _logaddexp(xs[j], yl)
+    return sh
 
 
 @numba.njit(cache=True)
@@ -466,6 +574,97 @@ def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_p
 
 
 # ----------------------------------------------------------------------------------------------
+# online filtering: one step of the forward pass at a time (the tracker)
+# ----------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _online_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp):
+    """``lp[j] = log sum_i exp(la_prev_i) M_t[i, j]`` (t >= 1) or ``log Init_{START, j}`` (t = 0), up to a
+    common constant, from step t's logits ``il, tl (1, K)``; ``la_prev (1, K)``; ``work (9, K)`` and ``ex (K,)``
+    scratch.  Returns False when no phase is reachable.  The same arithmetic as :func:`_forward`'s step t."""
+    k = il.shape[1]
+    if t == 0:
+        ls0 = work[0]
+        for j in range(k):
+            ls0[j] = _log_sigmoid(il[0, j])
+        logz = _row_logz(logW, k, ls0)
+        if logz == -np.inf:
+            return False
+        for j in range(k):
+            lp[j] = logW[k, j] + ls0[j] - logz
+        return True
+    st, logsig, lq, l1b = work[0:1], work[1:2], work[2:3], work[3:4]
+    lm = _prep_step(il, tl, 0, W, logW, st, logsig, lq, l1b)
+    sh = _predict_step(la_prev, 0, lq, l1b, logsig, st, 0, lm, W, logW, pred_ptr, pred_idx, work[4], work[5],
+                       work[6], work[7], ex, lp)
+    return sh > -np.inf
+
+
+@numba.njit(cache=True)
+def _online_step(t, la_prev, le, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp, la):
+    """Step t of the forward pass: ``lp`` as :func:`_online_predict`, then ``la = lp + le - max`` (the
+    filtered log alpha ``(1, K)``, max-normalised, exactly :func:`_forward`'s ``la[t]``).  Returns the max (the
+    step's log normaliser, ``-inf`` when the data are impossible)."""
+    k = le.shape[0]
+    if not _online_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp):
+        return -np.inf
+    m = -np.inf
+    for j in range(k):
+        v = lp[j] + le[j]
+        la[0, j] = v
+        if v > m:
+            m = v
+    if m == -np.inf:
+        return -np.inf
+    for j in range(k):
+        la[0, j] -= m
+    return m
+
+
+@numba.njit(cache=True)
+def _online_run(le, il, tl, W, logW, pred_ptr, pred_idx, pred, filt, inc):
+    """:func:`_online_step` over every row: ``pred (N, K)`` predictive and ``filt (N, K)`` filtered
+    probabilities, ``inc (N,)`` log p(x_t | x_<t); returns the number of steps done (< N: impossible)."""
+    n, k = le.shape
+    work = np.empty((9, k))
+    ex = np.empty(k, dtype=np.bool_)
+    lp = np.empty(k)
+    la_prev = np.zeros((1, k))
+    la = np.empty((1, k))
+    lse_prev = 0.0
+    for t in range(n):
+        m = _online_step(t, la_prev, le[t], il[t:t + 1], tl[t:t + 1], W, logW, pred_ptr, pred_idx, work, ex, lp, la)
+        if m == -np.inf:
+            return t
+        _normalise_log(lp, pred[t])
+        lse = _normalise_log(la[0], filt[t])
+        inc[t] = m + lse - (lse_prev if t > 0 else 0.0)
+        lse_prev = lse
+        for j in range(k):
+            la_prev[0, j] = la[0, j]
+    return n
+
+
+@numba.njit(cache=True)
+def _normalise_log(x, out):
+    """``out = exp(x - max x) / sum``; returns ``log sum_j exp(x_j)``."""
+    k = x.shape[0]
+    mx = -np.inf
+    for j in range(k):
+        if x[j] > mx:
+            mx = x[j]
+    s = 0.0
+    for j in range(k):
+        e = math.exp(x[j] - mx) if mx > -np.inf else 0.0
+        out[j] = e
+        s += e
+    for j in range(k):
+        out[j] /= s
+    return mx + math.log(s)
+
+
+# ----------------------------------------------------------------------------------------------
 # Viterbi (log space)
 # ----------------------------------------------------------------------------------------------
 
@@ -646,7 +845,16 @@ def _validate(log_emit, init_logit, term_logit, allowed, pi):
         raise ValueError("log_emit must not contain +inf")
     il = _as_float_2d("init_logit", init_logit, (n, k))
     tl = _as_float_2d("term_logit", term_logit, (n, k))
+    W, logW = transition_weights(allowed, pi, k)
+    return le, il, tl, W, logW
+
+
+def transition_weights(allowed, pi, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Checked ``W = allowed * pi`` with each row scaled to max 1, and ``log W`` (``-inf`` where forbidden):
+    shapes (K + 1, K), row K the START."""
     al = np.asarray(allowed)
+    if k is None:
+        k = al.shape[1] if al.ndim == 2 else -1
     if al.shape != (k + 1, k):
         raise ValueError(f"allowed must have shape (K + 1, K) = {(k + 1, k)}, got {al.shape}")
     if al.dtype != np.bool_:
@@ -663,7 +871,7 @@ def _validate(log_emit, init_logit, term_logit, allowed, pi):
     W = np.ascontiguousarray(W / np.where(rmax > 0, rmax, 1.0)[:, None])
     with np.errstate(divide="ignore"):
         logW = np.log(W)
-    return le, il, tl, W, logW
+    return W, logW
 
 
 def _csr(mask):
@@ -795,3 +1003,36 @@ def log_likelihood_and_viterbi(log_emit, init_logit, term_logit, allowed, pi,
     ll = _run_forward(le, il, tl, W, logW, pieces)[0]
     path, logp = _run_viterbi(le, il, logW, pieces, min_steps)
     return ll, path, logp
+
+
+def filtered(log_emit, init_logit, term_logit, allowed, pi) -> tuple[np.ndarray, float]:
+    """The forward pass's normalised messages ``P(rho_t = j | data of steps 0..t)``, shape (N, K), and the
+    log-likelihood (``-inf``, with every row NaN, when no path is possible)."""
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
+    ll, (_, _, _, la) = _run_forward(le, il, tl, W, logW)
+    if ll == -np.inf:
+        return np.full(le.shape, np.nan), ll
+    out = np.exp(la - la.max(axis=1, keepdims=True))
+    return out / out.sum(axis=1, keepdims=True), ll
+
+
+def predecessors(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(ptr, idx)`` of each phase's possible predecessors (START left out), from ``W (K + 1, K)``."""
+    k = W.shape[1]
+    return _csr((W[:k] > 0).T)
+
+
+def online_filter(log_emit, init_logit, term_logit, allowed, pi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The online filter over a whole demo, one step at a time: ``pred (N, K)`` with row t
+    ``P(rho_t | steps 0..t-1, s_t)`` (before step t's emission), ``filt (N, K)`` with row t
+    ``P(rho_t | steps 0..t)``, ``inc (N,)`` ``log p(x_t | x_<t)``; rows from an impossible step on are NaN."""
+    le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
+    n, k = le.shape
+    ptr, idx = predecessors(W)
+    pred = np.full((n, k), np.nan)
+    filt = np.full((n, k), np.nan)
+    inc = np.full(n, np.nan)
+    done = _online_run(le, il, tl, W, logW, ptr, idx, pred, filt, inc)
+    if done < n:
+        inc[done] = -np.inf
+    return pred, filt, inc
