@@ -4,6 +4,8 @@
   (the ingest example).
 - data/blocksort/: the node-addition experiment of `make demo`: a pool of 4 red, 4 green and 4 blue
   sorting demonstrations, one test demonstration per colour, and the task specs of models R, RG, RGB.
+- data/push/tasks/: the task specs of the pushing domain (`itmcd sim push`): push.yaml (reach -> push ->
+  retract) and push-press.yaml (with the press step before retract).
 
 Run: .venv/bin/python data/make_samples.py
 """
@@ -14,6 +16,7 @@ import shutil
 from pathlib import Path
 
 from itmcd_cli.experiments.reproduce import task_spec
+from itmcd_cli.experiments.sametask import task_spec as push_task_spec
 from itmcd_cli.io.files import dump_yaml
 from itmcd_cli.sim import blocksort, write_dataset
 
@@ -40,7 +43,16 @@ def main() -> None:
     tasks.mkdir()
     for name, cols in (("R", ["red"]), ("RG", ["red", "green"]), ("RGB", ["red", "green", "blue"])):
         (tasks / f"{name}.yaml").write_text(dump_yaml(task_spec(cols)))
-    print(f"wrote {sample} and {root}")
+    push_tasks()
+    print(f"wrote {sample}, {root} and {HERE / 'push' / 'tasks'}")
+
+
+def push_tasks() -> None:
+    tasks = HERE / "push" / "tasks"
+    shutil.rmtree(tasks, ignore_errors=True)
+    tasks.mkdir(parents=True)
+    (tasks / "push.yaml").write_text(dump_yaml(push_task_spec()))
+    (tasks / "push-press.yaml").write_text(dump_yaml(push_task_spec("press")))
 
 
 if __name__ == "__main__":

@@ -524,8 +524,9 @@ def export(model: PathLike | Model, *, out: PathLike, formats: Sequence[str] | s
 
 def simulate(domain: str, variant: str, *, n: int, seed: int, out: PathLike, fmt: str = "mcap",
              force: bool = False) -> Path:
-    """Record ``n`` demos of a simulated domain (``blocksort`` scenario such as ``red-left``, or ``pour`` lid
-    ``open``/``closed``) as ROS 2 MCAP (or CSV) files with the mapping that ingests them."""
+    """Record ``n`` demos of a simulated domain (``blocksort`` scenario such as ``red-left``, ``pour`` lid
+    ``open``/``closed``, or ``push`` scenario such as ``alice`` or ``bob-press``) as ROS 2 MCAP (or CSV)
+    files with the mapping that ingests them."""
     from itmcd_cli.sim import DOMAINS, write_dataset
 
     if domain not in DOMAINS:
@@ -535,7 +536,7 @@ def simulate(domain: str, variant: str, *, n: int, seed: int, out: PathLike, fmt
     try:
         episodes = DOMAINS[domain].generate(variant, n, seed)
     except ValueError as exc:
-        raise ItmcdError(str(exc), where="--scenario" if domain == "blocksort" else "--lid") from None
+        raise ItmcdError(str(exc), where="--lid" if domain == "pour" else "--scenario") from None
     with output_dir(Path(out), force=force) as tmp:
         write_dataset(tmp, episodes, domain=domain, fmt=fmt)
     return Path(out)

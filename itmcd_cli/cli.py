@@ -415,6 +415,25 @@ def sim_pour_cmd(
     _sim("pour", lid, n, seed, out, fmt, force)
 
 
+@sim_app.command("push")
+@guarded
+def sim_push_cmd(
+    scenario: Annotated[str, typer.Option("--scenario", help="<operator>[-press], operator alice, bob or carol; "
+                                          "e.g. alice, bob-press.")],
+    out: OutOpt,
+    n: SimN = 1,
+    seed: Seed = 0,
+    fmt: SimFmt = SimFormat.mcap,
+    force: Force = False,
+) -> None:
+    """Planar pushing: reach -> push -> retract by operators of different styles (-press: a button press
+    before retracting).
+
+    Example: itmcd sim push --scenario alice --n 2 --seed 0 --out out/rec/alice
+    """
+    _sim("push", scenario, n, seed, out, fmt, force)
+
+
 def main() -> None:
     """Console entry point."""
     try:
