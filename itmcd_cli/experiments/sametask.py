@@ -65,8 +65,9 @@ def _sim(work: Path, scenario: str, n: int, seed: int, tag: str) -> Path:
 
 
 def run_case(seed: int, work: Path, *, n_init: int = N_INIT, n_corr: int = N_CORR, max_new: int = MAX_NEW,
-             jobs: int = 2, kinds=KINDS, gmm: bool = True) -> dict:
-    """One case (see the module docstring); intermediate files under ``work``; returns its record."""
+             jobs: int = 2, kinds=KINDS, gmm: bool = True, hyper: dict | None = None) -> dict:
+    """One case (see the module docstring); intermediate files under ``work``; returns its record. ``hyper``:
+    hyper-parameters on top of the defaults (development comparisons only)."""
     t0 = time.perf_counter()
     base_op, other_op = operators_of(seed)
     spec = work / "task.yaml"
@@ -74,12 +75,12 @@ def run_case(seed: int, work: Path, *, n_init: int = N_INIT, n_corr: int = N_COR
     spec.write_text(yaml.safe_dump(task_spec(), sort_keys=False))
     init_demos = _sim(work, base_op, n_init, 1000 * seed + 1, "init")
     model = api.init(init_demos, out=work / "model_user", method="user", task=spec, name="initial", seed=seed,
-                     force=True)
+                     force=True, hyper=hyper)
     base = _structure(model.model)
     record: dict = {"seed": seed, "base_operator": base_op, "other_operator": other_op, "n_init": n_init,
                     "n_corr": n_corr, "max_new": max_new, "init_user": {"nodes": len(base["nodes"]), "fsa": base}}
     if gmm:
-        g = api.init(init_demos, out=work / "model_gmm", method="gmm", name="gmm", seed=seed, force=True)
+        g = api.init(init_demos, out=work / "model_gmm", method="gmm", name="gmm", seed=seed, force=True, hyper=hyper)
         record["init_gmm"] = {"components": g.summary["components"], "nodes": g.summary["nodes"],
                               "warnings": list(g.warnings)}
     scenarios = {"same": other_op, "new": f"{base_op}-press"}
@@ -173,9 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-corr", type=int, default=N_CORR)
     ap.add_argument("--max-new", type=int, default=MAX_NEW)
     ap.add_argument("--no-gmm", action="store_true", help="skip the init --method gmm reference")
+    ap.add_argument("--hyper", action="append", default=[], help="hyper-parameters on top of the defaults (KEY=VALUE "
+                    "or JSON, repeatable; development comparisons)")
     a = ap.parse_args(argv)
     doc = run(a.seeds, a.out, a.work, n_init=a.n_init, n_corr=a.n_corr, max_new=a.max_new, jobs=a.jobs,
-              gmm=not a.no_gmm)
+              gmm=not a.no_gmm, hyper=api.parse_hyper(a.hyper) or None)
     print(json.dumps(doc["summary"], indent=2))
     return 0
 
