@@ -8,6 +8,7 @@ Scenario data are sampled from the known chain of :func:`itmcd_cli.model.sample.
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -455,10 +456,10 @@ def test_min_phase_keeps_every_phase_of_the_fsa_update_that_long():
     assert min(min(_run_lengths(p)) for p in held) >= 5
     model = FULL.with_(hyper={**FULL.hyper, "min_phase": 0.25})
     scales = starhmm.Scales.of(steps, starhmm.hyper_of(FULL))
-    _, seqs = corrections.update_fsa(model, model.nodes, st, demos, "x", scales)
+    _, seqs, _ = corrections.update_fsa(model, model.nodes, st, demos, "x", scales)
     ids = np.array([nd.id for nd in FULL.nodes])
     assert list(seqs.values()) == [_collapse(ids[p]) for p in held]
-    _, plain = corrections.update_fsa(FULL, FULL.nodes, st, demos, "x", scales)
+    _, plain, _ = corrections.update_fsa(FULL, FULL.nodes, st, demos, "x", scales)
     assert list(plain.values()) == [_collapse(ids[p]) for p in free]
 
 
@@ -535,3 +536,24 @@ def test_heldout_anomaly_share_exposes_an_over_fitted_mixture():
         share[C] = corrections.heldout_anomaly_share(model, prior, seed=0)
     assert share[1] < 0.1  # near the rule's 1% quantile: a mixture that generalises
     assert share[1] < share[12] < share[40] and share[40] > 0.5
+
+
+def test_same_role_finds_a_new_node_that_starts_and_ends_where_an_existing_one_does():
+    """A new phase on the segments of the chain's `up` (its init and term classifiers accept their first and
+    handover states) is a variant of `up`; one spanning the whole demo matches no node."""
+    from itmcd_cli.model.sample import example_chain, example_demos
+
+    model = example_chain()
+    demos, phases = example_demos(2, np.random.default_rng(0))
+    # `right` starts only near x = 0 (the example's own init accepts every state: it would match anything)
+    f = model.features
+    right = replace(model.nodes[0], init=np.array([3 - 30 * f.mean[0], -30 * f.scale[0], 0.0]))
+    model = model.with_(nodes=(right, *model.nodes[1:]))
+    steps = starhmm.prepare(model, demos)
+    nodes = (*model.nodes, replace(model.nodes[1], id=9, name="fast_up"))
+    as_up = [np.where(ph == 1, 3, ph) for ph in phases]
+    assert corrections.same_role(model, nodes, steps, as_up, [3]) == {3: 1}
+    whole = [np.full_like(ph, 3) for ph in phases]
+    assert corrections.same_role(model, nodes, steps, whole, [3]) == {}
+    unused = [ph.copy() for ph in phases]
+    assert corrections.same_role(model, nodes, steps, unused, [3]) == {}

@@ -16,6 +16,7 @@ import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.special import expit
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.model import classifiers, dynamics, fsa, mixture, starhmm
@@ -155,7 +156,7 @@ def _fresh_names(taken: set[str], count: int) -> list[str]:
 def update_fsa(
     model: Model, nodes: tuple[Node, ...], structure: starhmm.Structure, corr_demos, name: str,
     scales: starhmm.Scales,
-) -> tuple[Model, dict[str, list[int]]]:
+) -> tuple[Model, dict[str, list[int]], dict[int, str]]:
     """Viterbi (the candidate's T) on each corrective demo, collapse, merge into the model's FSA.
 
     With the hyper-parameter ``min_phase > 0`` (seconds) the Viterbi paths are the most probable ones
@@ -164,15 +165,29 @@ def update_fsa(
     New nodes no sequence uses are dropped; kept new nodes get consecutive ids and fresh names
     ``new_1``, ...; their policies are fitted on the steps Viterbi assigned to them (with the dynamics
     likelihood: :func:`starhmm.segment_policy`; ``scales`` are EM's).
-    Returns the updated model and each corrective demo's collapsed node-id sequence.
+    With ``drop_variants`` (hyper-parameter), new nodes that are variants of an existing node
+    (:func:`same_role`) are not new primitives: the paths are recomputed without them.
+    Returns the updated model, each corrective demo's collapsed node-id sequence, and the variants
+    dropped (``{index among the new nodes: existing node's name}``).
     """
     kappa = model.kappa
+    hyper = starhmm.hyper_of(model)
     steps = starhmm.prepare(model, corr_demos)
-    mins = starhmm.phase_steps(corr_demos, starhmm.hyper_of(model)["min_phase"])
+    mins = starhmm.phase_steps(corr_demos, hyper["min_phase"])
     paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps, mins)]
     if any(p.size and p[0] < 0 for p in paths):
         raise ItmcdError("a corrective demo has zero likelihood under the candidate", where=name)
     used_new = sorted({int(q) for p in paths for q in np.unique(p) if q >= kappa})
+    variants = same_role(model, nodes, steps, paths, used_new) if hyper["drop_variants"] else {}
+    if variants:  # not new primitives: the best paths without them
+        keep = np.ones(len(nodes), bool)
+        keep[list(variants)] = False
+        cut = starhmm.Structure(structure.allowed & np.r_[keep, True][:, None] & keep[None, :], structure.free)
+        paths = [p for p, _ in starhmm.viterbi(nodes, cut, steps, mins)]
+        if any(p.size and p[0] < 0 for p in paths):
+            raise ItmcdError("a corrective demo has zero likelihood under the candidate without its variant "
+                             "nodes", where=name)
+        used_new = sorted({int(q) for p in paths for q in np.unique(p) if q >= kappa})
     first_id = max(nd.id for nd in model.nodes) + 1
     names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
     ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
@@ -186,7 +201,42 @@ def update_fsa(
     node_ids, edges, start = fsa.merge([nd.id for nd in model.nodes], model.edges, model.start, sequences)
     assert set(node_ids) == {nd.id for nd in kept}
     updated = model.with_(name=name, nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
-    return updated, {d.id: seq for d, seq in zip(corr_demos, sequences, strict=True)}
+    return updated, {d.id: seq for d, seq in zip(corr_demos, sequences, strict=True)}, {
+        int(q - kappa): model.nodes[i].name for q, i in variants.items()}
+
+
+def same_role(model: Model, nodes, steps, paths, new: list[int]) -> dict[int, int]:
+    """New phases that are variants of an existing node: ``{new phase: existing phase}``.
+
+    A primitive is its initiation and termination sets as much as its dynamics and policy (an option's
+    initiation set, policy and termination condition). A new node q whose segments on the corrective
+    demos start where an existing node i's initiation classifier accepts them and end where i's termination
+    classifier does (on average over q's runs, sigma(w . phi) >= 0.5 at the first state of each run and at
+    the state where it hands over, or the demo's last state) does what i does, perhaps in another style: it
+    is not a new primitive, and a modification of i is the candidate that should absorb it. Of several such
+    i, the one with the largest product of the two averages.
+    """
+    kappa = len(model.nodes)
+    out = {}
+    for q in new:
+        starts, ends = [], []
+        for st, p in zip(steps, paths, strict=True):
+            for v, a, b in fsa.runs(p):
+                if v == q:
+                    starts.append(st.Phi[a])
+                    ends.append(st.Phi[b] if b < st.N else model.features.phi(st.S1[-1:])[0])
+        if not starts:
+            continue
+        S0, S1 = np.array(starts), np.array(ends)
+        best, score = None, 0.0
+        for i in range(kappa):
+            ini = float(np.mean(expit(S0 @ nodes[i].init)))
+            ter = float(np.mean(expit(S1 @ nodes[i].term)))
+            if ini >= 0.5 and ter >= 0.5 and ini * ter > score:
+                best, score = i, ini * ter
+        if best is not None:
+            out[q] = best
+    return out
 
 
 # ---------------------------------------------------------------- one candidate
@@ -223,9 +273,11 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
                                                    scales, base)
             nodes0 = nodes0 + tuple(new_nodes)
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback)
-        updated, sequences = update_fsa(model, res.nodes, structure, corrective.demos, cand.name, scales)
+        updated, sequences, variants = update_fsa(model, res.nodes, structure, corrective.demos, cand.name, scales)
     if cand.n_new:
         notes["new_nodes_kept"] = updated.kappa - model.kappa  # the others no corrective path used
+        if variants:  # new node (0-based among the candidate's new ones) -> the existing node it duplicates
+            notes["variants_dropped"] = {f"new {q + 1}": nm for q, nm in variants.items()}
     refs = [dict(r) for r in model.trained_on]
     for ds in (prior, corrective):
         if ds.path and ds.ref() not in refs:

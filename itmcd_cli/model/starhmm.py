@@ -37,6 +37,7 @@ DEFAULT_HYPER = {
     "min_phase": 0.0,   # seconds: Viterbi paths that build an FSA keep every phase this long (0: the paper)
     "anomaly_margin": 0.0,  # nats: new-node points score this far below the training points' 1% quantile
     "likelihood": "dynamics",  # "dynamics": the paper's emission; "joint": + each node's policy density
+    "drop_variants": False,  # correct: a new node starting and ending where an existing one does is not new
 }
 
 
