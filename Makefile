@@ -14,7 +14,7 @@ OUT   ?= out
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover reproduce-fresh
 
 setup: $(STAMP)
 
@@ -140,6 +140,11 @@ reproduce-real: $(PLOTS)
 reproduce-real-handover: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.real --out results --work $(OUT)/real --jobs 2 --label real-handover \
 		--parts handover:no_growth handover:missing_subtask
+
+# The pre-registered evaluation on fresh data (itmcd_cli/experiments/fresh.py: Fig. 6 seeds 10-19, pouring data
+# seeds 4-6, push cases 100-109, the real demos), with the defaults -> results/fresh.json, results/fresh.md.
+reproduce-fresh: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.fresh --out results --work $(OUT)/fresh --jobs 2
 
 clean:
 	rm -rf $(OUT) .pytest_cache

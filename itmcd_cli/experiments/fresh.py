@@ -1,0 +1,158 @@
+"""The pre-registered evaluation on fresh data (``make reproduce-fresh``): results/fresh.json and results/fresh.md.
+
+Everything runs with the tool's defaults (the ``recommended`` preset, nothing configured), through the same
+runners the development experiments use, on data never used while choosing the method:
+
+- Fig. 6 (paper §V-A) on simulator seeds 10-19: 60 decisions (:mod:`itmcd_cli.experiments.seeds`);
+- pouring (§V-B) on simulator data seeds 4, 5, 6: 25 datasets each (:mod:`itmcd_cli.experiments.pouring`,
+  with ``make reproduce-pouring``'s budget flags ``--max-new 2 --hyper tol=1e-4``);
+- the same-task / new-sub-task question on the push generator, cases with seeds 100-109
+  (:mod:`itmcd_cli.experiments.sametask`);
+- the real-demo experiment of ``make reproduce-real`` (the same shipped robosuite demos: they were run once
+  before, with the earlier configuration; they were not used to choose this one).
+
+``FRESH`` and ``TARGETS`` are the registration: they were committed before any of these runs, and the
+commit that registered them is named in docs/results.md. Intermediate files go to ``--work``.
+
+Run: ``python -m itmcd_cli.experiments.fresh --out results --work out/fresh``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from itmcd_cli import api
+from itmcd_cli.experiments import pouring, real, sametask, seeds
+
+FRESH = {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6], "sametask_seeds": list(range(100, 110)),
+         "real_parts": list(real.DEFAULT_PARTS)}
+TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
+           "sametask_new_subtask_share": 0.9}
+POUR_FLAGS = ["--max-new", "2", "--hyper", "tol=1e-4", "--seed", "0"]
+
+
+def fig6(work: Path, jobs: int) -> dict:
+    seeds.main(["--seeds", *map(str, FRESH["fig6_seeds"]), "--out", str(work / "fig6"), "--jobs", str(jobs)])
+    runs = json.loads((work / "fig6" / "runs.json").read_text())
+    misses, hits = [], 0
+    for r in runs:
+        for exp, key in seeds.DECISIONS:
+            got, want = r["fig6"][exp][key], seeds.PAPER[exp][key]
+            m = r["margins"][key][r["criterion"]]
+            if got == want:
+                hits += 1
+            else:
+                misses.append({"seed": r["seed"], "decision": f"{exp}:{key}", "paper": want, "got": got,
+                               "selected": m["selected"], "runner_up": m["runner_up"], "margin": m["margin"]})
+    return {"seeds": FRESH["fig6_seeds"], "decisions": len(runs) * len(seeds.DECISIONS), "as_paper": hits,
+            "misses": misses, "seconds": [r["seconds"] for r in runs]}
+
+
+def pour(work: Path, jobs: int) -> dict:
+    out = {}
+    for s in FRESH["pouring_data_seeds"]:
+        pouring.main(["--out", str(work / "pouring"), "--work", str(work / f"pouring-ds{s}"), "--label", f"seed{s}",
+                      "--data-seed", str(s), "--jobs", str(jobs), *POUR_FLAGS])
+        doc = json.loads((work / "pouring" / f"seed{s}.json").read_text())
+        out[str(s)] = {k: doc[k] for k in ("datasets", "correct", "partial", "incorrect", "by_rule", "runtime_s")}
+        out[str(s)]["misses"] = [{"dataset": r["dataset"], "class": r["class"]}
+                                 for r in doc["per_dataset"] if r["class"] != pouring.CORRECT]
+    return out
+
+
+def same_task(work: Path, jobs: int) -> dict:
+    doc = sametask.run(FRESH["sametask_seeds"], work / "sametask-out", work / "sametask", jobs=jobs)
+    same, new = doc["summary"]["same"], doc["summary"]["new"]
+    return {"same_task": {"cases": same["of"], "no_growth": same["of"] - same["grew"],
+                          "no_growth_share": (same["of"] - same["grew"]) / same["of"], "selected": same["selected"]},
+            "new_subtask": {"cases": new["of"], "added": new["grew"], "added_share": new["grew"] / new["of"],
+                            "selected": new["selected"]},
+            "init_gmm_nodes": doc["summary"].get("init_gmm_nodes")}
+
+
+def real_demos(work: Path, jobs: int) -> dict:
+    real.main(["--out", str(work / "real-out"), "--work", str(work / "real"), "--jobs", str(jobs),
+               "--parts", *FRESH["real_parts"]])
+    doc = json.loads((work / "real-out" / "real.json").read_text())
+    return {"parts": [{k: r.get(k) for k in ("part", "task", "verdict")} for r in doc["results"]]}
+
+
+PARTS = {"fig6": fig6, "pouring": pour, "sametask": same_task, "real": real_demos}
+
+
+def verdicts(doc: dict) -> dict:
+    """Each target met (True), missed (False) or not run (None)."""
+    out: dict = {}
+    if "fig6" in doc:
+        out["fig6"] = doc["fig6"]["as_paper"] >= TARGETS["fig6_as_paper"]
+    if "pouring" in doc:
+        out["pouring"] = {s: r["correct"] >= TARGETS["pouring_correct_per_seed"] for s, r in doc["pouring"].items()}
+    if "sametask" in doc:
+        st = doc["sametask"]
+        out["sametask_no_growth"] = st["same_task"]["no_growth_share"] >= TARGETS["sametask_no_growth_share"]
+        out["sametask_new_subtask"] = st["new_subtask"]["added_share"] >= TARGETS["sametask_new_subtask_share"]
+    return out
+
+
+def markdown(doc: dict) -> str:
+    lines = ["# Pre-registered evaluation on fresh data", "",
+             f"configuration: the defaults (preset `recommended`: {json.dumps(doc['configuration'])}); "
+             f"registered data: {json.dumps(FRESH)}; targets: {json.dumps(TARGETS)}", "",
+             "| experiment | result | target | met |", "|---|---|---|---|"]
+    v = doc["verdicts"]
+    if "fig6" in doc:
+        f = doc["fig6"]
+        lines.append(f"| Fig. 6, seeds {f['seeds'][0]}-{f['seeds'][-1]} | {f['as_paper']}/{f['decisions']} as in the "
+                     f"paper | >= {TARGETS['fig6_as_paper']}/60 | {'yes' if v['fig6'] else 'no'} |")
+    for s, r in doc.get("pouring", {}).items():
+        lines.append(f"| pouring, data seed {s} | {r['correct']} / {r['partial']} / {r['incorrect']} (correct / "
+                     f"partial / incorrect) | >= {TARGETS['pouring_correct_per_seed']}/25 | "
+                     f"{'yes' if v['pouring'][s] else 'no'} |")
+    if "sametask" in doc:
+        st = doc["sametask"]
+        lines.append(f"| same task, another operator: no growth | {st['same_task']['no_growth']}/"
+                     f"{st['same_task']['cases']} | >= 90% | {'yes' if v['sametask_no_growth'] else 'no'} |")
+        lines.append(f"| new sub-task: a node added | {st['new_subtask']['added']}/{st['new_subtask']['cases']} | "
+                     f">= 90% | {'yes' if v['sametask_new_subtask'] else 'no'} |")
+    for p in doc.get("real", {}).get("parts", []):
+        lines.append(f"| real demos, {p['task']} {p['part']} | {p['verdict']} | (the real-data issue's rules) | |")
+    if doc.get("fig6", {}).get("misses"):
+        lines += ["", "Fig. 6 misses:", ""]
+        lines += [f"- seed {m['seed']} {m['decision']}: {m['got']} (paper {m['paper']}; selected {m['selected']}, "
+                  f"margin {m['margin']} over {m['runner_up']})" for m in doc["fig6"]["misses"]]
+    for s, r in doc.get("pouring", {}).items():
+        if r["misses"]:
+            lines.append(f"\npouring seed {s} misses: " + ", ".join(f"{m['dataset']} ({m['class']})"
+                                                                   for m in r["misses"]))
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m itmcd_cli.experiments.fresh", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("results"))
+    ap.add_argument("--work", type=Path, default=Path("out/fresh"))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--parts", nargs="*", default=list(PARTS), choices=list(PARTS))
+    a = ap.parse_args(argv)
+    a.work.mkdir(parents=True, exist_ok=True)
+    preset = api.get_preset(None)
+    doc: dict = {"configuration": {"hyper": preset.hyper, "criterion": preset.criterion, "penalty": preset.penalty},
+                 "registered": {"data": FRESH, "targets": TARGETS}}
+    for name in a.parts:
+        t0 = time.perf_counter()
+        doc[name] = PARTS[name](a.work, a.jobs)
+        doc.setdefault("runtime_s", {})[name] = round(time.perf_counter() - t0, 1)
+        print(f"fresh: {name} done in {doc['runtime_s'][name]:.0f} s", flush=True)
+    doc["verdicts"] = verdicts(doc)
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "fresh.json").write_text(json.dumps(doc, indent=1) + "\n")
+    (a.out / "fresh.md").write_text(markdown(doc))
+    print(markdown(doc))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,36 @@
+"""The pre-registered evaluation's bookkeeping: verdicts against the registered targets, the table."""
+
+from __future__ import annotations
+
+from itmcd_cli.experiments import fresh
+
+
+def _doc(fig6_hits: int, pour_correct: int, no_growth: int, added: int) -> dict:
+    return {"configuration": {"hyper": {}, "criterion": "mixed", "penalty": "refit"},
+            "fig6": {"seeds": fresh.FRESH["fig6_seeds"], "decisions": 60, "as_paper": fig6_hits,
+                     "misses": [{"seed": 12, "decision": "edge_addition:blue_from_table", "paper": "RB", "got": "other",
+                                 "selected": "edge", "runner_up": "mod", "margin": 3.0}]},
+            "pouring": {"4": {"correct": pour_correct, "partial": 25 - pour_correct, "incorrect": 0,
+                              "misses": [{"dataset": "i0-c1", "class": "partial"}]}},
+            "sametask": {"same_task": {"cases": 10, "no_growth": no_growth, "no_growth_share": no_growth / 10},
+                         "new_subtask": {"cases": 10, "added": added, "added_share": added / 10}},
+            "real": {"parts": [{"part": "segmentation", "task": "lift", "verdict": "aligned"}]}}
+
+
+def test_verdicts_follow_the_registered_targets():
+    assert fresh.verdicts(_doc(57, 23, 9, 9)) == {"fig6": True, "pouring": {"4": True}, "sametask_no_growth": True,
+                                                  "sametask_new_subtask": True}
+    assert fresh.verdicts(_doc(56, 22, 8, 8)) == {"fig6": False, "pouring": {"4": False},
+                                                  "sametask_no_growth": False, "sametask_new_subtask": False}
+
+
+def test_table_names_every_result_and_miss():
+    doc = _doc(50, 20, 7, 10)
+    doc["verdicts"] = fresh.verdicts(doc)
+    md = fresh.markdown(doc)
+    assert "| Fig. 6, seeds 10-19 | 50/60 as in the paper | >= 57/60 | no |" in md
+    assert "| pouring, data seed 4 | 20 / 5 / 0" in md and "i0-c1 (partial)" in md
+    assert "seed 12 edge_addition:blue_from_table: other" in md
+    assert "| same task, another operator: no growth | 7/10 | >= 90% | no |" in md
+    assert "| new sub-task: a node added | 10/10 | >= 90% | yes |" in md
+    assert "lift segmentation | aligned" in md
