@@ -206,36 +206,39 @@ def update_fsa(
 
 
 def same_role(model: Model, nodes, steps, paths, new: list[int]) -> dict[int, int]:
-    """New phases that are variants of an existing node: ``{new phase: existing phase}``.
+    """New phases that are variants of existing nodes: ``{new phase: existing phase}``.
 
     A primitive is its initiation and termination sets as much as its dynamics and policy (an option's
-    initiation set, policy and termination condition). A new node q whose segments on the corrective
-    demos start where an existing node i's initiation classifier accepts them and end where i's termination
-    classifier does (on average over q's runs, sigma(w . phi) >= 0.5 at the first state of each run and at
-    the state where it hands over, or the demo's last state) does what i does, perhaps in another style: it
-    is not a new primitive, and a modification of i is the candidate that should absorb it. Of several such
-    i, the one with the largest product of the two averages.
+    initiation set, policy and termination condition). A run of a new node q on a corrective demo *plays
+    the role* of an existing node i when i's initiation classifier accepts the run's first state and i's
+    termination classifier accepts the state where the run hands over (sigma(w . phi) >= 0.5 each; a run
+    that ends the demo is cut off by the recording, so only its start is tested, and a run that is the whole
+    demo tests nothing and is never a role). When every run of q
+    plays the role of some existing node, q does what the model already does, perhaps in another style:
+    it is not a new primitive, and modifying those nodes is the candidate that should absorb it. The value
+    is the existing node whose role covers most of q's steps.
     """
     kappa = len(model.nodes)
+    W_init = np.array([nd.init for nd in nodes[:kappa]])
+    W_term = np.array([nd.term for nd in nodes[:kappa]])
     out = {}
     for q in new:
-        starts, ends = [], []
+        cover = np.zeros(kappa)
+        every = True
         for st, p in zip(steps, paths, strict=True):
             for v, a, b in fsa.runs(p):
-                if v == q:
-                    starts.append(st.Phi[a])
-                    ends.append(st.Phi[b] if b < st.N else model.features.phi(st.S1[-1:])[0])
-        if not starts:
-            continue
-        S0, S1 = np.array(starts), np.array(ends)
-        best, score = None, 0.0
-        for i in range(kappa):
-            ini = float(np.mean(expit(S0 @ nodes[i].init)))
-            ter = float(np.mean(expit(S1 @ nodes[i].term)))
-            if ini >= 0.5 and ter >= 0.5 and ini * ter > score:
-                best, score = i, ini * ter
-        if best is not None:
-            out[q] = best
+                if v != q:
+                    continue
+                ok = expit(W_init @ st.Phi[a]) >= 0.5
+                if b < st.N:
+                    ok &= expit(W_term @ st.Phi[b]) >= 0.5
+                elif a == 0:
+                    ok[:] = False
+                if not ok.any():
+                    every = False
+                cover[ok] += b - a
+        if every and cover.any():
+            out[q] = int(np.argmax(cover))
     return out
 
 
