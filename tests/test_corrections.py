@@ -472,12 +472,36 @@ def test_anomaly_margin_keeps_only_points_far_below_the_training_scores():
     near = rng.normal(size=(50, 2)) * 0.3 + np.array([3.5, 0.0])   # a little outside the training cloud
     far = rng.normal(size=(50, 2)) * 0.3 + np.array([12.0, 0.0])   # far outside
     new = np.vstack([rng.normal(size=(200, 2)), near, far])
-    plain = mixture.anomalies(gmm, X, new, 5)
-    strict = mixture.anomalies(gmm, X, new, 5, margin=20.0)
+    plain = mixture.anomalies(gmm, mixture.anomaly_threshold(gmm, X), new, 5)
+    strict = mixture.anomalies(gmm, mixture.anomaly_threshold(gmm, X, margin=20.0), new, 5)
     assert set(range(250, 300)) <= set(plain) and len(set(plain) & set(range(200, 250))) > 25
     assert set(strict) == set(range(250, 300))
     # at least min_points are always returned, the lowest-scoring ones
-    assert len(mixture.anomalies(gmm, X, new, 80, margin=20.0)) == 80
+    assert len(mixture.anomalies(gmm, mixture.anomaly_threshold(gmm, X, margin=20.0), new, 80)) == 80
+
+
+def test_heldout_threshold_flags_about_the_quantile_of_new_steps_of_the_same_task():
+    """A mixture with many components over 4 short demos over-fits: its in-sample 1% quantile flags a large
+    share of a fifth demo from the same source; the threshold calibrated on held-out demos flags few."""
+    from itmcd_cli.model import mixture
+    from itmcd_cli.model.demos import Demo
+
+    rng = np.random.default_rng(1)
+
+    def demo(i):
+        t = np.linspace(0, 1, 60)
+        s = np.c_[t, np.sin(3 * t) + 0.05 * rng.normal(size=60), 0.05 * rng.normal(size=60)]
+        return Demo(f"d{i}", t, s, np.c_[np.gradient(s[:, 1]), 0.05 * rng.normal(size=60)])
+
+    demos = [demo(i) for i in range(4)]
+    X = mixture.points(demos)
+    gmm = mixture.fit_gmm(X, 12, rng)
+    new = mixture.points([demo(9) for _ in range(3)])
+    in_sample = np.mean(mixture.score_samples(gmm, new) < mixture.anomaly_threshold(gmm, X))
+    held = np.mean(mixture.score_samples(gmm, new) < mixture.heldout_threshold(gmm, demos, rng))
+    assert in_sample > 0.1 and held < 0.05 and held < in_sample / 3, (in_sample, held)
+    # one demo: nothing to hold out, the in-sample threshold
+    assert mixture.heldout_threshold(gmm, demos[:1], rng) == mixture.anomaly_threshold(gmm, mixture.points(demos[:1]))
 
 
 def test_base_gmm_is_fitted_once_per_call(monkeypatch):
@@ -495,7 +519,7 @@ def test_base_gmm_is_fitted_once_per_call(monkeypatch):
         warnings.simplefilter("ignore")
         res = corrections.correct(base, prior, corr, 1, seed=5, jobs=1)
     assert len(calls) == 1
-    fitted, _ = corrections.base_gmm(base, prior.demos, 5)
+    fitted, _, _ = corrections.base_gmm(base, prior.demos, 5)
     C = len(fitted.weights)
     with_new = [m for m, e in res if e["n_new"]]
     assert len(with_new) == 4

@@ -67,20 +67,31 @@ def candidate_structure(model: Model, cand: Candidate) -> starhmm.Structure:
 # ---------------------------------------------------------------- new-primitive initialisation
 
 
-def base_gmm(model: Model, prior_demos, seed: int):
-    """The model's (s, a) GMM and False; a model without one gets a GMM fitted on its prior demos (BIC over
-    1..8) and True. Fitted once per ``correct`` call, from its own child of the main ``seed``."""
+def base_gmm(model: Model, prior_demos, seed: int) -> tuple:
+    """(GMM, fitted, anomaly threshold): the model's (s, a) GMM and False, or for a model without one a GMM
+    fitted on its prior demos (BIC over 1..8) and True; and the log-density below which a corrective point
+    is anomalous: with the hyper-parameter ``anomaly_heldout`` calibrated on held-out prior steps
+    (:func:`itmcd_cli.model.mixture.heldout_threshold`), else the prior points' own quantile (the paper's
+    rule), minus ``anomaly_margin``. Computed once per ``correct`` call, from children of the main ``seed``."""
+    hyper = starhmm.hyper_of(model)
     if model.gmm is not None:
-        return model.gmm, False
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30,)))
-    return mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
+        gmm, fitted = model.gmm, False
+    else:
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30,)))
+        gmm, fitted = mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
+    if hyper["anomaly_heldout"]:
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30, 2)))
+        thr = mixture.heldout_threshold(gmm, list(prior_demos), rng, margin=hyper["anomaly_margin"])
+    else:
+        thr = mixture.anomaly_threshold(gmm, mixture.points(prior_demos), margin=hyper["anomaly_margin"])
+    return gmm, fitted, thr
 
 
 def heldout_anomaly_share(model: Model, prior, seed: int) -> float | None:
     """The share of held-out prior steps (leave one prior demo out) that the new-node anomaly rule flags
     with the model's mixture (or the one ``correct`` fits): a high share means the mixture over-fits, and
     new nodes would start from ordinary steps. See :func:`itmcd_cli.model.mixture.heldout_flag_share`."""
-    gmm, _ = base_gmm(model, prior.demos, seed)
+    gmm, _, _ = base_gmm(model, prior.demos, seed)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30, 1)))
     return mixture.heldout_flag_share(gmm, list(prior.demos), rng, margin=starhmm.hyper_of(model)["anomaly_margin"])
 
@@ -91,20 +102,19 @@ def init_new_nodes(
 ) -> tuple[list[Node], object, dict]:
     """Initial parameters of ``n_new`` new nodes from the anomalous corrective points (§IV-F).
 
-    Corrective step pairs scoring ``anomaly_margin`` (hyper-parameter, nats; 0 by default) below the
-    ``ANOMALY_QUANTILE`` of the training points under the
-    model's GMM are anomalous (at least 2(n+m+1) per new node, the lowest-scoring, so a fit is
-    possible); a GMM with ``n_new`` components over them assigns each anomalous step to a new node.
+    Corrective step pairs scoring below ``base``'s threshold under the model's GMM are anomalous (at least
+    2(n+m+1) per new node, the lowest-scoring, so a fit is possible); a GMM with ``n_new`` components over
+    them assigns each anomalous step to a new node.
     Each new node gets dynamics fitted on its steps, an initiation classifier separating its steps from
     the other corrective steps, and a bias-only termination with the mean duration of its runs.
     ``base`` is :func:`base_gmm`'s result. Returns the nodes, the base GMM joined with the new components,
     and notes for the manifest.
     """
-    gmm, fitted = base
+    gmm, fitted, thr = base
     X_train = mixture.points(prior_demos)
     X_corr = mixture.points(corr_demos)
     n_min = 2 * (model.n + model.m + 1) * n_new
-    idx = mixture.anomalies(gmm, X_train, X_corr, n_min, margin=hyper["anomaly_margin"])
+    idx = mixture.anomalies(gmm, thr, X_corr, n_min)
     sub = mixture.fit_gmm(X_corr[idx], n_new, rng)
     lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
     steps = starhmm.prepare(model, corr_demos)
@@ -133,10 +143,9 @@ def init_new_nodes(
         term[0] = np.log(p_end / (1 - p_end))
         nodes.append(Node(first_id + j, f"new_{j + 1}", init, term, dyn, scales.policy(S, A, w_fit, hyper["ridge"])))
     joined = mixture.join(gmm, sub, len(X_train), len(idx))
-    thr = mixture.anomaly_threshold(gmm, X_train, margin=hyper["anomaly_margin"])
     notes = {"gmm_fitted_on_prior": fitted, "anomalous_steps": int(len(idx)), "corrective_steps": int(len(X_corr)),
              "new_node_steps": [int(np.sum(lab == j)) for j in range(n_new)],
-             # the same rule on the prior demos' own steps (in-sample: at most the quantile)
+             # the same threshold on the prior demos' own steps
              "prior_steps_flagged": float(np.mean(mixture.score_samples(gmm, X_train) < thr))}
     return nodes, joined, notes
 
@@ -367,7 +376,7 @@ def correct(
 
     if not todo:
         return results
-    base = base_gmm(model, prior.demos, seed) if max_new else (model.gmm, False)
+    base = base_gmm(model, prior.demos, seed) if max_new else (model.gmm, False, None)
     tasks = {i: joblib.delayed(run_candidate)(model, prior, corrective, cands[i], seeds[i], base) for i in todo}
     if jobs == 1 and dask is None:
         for i in todo:

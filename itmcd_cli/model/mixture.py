@@ -80,37 +80,54 @@ def anomaly_threshold(gmm: GMM, X_train: np.ndarray, quantile: float = ANOMALY_Q
     return float(np.quantile(score_samples(gmm, X_train), quantile) - float(margin))
 
 
-def anomalies(gmm: GMM, X_train: np.ndarray, X_new: np.ndarray, min_points: int,
-              quantile: float = ANOMALY_QUANTILE, margin: float = 0.0) -> np.ndarray:
-    """Indices of rows of ``X_new`` that score more than ``margin`` nats below the ``quantile`` of the
-    training points' scores (log-densities; differences between them do not depend on units).
+def anomalies(gmm: GMM, threshold: float, X_new: np.ndarray, min_points: int) -> np.ndarray:
+    """Indices of rows of ``X_new`` whose log-density is below ``threshold`` (:func:`anomaly_threshold` or
+    :func:`heldout_threshold`; differences of log-densities do not depend on units).
 
     At least ``min_points`` rows are returned (the lowest-scoring ones), so a new-node GMM can be fitted.
     """
-    thr = anomaly_threshold(gmm, X_train, quantile, margin)
     s = score_samples(gmm, X_new)
-    idx = np.flatnonzero(s < thr)
+    idx = np.flatnonzero(s < threshold)
     if len(idx) < min_points:
         idx = np.sort(np.argsort(s, kind="stable")[: min(min_points, len(s))])
     return idx
 
 
-def heldout_flag_share(gmm: GMM, demos, rng: np.random.Generator, *, quantile: float = ANOMALY_QUANTILE,
-                       margin: float = 0.0) -> float | None:
-    """How often the anomaly rule flags ordinary steps it has not seen: leave each demo out, fit a mixture
-    with ``gmm``'s number of components (and standardisation) on the others' points, and count the left-out
-    demo's points below that mixture's threshold; the pooled share (None with fewer than 2 demos). Near the
-    quantile for a mixture that generalises; far above it when the mixture over-fits its demos."""
-    if len(demos) < 2:
-        return None
-    flagged = total = 0
+def _leave_one_out(gmm: GMM, demos, rng: np.random.Generator):
+    """Per demo: a mixture with ``gmm``'s number of components (and standardisation) fitted on the other
+    demos' points, those points, and the left-out demo's points."""
     for i in range(len(demos)):
         X_tr = points([d for j, d in enumerate(demos) if j != i])
         X_te = points([demos[i]])
-        g = fit_gmm(X_tr, min(len(gmm.weights), len(X_tr)), rng, center=gmm.center, scale=gmm.scale)
+        yield fit_gmm(X_tr, min(len(gmm.weights), len(X_tr)), rng, center=gmm.center, scale=gmm.scale), X_tr, X_te
+
+
+def heldout_flag_share(gmm: GMM, demos, rng: np.random.Generator, *, quantile: float = ANOMALY_QUANTILE,
+                       margin: float = 0.0) -> float | None:
+    """How often the in-sample anomaly rule flags ordinary steps it has not seen: leave each demo out, fit a
+    mixture on the others' points (:func:`_leave_one_out`), and count the left-out demo's points below that
+    mixture's threshold; the pooled share (None with fewer than 2 demos). Near the quantile for a mixture
+    that generalises; far above it when the mixture over-fits its demos."""
+    if len(demos) < 2:
+        return None
+    flagged = total = 0
+    for g, X_tr, X_te in _leave_one_out(gmm, demos, rng):
         flagged += int(np.sum(score_samples(g, X_te) < anomaly_threshold(g, X_tr, quantile, margin)))
         total += len(X_te)
     return flagged / total
+
+
+def heldout_threshold(gmm: GMM, demos, rng: np.random.Generator, *, quantile: float = ANOMALY_QUANTILE,
+                      margin: float = 0.0) -> float:
+    """The anomaly threshold calibrated on unseen steps: the ``quantile`` of each demo's points scored by a
+    mixture fitted without it (:func:`_leave_one_out`), pooled, minus ``margin`` nats. A mixture scores its
+    own training points higher than new steps of the same task (by tens of nats when it over-fits a few
+    demos), so the in-sample quantile flags ordinary new steps; this one flags about ``quantile`` of them.
+    With fewer than 2 demos: the in-sample threshold."""
+    if len(demos) < 2:
+        return anomaly_threshold(gmm, points(demos), quantile, margin)
+    held = np.concatenate([score_samples(g, X_te) for g, _, X_te in _leave_one_out(gmm, demos, rng)])
+    return float(np.quantile(held, quantile) - float(margin))
 
 
 def join(old: GMM, new: GMM, n_old: int, n_new: int) -> GMM:

@@ -36,6 +36,7 @@ DEFAULT_HYPER = {
     "max_iter": 50,
     "min_phase": 0.0,   # seconds: Viterbi paths that build an FSA keep every phase this long (0: the paper)
     "anomaly_margin": 0.0,  # nats: new-node points score this far below the training points' 1% quantile
+    "anomaly_heldout": False,  # that quantile of held-out prior steps (leave one demo out), not in-sample
     "likelihood": "dynamics",  # "dynamics": the paper's emission; "joint": + each node's policy density
     "drop_variants": False,  # correct: a new node starting and ending where an existing one does is not new
 }
