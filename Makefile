@@ -14,7 +14,7 @@ OUT   ?= out
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover reproduce-sametask
 
 setup: $(STAMP)
 
@@ -140,6 +140,11 @@ reproduce-real: $(PLOTS)
 reproduce-real-handover: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.real --out results --work $(OUT)/real --jobs 2 --label real-handover \
 		--parts handover:no_growth handover:missing_subtask
+
+# Same task by another operator vs. a new sub-task on the pushing domain (itmcd sim push), with the defaults:
+# how often correct + select grows the FSA -> results/sametask.json, results/sametask.md (~1 min per seed).
+reproduce-sametask: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.sametask --seeds 0 1 2 3 4 5 6 7 8 9 --out results --work $(OUT)/sametask --jobs 2
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -151,3 +151,69 @@ def test_cli_init_gmm_keeps_hyper_parameters(chain_demos, tmp_path):
     r = subprocess.run(base + ["--out", str(tmp_path / "m2"), "--hyper", '{"ridge_typo": 1}'],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "ridge_typo" in r.stderr and not (tmp_path / "m2").exists()
+
+
+# ---------------------------------------------------------------- components "auto": widening, edge warning
+
+
+def _push_set(op="alice", n=3, seed=1):
+    from itmcd_cli.sim import reach
+
+    eps = reach.generate(op, n, seed)
+    return DemoSet(reach.STATE_NAMES, reach.ACTION_NAMES, 10.0,
+                   tuple(Demo(e.id, e.t, e.states, e.actions) for e in eps))
+
+
+def test_auto_widens_the_range_and_warns_at_its_edge(monkeypatch):
+    """A choice at the range's upper end widens it (doubling, up to AUTO_MAX_COMPONENTS); a final choice
+    still at an end of the range searched is warned about. On 3-phase pushing demos BIC wants more than 3."""
+    from itmcd_cli.learn import init_gmm as G
+
+    ds = _push_set()
+    monkeypatch.setattr(G, "AUTO_COMPONENTS", range(2, 4))
+    monkeypatch.setattr(G, "AUTO_MAX_COMPONENTS", 3)
+    _, notes, summary = init_gmm(ds, "g", rng=np.random.default_rng(0), components="auto")
+    assert summary["components"] == 3 and summary["components_range"] == [2, 3]
+    assert any("edge of the range searched (2..3)" in n for n in notes)
+    monkeypatch.setattr(G, "AUTO_MAX_COMPONENTS", 24)
+    _, notes, summary = init_gmm(ds, "g", rng=np.random.default_rng(0), components="auto")
+    lo, hi = summary["components_range"]
+    assert lo == 2 and hi > 3                                  # widened
+    assert 3 < summary["components"] < hi or any("edge" in n for n in notes)
+
+
+def test_auto_warns_at_the_lower_edge():
+    """Step pairs (s, a) from one Gaussian: BIC's best count (1) is below the range, 2 is its edge."""
+    rng = np.random.default_rng(5)
+    demos = [Demo(f"w{i}", np.arange(80) * 0.1, rng.normal(0.0, 1.0, (80, 2)), rng.normal(0.0, 1.0, (80, 2)))
+             for i in range(3)]
+    ds = DemoSet(("x", "y"), ("vx", "vy"), 10.0, tuple(demos))
+    _, notes, summary = init_gmm(ds, "g", rng=np.random.default_rng(0), components="auto")
+    assert summary["components"] == 2
+    assert any("edge of the range searched (2..12)" in n for n in notes)
+
+
+def test_merge_rule_merges_pieces_of_one_law():
+    """The optional merge rule: two segment types of one random walk (one linear law) are merged."""
+    from itmcd_cli.learn.init_gmm import merge_indistinct
+    from itmcd_cli.model.task import Features, Model
+
+    rng = np.random.default_rng(2)
+    demos, labels = [], []
+    for i in range(3):
+        a = rng.normal(0.0, 0.01, (80, 2))
+        s = np.cumsum(np.vstack([np.zeros((1, 2)), a[:-1]]), axis=0)
+        demos.append(Demo(f"w{i}", np.arange(80) * 0.1, s, a))
+        labels.append(np.r_[np.zeros(40, int), np.ones(39, int)])
+    hyper = {**starhmm.DEFAULT_HYPER, "ridge": 0.01}
+    base = Model(name="x", state_names=("x", "y"), action_names=("vx", "vy"),
+                 features=Features.fit(np.vstack([d.states for d in demos])), nodes=(), edges=(), start=())
+    steps = starhmm.prepare(base, demos)
+    out, merges = merge_indistinct(labels, steps, hyper, starhmm.Scales.of(steps, hyper))
+    assert len(merges) == 1 and all(set(lab.tolist()) == {0} for lab in out)
+    # a second law (the walk's displacement doubled) is told apart
+    demos2 = [Demo(d.id, d.t, np.vstack([d.states[:41], d.states[40] + 3 * (d.states[41:] - d.states[40])]), d.actions)
+              for d in demos]
+    steps2 = starhmm.prepare(base, demos2)
+    out2, merges2 = merge_indistinct(labels, steps2, hyper, starhmm.Scales.of(steps2, hyper))
+    assert merges2 == [] and all(set(lab.tolist()) == {0, 1} for lab in out2)
