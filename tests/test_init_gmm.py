@@ -191,29 +191,3 @@ def test_auto_warns_at_the_lower_edge():
     _, notes, summary = init_gmm(ds, "g", rng=np.random.default_rng(0), components="auto")
     assert summary["components"] == 2
     assert any("edge of the range searched (2..12)" in n for n in notes)
-
-
-def test_merge_rule_merges_pieces_of_one_law():
-    """The optional merge rule: two segment types of one random walk (one linear law) are merged."""
-    from itmcd_cli.learn.init_gmm import merge_indistinct
-    from itmcd_cli.model.task import Features, Model
-
-    rng = np.random.default_rng(2)
-    demos, labels = [], []
-    for i in range(3):
-        a = rng.normal(0.0, 0.01, (80, 2))
-        s = np.cumsum(np.vstack([np.zeros((1, 2)), a[:-1]]), axis=0)
-        demos.append(Demo(f"w{i}", np.arange(80) * 0.1, s, a))
-        labels.append(np.r_[np.zeros(40, int), np.ones(39, int)])
-    hyper = {**starhmm.DEFAULT_HYPER, "ridge": 0.01}
-    base = Model(name="x", state_names=("x", "y"), action_names=("vx", "vy"),
-                 features=Features.fit(np.vstack([d.states for d in demos])), nodes=(), edges=(), start=())
-    steps = starhmm.prepare(base, demos)
-    out, merges = merge_indistinct(labels, steps, hyper, starhmm.Scales.of(steps, hyper))
-    assert len(merges) == 1 and all(set(lab.tolist()) == {0} for lab in out)
-    # a second law (the walk's displacement doubled) is told apart
-    demos2 = [Demo(d.id, d.t, np.vstack([d.states[:41], d.states[40] + 3 * (d.states[41:] - d.states[40])]), d.actions)
-              for d in demos]
-    steps2 = starhmm.prepare(base, demos2)
-    out2, merges2 = merge_indistinct(labels, steps2, hyper, starhmm.Scales.of(steps2, hyper))
-    assert merges2 == [] and all(set(lab.tolist()) == {0, 1} for lab in out2)

@@ -6,28 +6,16 @@
    again, and a note warns when the final choice is still at an end of the range searched. (Choosing by
    the held-out likelihood of each demo left out was measured and not taken: on 4 pushing demos it fell
    from -9 nats per point at 2 components to -1130 at 12, dominated by a few held-out points in the
-   near-degenerate directions of (s, a), so it chose 2 components for 3 phases.) The optional merge
-   rule of step 3b reduces over-segmentation from the dynamics.
+   near-degenerate directions of (s, a), so it chose 2 components for 3 phases.) A merge rule for
+   segment types whose dynamics cannot be told apart was tried and not kept: a likelihood-ratio test
+   (1% level) left 5-8 nodes on 4 demos of a 3-phase pushing task, a BIC version merged to 2 (the pieces
+   of one phase are different linear fits of its non-linear distance features).
 2. Per-step labels: the most responsible component of each step.
 3. Smoothing into a segmentation: a run of one label shorter than ``min_steps`` steps is absorbed by a
    neighbouring run (the shortest run first; it joins the neighbour whose component gives its points
    the higher summed log-density), repeated until every run is at least ``min_steps`` long (or a demo
    is a single run). ``min_steps`` defaults to ``MIN_DURATION_S`` seconds at the demo set's rate.
    Components left with too few steps to fit dynamics (``n + m + 1``) are then absorbed the same way.
-3b. Merge rule (``merge=True``; off by default, see below): segment types whose primitives cannot be
-   told apart are merged. Each occurrence of a type within a demo is first made its own type
-   (:func:`unroll`), so a GMM component shared by two phases does not tie them together. For every pair
-   of types that follow one another directly in some demo, their steps' dynamics are fitted once jointly
-   and once separately (penalised least squares with the model's ridge, covariance floor and offset, as
-   in EM's M-step); the pair is merged when a likelihood-ratio test does not reject one shared dynamics:
-   2 (log L_a + log L_b - log L_ab) below the chi-square quantile 1 - ``MERGE_ALPHA`` (0.01) with
-   k = n^2 + n m + n (n+1) / 2 (+ n with the offset) degrees of freedom (one dynamics' parameters). A
-   merge that would make a demo visit the merged type in more separate runs than it visits either type
-   is not considered (no loop the segmentation did not have). The pair with the lowest statistic (minus
-   the critical value) goes first; repeated until no pair qualifies. Not the default: on 4 demos of the
-   3-phase pushing task it leaves 5-8 nodes of 6-13 (the pieces of one phase are different linear fits
-   of its non-linear distance features), and a BIC version (k ln N) over-merges to 2 (reach with push,
-   whose object dynamics differ: one node costs (k / 2) ln N ~ 400 nats there).
 4. Initial node parameters: one node per remaining component, from an M-step over the hard segmentation
    (gamma = the labels, a termination where a run ends, an entry where one starts): dynamics by least
    squares on the node's steps, termination and initiation classifiers as in EM's M-step.
@@ -46,14 +34,12 @@ import warnings
 from dataclasses import replace
 
 import numpy as np
-from scipy.stats import chi2
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.model import fsa, kernels, mixture, starhmm
 from itmcd_cli.model.task import Dynamics, Features, Model, Node
 
 AUTO_COMPONENTS = range(2, 13)  # component counts tried by BIC with ``components="auto"``
-MERGE_ALPHA = 0.01              # level of the merge rule's likelihood-ratio test
 AUTO_MAX_COMPONENTS = 48        # the range is widened up to this when the choice is at its upper end
 MIN_DURATION_S = 0.3            # default minimum segment duration (seconds)
 
@@ -172,85 +158,6 @@ def forward_transitions(K: int) -> starhmm.Structure:
 STRUCTURES = ("all", "forward")
 
 
-# ---------------------------------------------------------------- merge rule (step 3b)
-
-
-def dynamics_params(n: int, m: int, offset: bool) -> int:
-    """Free parameters of one linear-Gaussian dynamics: A, B, Sigma (and the offset c)."""
-    return n * n + n * m + n * (n + 1) // 2 + (n if offset else 0)
-
-
-def _fit_loglik(S, A, S1, w, hyper, scales) -> float | None:
-    dyn = dynamics.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
-                                col_scale=scales.col_scale)
-    if dyn is None:
-        return None
-    sel = w > 0
-    return float(dynamics.log_emission([dyn], S[sel], A[sel], S1[sel])[:, 0].sum())
-
-
-def _new_revisit(labs: list[np.ndarray], a: int, b: int) -> bool:
-    """Whether merging types ``a`` and ``b`` would make some demo visit the merged type in more separate runs
-    than it visits ``a`` or ``b`` (a merge must not create a loop the segmentation did not have)."""
-    for lab in labs:
-        n_a = sum(1 for r in fsa.runs(lab) if r[0] == a)
-        n_b = sum(1 for r in fsa.runs(lab) if r[0] == b)
-        n_ab = sum(1 for r in fsa.runs(np.where(lab == b, a, lab)) if r[0] == a)
-        if n_ab > max(n_a, n_b, 1):
-            return True
-    return False
-
-
-def merge_indistinct(labels: list[np.ndarray], steps, hyper: dict, scales) -> tuple[list[np.ndarray], list[dict]]:
-    """Merge segment types whose dynamics cannot be told apart (the rule of step 3b in the module docstring).
-
-    ``labels`` per demo (N_d,), ``steps`` the prepared demos. Returns the new labels (renumbered 0..K-1
-    in order of first use) and the merges made: ``{"merged": [a, b], "delta_lr": ...}`` in the labels
-    of the moment.
-    """
-    S = np.vstack([st.S for st in steps])
-    A = np.vstack([st.A for st in steps])
-    S1 = np.vstack([st.S1 for st in steps])
-    n, m = S.shape[1], A.shape[1]
-    k = dynamics_params(n, m, bool(hyper["offset"]))
-    crit = float(chi2.ppf(1.0 - MERGE_ALPHA, k))
-    labs = [np.asarray(lab, np.int64).copy() for lab in labels]
-    done: list[dict] = []
-    while True:
-        flat = np.concatenate(labs)
-        pairs = set()
-        for lab in labs:
-            r = fsa.runs(lab)
-            pairs |= {tuple(sorted((int(a[0]), int(b[0])))) for a, b in zip(r[:-1], r[1:], strict=False)}
-        ll1 = {}
-        best = None
-        for a, b in sorted(pairs):
-            if _new_revisit(labs, a, b):
-                continue
-            for c in (a, b):
-                if c not in ll1:
-                    ll1[c] = _fit_loglik(S, A, S1, (flat == c).astype(float), hyper, scales)
-            w = ((flat == a) | (flat == b)).astype(float)
-            joint = _fit_loglik(S, A, S1, w, hyper, scales)
-            if joint is None:
-                continue
-            if ll1[a] is None or ll1[b] is None:
-                delta = -np.inf  # one side cannot even be fitted on its own: nothing tells them apart
-            else:  # likelihood-ratio statistic minus its critical value: < 0 = the data do not reject one law
-                delta = 2.0 * (ll1[a] + ll1[b] - joint) - crit
-            if delta < 0 and (best is None or delta < best[0]):
-                best = (delta, a, b)
-        if best is None:
-            break
-        delta, a, b = best
-        stat = None if not np.isfinite(delta) else round(float(delta), 2)
-        done.append({"merged": [int(a), int(b)], "delta_lr": stat})
-        labs = [np.where(lab == b, a, lab) for lab in labs]
-    order = _order_of_use(labs)
-    remap = {c: i for i, c in enumerate(order)}
-    return [np.array([remap[int(c)] for c in lab], dtype=np.int64) for lab in labs], done
-
-
 def choose_components(X: np.ndarray, rng: np.random.Generator) -> tuple[object, list[int]]:
     """The BIC-best GMM over ``AUTO_COMPONENTS``, the range doubled (up to ``AUTO_MAX_COMPONENTS``) while the
     choice is its upper end; returns the GMM and the range finally searched [lo, hi]."""
@@ -274,13 +181,12 @@ def min_steps_of(rate_hz: float, min_duration: float | None) -> int:
 
 def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str = "auto",
              min_duration: float | None = None, hyper: dict | None = None, structure: str = "all",
-             unrolled: bool = False, merge: bool = False, where: str = "demos") -> tuple[Model, list[str], dict]:
+             unrolled: bool = False, where: str = "demos") -> tuple[Model, list[str], dict]:
     """Build the initial model from the demos of ``ds``; returns it, notes, and a summary for provenance.
 
     ``structure="all"`` (the paper) lets EM use every transition; ``"forward"`` only left-to-right
     ones (node order = first use in the segmentation), so the merged FSA has no loop. ``unrolled``
     makes each occurrence of a component within a demo its own segment type (see :func:`unroll`).
-    ``merge`` applies the merge rule of step 3b (:func:`merge_indistinct`).
     """
     if structure not in STRUCTURES:
         raise ItmcdError(f"expected one of {', '.join(STRUCTURES)}, got {structure!r}", where="--structure")
@@ -302,7 +208,6 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
         gmm = mixture.fit_gmm(X, C, rng)
     min_steps = min_steps_of(ds.rate_hz, min_duration)
     labels = segmentation(demos, gmm, min_steps, n + m + 2, unrolled=unrolled)
-    K0 = int(max(int(lab.max()) for lab in labels)) + 1
 
     feats = Features.fit(np.vstack([d.states for d in demos]))
     base = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
@@ -311,11 +216,6 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
                  hyper=dict(hyper))
     steps = starhmm.prepare(base, demos)
     scales = starhmm.Scales.of(steps, hyper)
-    merges: list[dict] = []
-    if merge:
-        # each occurrence of a type within a demo first becomes its own type (as with ``unrolled``), so
-        # the merge decides from the dynamics alone which pieces are one primitive
-        labels, merges = merge_indistinct(unroll(labels)[0], steps, hyper, scales)
     K = int(max(int(lab.max()) for lab in labels)) + 1
     base = base.with_(nodes=tuple(_placeholder(i, n, m) for i in range(K)))
     structure = all_transitions(K) if structure == "all" else forward_transitions(K)
@@ -331,8 +231,7 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
         raise ItmcdError("a demo has zero likelihood under the fitted STARHMM", where=where)
     model = fsa_from_paths(base, res.nodes, steps, paths, scales)
     seqs = model_sequences(paths)
-    summary = {"components": int(len(gmm.weights)), "segments_before_merge": K0, "merges": merges,
-               "segments_nodes": K, "min_steps": min_steps,
+    summary = {"components": int(len(gmm.weights)), "segments_nodes": K, "min_steps": min_steps,
                "nodes": model.kappa, "iterations": res.n_iter, "converged": res.converged,
                "loglik_trace": res.loglik_history,
                "sequences": {d.id: seq for d, seq in zip(demos, seqs, strict=True)}}
