@@ -14,7 +14,7 @@ OUT   ?= out
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-rollouts reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover
 
 setup: $(STAMP)
 
@@ -64,6 +64,11 @@ demo: $(BASE)
 # The paper's three model-selection experiments (Fig. 6) for one seed, through the whole pipeline.
 reproduce-selection: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.reproduce --seed $(SEED) --out results --jobs 2
+
+# The Fig. 6 models (initial, selected, rejected) executed in the simulator, 20 episodes per model and scenario:
+# results/rollouts.json, results/rollouts.md (models and episodes in $(OUT)/rollouts; < 10 min on 2 cores).
+reproduce-rollouts: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.rollouts --seed $(SEED) --out results --work $(OUT)/rollouts --jobs 2
 
 # Seeds 0-4: results/seeds.md with every decision and margin.
 reproduce-seeds: $(PLOTS)

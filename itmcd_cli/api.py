@@ -645,17 +645,19 @@ def _phase_runs(m: Model, phase: np.ndarray) -> list[dict]:
 
 def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike, sim: str = "blocksort",
             stochastic: bool = False, time_limit_s: float = 40.0, demos: PathLike | None = None,
-            lost_margin: float = 50.0, pictures: bool = True, force: bool = False,
+            lost_margin: float = 50.0, raw_actions: bool = False, pictures: bool = True, force: bool = False,
             command: str | None = None) -> RolloutResult:
     """Execute a model in a simulated environment ``n`` times (episode seeds ``seed .. seed + n - 1``): each
     step the tracker's predictive phase acts with its node's policy (its mean; ``stochastic``: a draw); an
     episode ends on success, on the time limit or ``lost`` (:mod:`itmcd_cli.model.execute`). The lost
     threshold is the lowest best-node log emission of any step of ``demos`` (default: the demo sets the model
     was trained on, when they can be read) minus ``lost_margin`` nats; without demos only impossible steps
-    are lost. Writes ``out/report.json`` (schemas/rollout.schema.json), per episode ``episode_<seed>.npz``
-    (states, actions, phase) and ``timeline_<seed>.png``."""
+    are lost. The same demos give the executed actions' limits (:class:`itmcd_cli.model.execute.ActionLimits`:
+    each channel clipped to its training range, binary 0/1 channels thresholded at 0.5; ``raw_actions``: the
+    policy's output as it is). Writes ``out/report.json`` (schemas/rollout.schema.json), per episode
+    ``episode_<seed>.npz`` (states, actions, phase) and ``timeline_<seed>.png``."""
     from itmcd_cli.io.files import validate
-    from itmcd_cli.model.execute import execute, lowest_best_emission
+    from itmcd_cli.model.execute import ActionLimits, execute, lowest_best_emission
     from itmcd_cli.model.task import check_demos
     from itmcd_cli.sim.env import ENVIRONMENTS
 
@@ -690,7 +692,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
         sets = [Path(demos)]
     else:
         sets = [Path(t["path"]) for t in m.trained_on if t.get("path") and (Path(t["path"]) / "manifest.yaml").exists()]
-    threshold = -np.inf
+    threshold, limits = -np.inf, None
     if sets:
         train = []
         for p in sets:
@@ -698,11 +700,14 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
             check_demos(m, ds, f"{p}/manifest.yaml")
             train += [d for d in ds.demos if d.steps >= 2]
         threshold = lowest_best_emission(m, train) - float(lost_margin)
+        if not raw_actions:
+            limits = ActionLimits.of(d.actions for d in train)
     else:
         notes.append("no training demos to calibrate 'lost' (give --demos SET): only impossible steps end an "
-                     "episode as lost")
+                     "episode as lost" + ("" if raw_actions else ", and actions are executed unclipped and "
+                                          "unthresholded"))
     seeds = list(range(int(seed), int(seed) + int(n)))
-    eps = execute(m, env, scenario, seeds, stochastic=stochastic, lost_threshold=threshold)
+    eps = execute(m, env, scenario, seeds, stochastic=stochastic, lost_threshold=threshold, limits=limits)
     episodes = []
     for ep in eps:
         entry = {"seed": ep.seed, "success": ep.success, "steps": ep.steps, "end": ep.end, "lost_at": ep.lost_at,
@@ -715,7 +720,8 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
     report = {"format": "itmcd.rollout/1", "success_rate": ends["success"] / len(eps),
               "model": {"name": m.name, "path": str(mpath), "sha256": sha256_file(mpath)}, "sim": sim,
               "scenario": scenario, "stochastic": bool(stochastic), "time_limit_s": float(time_limit_s),
-              "lost_threshold": float(threshold) if np.isfinite(threshold) else None, "ends": ends,
+              "lost_threshold": float(threshold) if np.isfinite(threshold) else None,
+              "action_limits": limits.to_dict(m.action_names) if limits is not None else None, "ends": ends,
               "episodes": episodes, "provenance": prov}
     validate(report, "rollout", "report.json")
     with output_dir(Path(out), force=force) as tmp:

@@ -420,6 +420,9 @@ def rollout_cmd(
                                                "the sets the model was trained on).")] = None,
     lost_margin: Annotated[float, typer.Option("--lost-margin", help="Nats below the worst training step's best "
                                                "node emission at which a step is 'lost'.")] = 50.0,
+    raw_actions: Annotated[bool, typer.Option("--raw-actions", metavar="", help="Execute the policy's output "
+                                              "as it is (default: clip each action channel to the training "
+                                              "demos' range, threshold binary 0/1 channels at 0.5).")] = False,
     force: Force = False,
 ) -> None:
     """Execute a model in a simulator: each step the online tracker's predicted phase acts with its node's
@@ -430,7 +433,8 @@ def rollout_cmd(
     Example: itmcd rollout --model out/R/model.yaml --sim blocksort --scenario red --n 2 --seed 0 --out out/rollout
     """
     res = api.rollout(model, scenario=scenario, n=n, seed=seed, out=out, sim=sim, stochastic=stochastic,
-                      time_limit_s=time_limit, demos=demos, lost_margin=lost_margin, force=force,
+                      time_limit_s=time_limit, demos=demos, lost_margin=lost_margin, raw_actions=raw_actions,
+                      force=force,
                       command=command_line())
     warn(res.warnings)
     for ep in res.report["episodes"]:

@@ -170,3 +170,49 @@ def test_track_cli_json_and_bad_input(tmp_path):
     r = run("track", "--model", model, ROOT / "data" / "sample" / "csv" / "red_000.csv", "--mapping",
             ROOT / "data" / "sample" / "csv" / "mapping.yaml")  # the example model has other state names
     assert r.returncode == 2 and "$.state_names" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_action_limits_clip_to_the_training_range_and_threshold_binary_channels():
+    from itmcd_cli.model.execute import ActionLimits
+
+    lim = ActionLimits.of([np.array([[0.01, -0.02, 0.0], [0.03, 0.0, 1.0]]), np.array([[-0.01, 0.02, 1.0]])])
+    assert lim.binary.tolist() == [False, False, True]
+    assert np.allclose(lim.low, [-0.01, -0.02, 0.0]) and np.allclose(lim.high, [0.03, 0.02, 1.0])
+    assert np.allclose(lim.apply(np.array([0.5, -0.5, 0.8])), [0.03, -0.02, 1.0])
+    assert np.allclose(lim.apply(np.array([0.0, 0.01, 0.49])), [0.0, 0.01, 0.0])
+    assert np.allclose(lim.apply(np.array([0.0, 0.0, 1.3])), [0.0, 0.0, 1.0])
+
+
+def test_executed_actions_stay_in_the_demos_range_and_gripper_commands_are_binary():
+    """A fast hand-built model (gain 0.9: steps far beyond the demonstrator's) with a 0.8 / 0.2 gripper mean:
+    with limits from the demonstrator's recordings every executed action is in their range and k is 0 or 1;
+    without, it is not (so this test can fail)."""
+    from itmcd_cli.model.execute import ActionLimits
+
+    base = hand_model()
+    nodes = []
+    for nd, k in zip(base.nodes, (0.2, 0.8, 0.2), strict=True):
+        pol = go_to(None, k, gain=0.9, follow_block=True) if nd.name == "grasp" else go_to(
+            bs.BIN_CENTRES["red"] if nd.name == "sort_red" else bs.START_CENTRE, k, gain=0.9)
+        nodes.append(Node(nd.id, nd.name, nd.init, nd.term, nd.dynamics, pol))
+    model = base.with_(nodes=tuple(nodes))
+    demos = bs.generate("red", 3, seed=0)
+    lim = ActionLimits.of(d.actions for d in demos)
+    assert lim.binary.tolist() == [False, False, True]
+    ep = execute(model, BlockSortEnv(time_limit_s=10.0), "red", [0], limits=lim)[0]
+    acts = ep.actions
+    assert np.all(acts >= lim.low - 1e-12) and np.all(acts <= lim.high + 1e-12)
+    assert set(np.unique(acts[:, 2])) <= {0.0, 1.0}
+    raw = execute(model, BlockSortEnv(time_limit_s=10.0), "red", [0])[0].actions
+    assert np.abs(raw[:, :2]).max() > lim.high[:2].max() or not set(np.unique(raw[:, 2])) <= {0.0, 1.0}
+
+
+def test_rollout_report_records_the_action_limits(model_file, tmp_path):
+    ds = api.simulate("blocksort", "red", n=2, seed=0, out=tmp_path / "rec", fmt="csv")
+    demos = api.ingest(sorted(Path(ds).glob("*.csv")), mapping=Path(ds) / "mapping.yaml", out=tmp_path / "d").out
+    res = api.rollout(model_file, scenario="red", n=1, seed=0, out=tmp_path / "ro", demos=demos, pictures=False)
+    lim = res.report["action_limits"]
+    assert lim["k"] == {"low": 0.0, "high": 1.0, "binary": True} and lim["de_x"]["binary"] is False
+    raw = api.rollout(model_file, scenario="red", n=1, seed=0, out=tmp_path / "raw", demos=demos, pictures=False,
+                      raw_actions=True)
+    assert raw.report["action_limits"] is None

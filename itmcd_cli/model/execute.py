@@ -6,8 +6,12 @@ Per step t, at state s_t:
 1. the tracker's predictive distribution P(rho_t | s_0..s_t, a_0..a_{t-1}) (:mod:`itmcd_cli.model.tracking`)
    picks the acting node, its argmax (the FSA's switch: a phase changes when the tracker says the current
    node has terminated and another initiated);
-2. that node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi));
-3. the environment returns s_{t+1}; the tracker takes the step (s_t, a_t, s_{t+1}).
+2. that node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
+   :class:`ActionLimits` (when given): each channel clipped to the range of the training demos' actions, and
+   each binary channel (one whose training values are only 0 and 1, e.g. a gripper command) thresholded
+   at 0.5 -- a linear-Gaussian policy's mean of a 0/1 command is a frequency, not a command;
+3. the environment returns s_{t+1}; the tracker takes the step (s_t, a_t, s_{t+1}) with the action as
+   executed.
 
 The episode ends with ``success`` (the environment's test), ``timeout`` (its time limit), or ``lost``: no node
 explains the observed transition, i.e. the largest per-node log emission of the step,
@@ -53,12 +57,41 @@ class Episode:
         return self.end == "success"
 
 
-def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+@dataclass(frozen=True)
+class ActionLimits:
+    """What an executed action may be, from the training demos: ``low (m,)``, ``high (m,)`` the range of each
+    action channel, ``binary (m,)`` the channels whose values are only 0 and 1."""
+
+    low: np.ndarray
+    high: np.ndarray
+    binary: np.ndarray
+
+    @staticmethod
+    def of(actions) -> ActionLimits:
+        """From the actions ``(T, m)`` of each training demo (an iterable of arrays)."""
+        A = np.vstack([np.asarray(a, float) for a in actions])
+        if A.shape[0] == 0:
+            raise ValueError("no training actions to derive action limits from")
+        binary = np.all((A == 0.0) | (A == 1.0), axis=0)
+        return ActionLimits(A.min(axis=0), A.max(axis=0), binary)
+
+    def apply(self, a: np.ndarray) -> np.ndarray:
+        out = np.clip(np.asarray(a, float), self.low, self.high)
+        return np.where(self.binary, (out >= 0.5).astype(float), out)
+
+    def to_dict(self, names) -> dict:
+        return {nm: {"low": float(lo), "high": float(hi), "binary": bool(b)}
+                for nm, lo, hi, b in zip(names, self.low, self.high, self.binary, strict=True)}
+
+
+def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator | None,
+                  limits: ActionLimits | None = None) -> np.ndarray:
+    """Node ``i``'s action at ``s``: its policy's mean (``rng``: a draw), through ``limits`` when given."""
     pol = model.nodes[i].policy
-    mean = pol.K @ s + pol.k
-    if rng is None:
-        return mean
-    return rng.multivariate_normal(mean, pol.Sigma)
+    a = pol.K @ s + pol.k
+    if rng is not None:
+        a = rng.multivariate_normal(a, pol.Sigma)
+    return a if limits is None else limits.apply(a)
 
 
 def lowest_best_emission(model: Model, demos) -> float:
@@ -72,7 +105,8 @@ def lowest_best_emission(model: Model, demos) -> float:
 
 
 def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool = False,
-                lost_threshold: float = -np.inf, tracker: Tracker | None = None) -> Episode:
+                lost_threshold: float = -np.inf, tracker: Tracker | None = None,
+                limits: ActionLimits | None = None) -> Episode:
     """One episode of ``scenario`` from ``env.reset(scenario, seed)`` (see the module docstring)."""
     tracker = tracker or Tracker(model)
     tracker.reset()
@@ -86,7 +120,7 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
             end, lost_at = "lost", len(phases)
             break
         i = int(np.argmax(pred))
-        a = policy_action(model, i, s, rng)
+        a = policy_action(model, i, s, rng, limits)
         s1 = np.asarray(env.step(a), float)
         step = tracker.update(s, a, s1)
         phases.append(i)
@@ -109,11 +143,12 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
 
 
 def execute(model: Model, env, scenario: str, seeds, *, stochastic: bool = False,
-            lost_threshold: float = -np.inf) -> list[Episode]:
-    """One :func:`run_episode` per seed. Every node needs a policy."""
+            lost_threshold: float = -np.inf, limits: ActionLimits | None = None) -> list[Episode]:
+    """One :func:`run_episode` per seed. Every node needs a policy; ``limits`` (None: the raw policy output)
+    clip and threshold every executed action."""
     missing = [nd.name for nd in model.nodes if nd.policy is None]
     if missing:
         raise ValueError(f"nodes without a policy cannot act: {', '.join(missing)}")
     tracker = Tracker(model)
     return [run_episode(model, env, scenario, int(sd), stochastic=stochastic, lost_threshold=lost_threshold,
-                        tracker=tracker) for sd in seeds]
+                        tracker=tracker, limits=limits) for sd in seeds]

@@ -1,0 +1,25 @@
+"""The rollout experiment runner (make reproduce-rollouts), reduced: node addition only, 2 demos per pool,
+2 episodes per model and scenario."""
+
+from __future__ import annotations
+
+import json
+
+from itmcd_cli.experiments import rollouts
+
+
+def test_reduced_rollout_experiment(tmp_path):
+    doc = rollouts.run(tmp_path / "res", tmp_path / "work", episodes=2, jobs=1, parts=["node_addition"], pool=2)
+    saved = json.loads((tmp_path / "res" / "rollouts.json").read_text())
+    assert saved["cases"] == json.loads(json.dumps(doc["cases"]))
+    assert [c["case"] for c in doc["cases"]] == ["green_demo", "blue_demo"]
+    for c in doc["cases"]:
+        roles = [m["role"] for m in c["models"]]
+        assert roles.count("initial") == 1 and roles.count("selected") == 1, roles
+        assert {m["name"] for m in c["models"]} == {"R", "RG", "RGB"}
+        for m in c["models"]:
+            assert set(m["results"]) == set(c["corrected"] + c["original"])
+            for r in m["results"].values():
+                assert sum(r["ends"].values()) == 2 and 0.0 <= r["success_rate"] <= 1.0
+    md = (tmp_path / "res" / "rollouts.md").read_text()
+    assert "| RG |" in md and "**(a) green**" in md and "(b) red" in md
