@@ -63,8 +63,7 @@ def _presets() -> dict[str, Preset]:
 
     return {
         # validated on the project's experiments (docs/choices.md, docs/results.md): the default
-        "recommended": Preset({**DEFAULT_HYPER, "ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50,
-                                "anomaly_heldout": True, "drop_variants": True},
+        "recommended": Preset({**DEFAULT_HYPER, "ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50},
                               "mixed", "refit"),
         # the paper's exact settings, for faithful reproductions
         "paper": Preset(dict(DEFAULT_HYPER), "aic", "paper"),
