@@ -90,8 +90,10 @@ bench: $(STAMP)
 POUR_FLAGS ?= --max-new 2 --hyper tol=1e-4 --jobs 2 --seed $(SEED)
 # The defaults (the recommended preset: minimum phase 1 s, anomaly margin 50 nats, dynamics ridge 0.01,
 # --penalty refit, --criterion mixed); every rule's counts are printed too.
+DATA_SEED ?= 0
 reproduce-pouring: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring --label pouring $(POUR_FLAGS)
+	$(PY) -m itmcd_cli.experiments.pouring --out results --work $(OUT)/pouring$(if $(filter 0,$(DATA_SEED)),,-ds$(DATA_SEED)) \
+		--label pouring --data-seed $(DATA_SEED) $(POUR_FLAGS)
 
 # The improvements one at a time, and the variants tried (results/pouring-ablation/<label>.json; ~4 min each).
 ABL := $(PY) -m itmcd_cli.experiments.pouring --out results/pouring-ablation --work $(OUT)/pouring $(POUR_FLAGS) \
