@@ -256,3 +256,17 @@ def test_settings_are_checked(tmp_path):
     with pytest.raises(ItmcdError) as e:
         check_likelihood(model.with_(hyper={"likelihood": "both"}), "m.yaml")
     assert e.value.field == "$.hyper.likelihood"
+
+
+def test_select_refuses_models_of_different_likelihoods():
+    from itmcd_cli.model.demos import DemoSet
+    from itmcd_cli.select.selection import score_table
+
+    chain = example_chain()
+    demos, _ = example_demos(1, np.random.default_rng(0))
+    ds = DemoSet(chain.state_names, chain.action_names, 10.0, tuple(demos))
+    same = score_table([chain.with_(name="a"), chain.with_(name="b")], ds, "demos")
+    assert set(same.models) == {"a", "b"}
+    with pytest.raises(ItmcdError) as e:
+        score_table([chain.with_(name="a"), _joint_chain().with_(name="b")], ds, "demos")
+    assert e.value.field == "$.hyper.likelihood" and "different likelihoods" in str(e.value)
