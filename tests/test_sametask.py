@@ -30,5 +30,8 @@ def test_one_case_json_and_the_new_subtask_grows(tmp_path):
         assert len(r["sequences"]) == 2
     assert saved["summary"]["new"]["of"] == 1 and saved["summary"]["same"]["of"] == 1
     # a genuinely new sub-task (the plunger follows the gripper; no base primitive explains it) adds a node
-    assert case["new"]["nodes_added"] >= 1
+    assert case["new"]["nodes_added"] == 1
     assert saved["summary"]["new"]["grew"] == 1
+    # the same task by another operator (bob after alice) is absorbed: no node added (the fresh cases show
+    # where it is not: docs/results.md, "Fresh evaluation")
+    assert case["same"]["nodes_added"] == 0 and saved["summary"]["same"]["grew"] == 0
