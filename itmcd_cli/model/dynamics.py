@@ -18,18 +18,25 @@ import numpy as np
 from itmcd_cli.model.task import Dynamics, Policy
 
 LOG_2PI = float(np.log(2 * np.pi))
+CONSTANT_RATIO = 1e-6  # a channel that never moves: its floor relative to the least-moving channel's
 
 
 def increment_floor(steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], fraction: float) -> np.ndarray:
     """``fraction`` × per-dimension variance of s_{t+1} - s_t over all steps; shape (n,).
 
-    A dimension that never changes falls back to its variance, then to 1 (any positive value is
-    equivalent there: all models see the same constant).
+    A dimension whose increments are all zero falls back to its variance across demos (a value constant
+    within each demo, such as a block's colour), and one that never changes at all to ``CONSTANT_RATIO`` ×
+    the smallest positive increment variance of the others (1 when none moves): the training data say it
+    does not move, so a later demo in which it does is a change no model trained here explains, whatever the
+    channel's unit. (It fell back to 1 before: a button moving 3 cm was noise in metres and a new sub-task in
+    millimetres.)
     """
     d = np.vstack([s1 - s for s, _, s1 in steps])
     v = d.var(axis=0)
     allv = np.vstack([s for s, _, _ in steps]).var(axis=0)
-    v = np.where(v > 0, v, np.where(allv > 0, allv, 1.0))
+    moving = v[v > 0]
+    still = CONSTANT_RATIO * float(moving.min()) if moving.size else 1.0
+    v = np.where(v > 0, v, np.where(allv > 0, allv, still))
     return fraction * v
 
 
