@@ -35,3 +35,41 @@ def test_one_case_json_and_the_new_subtask_grows(tmp_path):
     # the same task by another operator (bob after alice) is absorbed: no node added (the fresh cases show
     # where it is not: docs/results.md, "Fresh evaluation")
     assert case["same"]["nodes_added"] == 0 and saved["summary"]["same"]["grew"] == 0
+
+
+def test_the_new_subtask_decision_does_not_depend_on_the_buttons_unit(tmp_path):
+    """bob's short press (seed 1's base operator), the button channel in metres and in millimetres: the same
+    candidate wins (with the floor's old fallback of 1 for a channel that never moved, metres gave `mod`
+    and millimetres `add1`)."""
+    from dataclasses import replace
+
+    from itmcd_cli import api
+    from itmcd_cli.io.demoset import read_demoset, write_demoset
+
+    base = tmp_path / "src"
+    rec = {}
+    for tag, scenario, seed in (("init", "bob", 11), ("new", "bob-press", 12)):
+        r = api.simulate("push", scenario, n=3 if tag == "init" else 1, seed=seed, out=base / "rec" / tag)
+        rec[tag] = api.ingest(sorted(r.glob("*.mcap")), mapping=r / "mapping.yaml", out=base / tag).out
+    spec = base / "task.yaml"
+    spec.write_text(json.dumps(sametask.task_spec()))
+    chosen = {}
+    for unit, scale in (("m", 1.0), ("mm", 1000.0)):
+        root = tmp_path / unit
+        sets = {}
+        for tag, path in rec.items():
+            ds = read_demoset(path)
+            i = list(ds.state_names).index("btn")
+            demos = []
+            for d in ds.demos:
+                s = d.states.copy()
+                s[:, i] *= scale
+                demos.append(replace(d, states=s))
+            (root / tag).mkdir(parents=True)
+            write_demoset(root / tag, replace(ds, demos=tuple(demos)))
+            sets[tag] = root / tag
+        m = api.init(sets["init"], out=root / "model", method="user", task=spec, name="b", seed=1)
+        c = api.correct(m.path, prior=sets["init"], corrective=sets["new"], out=root / "c", max_new=1, jobs=2,
+                        seed=1)
+        chosen[unit] = api.select(sets["new"], out=root / "s", candidates=c.out).selected
+    assert chosen["m"] == chosen["mm"], chosen

@@ -144,3 +144,20 @@ def test_an_absolute_floor_would_break_the_invariance(monkeypatch):
     assert abs(gap()) < 1e-6 * shift  # the shipped, relative floor
     monkeypatch.setattr(dynamics, "increment_floor", lambda steps, fraction: np.full(2, 1e-4))
     assert abs(gap()) > 1.0  # an absolute floor: a different fit in different units
+
+
+def test_a_channel_that_never_moved_gets_a_floor_far_below_every_moving_one():
+    """Its unit cannot matter: the floor is relative to the other channels' increments, not 1."""
+    from itmcd_cli.model import dynamics
+
+    rng = np.random.default_rng(0)
+    S = np.c_[rng.normal(size=60).cumsum(), 0.1 * rng.normal(size=60).cumsum(), np.zeros(60), np.full(60, 7.0)]
+    steps = [(S[:-1], S[:-1, :0], S[1:])]
+    f = dynamics.increment_floor(steps, 0.01)
+    moving = 0.01 * np.diff(S, axis=0).var(axis=0)[:2]
+    np.testing.assert_allclose(f[:2], moving)
+    np.testing.assert_allclose(f[2:], dynamics.CONSTANT_RATIO * moving.min())
+    # values constant within a demo but different across demos (a block's colour): their variance, as before
+    T = [np.c_[S[:30, :1], np.full(30, c)] for c in (0.2, 0.9)]
+    g = dynamics.increment_floor([(t[:-1], t[:-1, :0], t[1:]) for t in T], 0.01)
+    assert g[1] == pytest.approx(0.01 * np.var(np.r_[np.full(29, 0.2), np.full(29, 0.9)]))
