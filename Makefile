@@ -153,10 +153,12 @@ reproduce-real-handover: $(PLOTS)
 reproduce-sametask: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.sametask --seeds 0 1 2 3 4 5 6 7 8 9 --out results --work $(OUT)/sametask --jobs 2
 
-# The pre-registered evaluation on fresh data (itmcd_cli/experiments/fresh.py: Fig. 6 seeds 10-19, pouring data
-# seeds 4-6, push cases 100-109, the real demos), with the defaults -> results/fresh.json, results/fresh.md.
+# The pre-registered evaluation on fresh data (itmcd_cli/experiments/fresh.py, with the defaults). Round 1 (Fig. 6
+# seeds 10-19, pouring data seeds 4-6, push cases 100-109, the real demos) was run once -> results/fresh.json;
+# round 2 (seeds 20-29, 7-9, 110-119), registered after the floor fix that followed it -> results/fresh2.json.
+ROUND ?= 2
 reproduce-fresh: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.fresh --out results --work $(OUT)/fresh --jobs 2
+	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -28,9 +28,17 @@ def test_table_names_every_result_and_miss():
     doc = _doc(50, 20, 7, 10)
     doc["verdicts"] = fresh.verdicts(doc)
     md = fresh.markdown(doc)
-    assert "| Fig. 6, seeds 10-19 | 50/60 as in the paper | >= 57/60 | no |" in md
+    first, last = fresh.FRESH["fig6_seeds"][0], fresh.FRESH["fig6_seeds"][-1]
+    assert f"| Fig. 6, seeds {first}-{last} | 50/60 as in the paper | >= 57/60 | no |" in md
     assert "| pouring, data seed 4 | 20 / 5 / 0" in md and "i0-c1 (partial)" in md
     assert "seed 12 edge_addition:blue_from_table: other" in md
     assert "| same task, another operator: no growth | 7/10 | >= 90% | no |" in md
     assert "| new sub-task: a node added | 10/10 | >= 90% | yes |" in md
     assert "lift segmentation | aligned" in md
+
+
+def test_rounds_use_disjoint_data():
+    a, b = fresh.ROUNDS[1], fresh.ROUNDS[2]
+    for key in ("fig6_seeds", "pouring_data_seeds", "sametask_seeds"):
+        assert not set(a[key]) & set(b[key]), key
+    assert fresh.FRESH == fresh.ROUNDS[max(fresh.ROUNDS)] and fresh.FRESH is not fresh.ROUNDS[max(fresh.ROUNDS)]

@@ -11,10 +11,10 @@ runners the development experiments use, on data never used while choosing the m
 - the real-demo experiment of ``make reproduce-real`` (the same shipped robosuite demos: they were run once
   before, with the earlier configuration; they were not used to choose this one).
 
-``FRESH`` and ``TARGETS`` are the registration: they were committed before any of these runs, and the
-commit that registered them is named in docs/results.md. Intermediate files go to ``--work``.
+``ROUNDS`` and ``TARGETS`` are the registration: each round was committed before it was run, once (commits
+named in docs/results.md); ``FRESH`` is the latest round. Intermediate files go to ``--work``.
 
-Run: ``python -m itmcd_cli.experiments.fresh --out results --work out/fresh``.
+Run: ``python -m itmcd_cli.experiments.fresh --round 2 --out results --work out/fresh2``.
 """
 
 from __future__ import annotations
@@ -27,8 +27,13 @@ from pathlib import Path
 from itmcd_cli import api
 from itmcd_cli.experiments import pouring, real, sametask, seeds
 
-FRESH = {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6], "sametask_seeds": list(range(100, 110)),
-         "real_parts": list(real.DEFAULT_PARTS)}
+# round 1 (registered in 6d8bf7c, run once: results/fresh.json); round 2 (new data, registered after the
+# covariance-floor fix that followed round 1: results/fresh2.json)
+ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6],
+              "sametask_seeds": list(range(100, 110)), "real_parts": list(real.DEFAULT_PARTS)},
+          2: {"fig6_seeds": list(range(20, 30)), "pouring_data_seeds": [7, 8, 9],
+              "sametask_seeds": list(range(110, 120)), "real_parts": list(real.DEFAULT_PARTS)}}
+FRESH = dict(ROUNDS[max(ROUNDS)])
 TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
            "sametask_new_subtask_share": 0.9}
 POUR_FLAGS = ["--max-new", "2", "--hyper", "tol=1e-4", "--seed", "0"]
@@ -136,7 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=Path("out/fresh"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--parts", nargs="*", default=list(PARTS), choices=list(PARTS))
+    ap.add_argument("--round", type=int, default=max(ROUNDS), choices=list(ROUNDS))
     a = ap.parse_args(argv)
+    FRESH.clear()
+    FRESH.update(ROUNDS[a.round])
     a.work.mkdir(parents=True, exist_ok=True)
     preset = api.get_preset(None)
     doc: dict = {"configuration": {"hyper": preset.hyper, "criterion": preset.criterion, "penalty": preset.penalty},
@@ -148,8 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fresh: {name} done in {doc['runtime_s'][name]:.0f} s", flush=True)
     doc["verdicts"] = verdicts(doc)
     a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / "fresh.json").write_text(json.dumps(doc, indent=1) + "\n")
-    (a.out / "fresh.md").write_text(markdown(doc))
+    stem = "fresh" if a.round == 1 else f"fresh{a.round}"
+    doc["registered"]["round"] = a.round
+    (a.out / f"{stem}.json").write_text(json.dumps(doc, indent=1) + "\n")
+    (a.out / f"{stem}.md").write_text(markdown(doc))
     print(markdown(doc))
     return 0
 
