@@ -7,6 +7,7 @@ from itmcd_cli.experiments import fresh
 
 def _doc(fig6_hits: int, pour_correct: int, no_growth: int, added: int) -> dict:
     return {"configuration": {"hyper": {}, "criterion": "mixed", "penalty": "refit"},
+            "registered": {"data": fresh.FRESH, "targets": fresh.TARGETS},
             "fig6": {"seeds": fresh.FRESH["fig6_seeds"], "decisions": 60, "as_paper": fig6_hits,
                      "misses": [{"seed": 12, "decision": "edge_addition:blue_from_table", "paper": "RB", "got": "other",
                                  "selected": "edge", "runner_up": "mod", "margin": 3.0}]},

@@ -39,8 +39,8 @@ TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_gro
 POUR_FLAGS = ["--max-new", "2", "--hyper", "tol=1e-4", "--seed", "0"]
 
 
-def fig6(work: Path, jobs: int) -> dict:
-    seeds.main(["--seeds", *map(str, FRESH["fig6_seeds"]), "--out", str(work / "fig6"), "--jobs", str(jobs)])
+def fig6(data: dict, work: Path, jobs: int) -> dict:
+    seeds.main(["--seeds", *map(str, data["fig6_seeds"]), "--out", str(work / "fig6"), "--jobs", str(jobs)])
     runs = json.loads((work / "fig6" / "runs.json").read_text())
     misses, hits = [], 0
     for r in runs:
@@ -52,13 +52,13 @@ def fig6(work: Path, jobs: int) -> dict:
             else:
                 misses.append({"seed": r["seed"], "decision": f"{exp}:{key}", "paper": want, "got": got,
                                "selected": m["selected"], "runner_up": m["runner_up"], "margin": m["margin"]})
-    return {"seeds": FRESH["fig6_seeds"], "decisions": len(runs) * len(seeds.DECISIONS), "as_paper": hits,
+    return {"seeds": data["fig6_seeds"], "decisions": len(runs) * len(seeds.DECISIONS), "as_paper": hits,
             "misses": misses, "seconds": [r["seconds"] for r in runs]}
 
 
-def pour(work: Path, jobs: int) -> dict:
+def pour(data: dict, work: Path, jobs: int) -> dict:
     out = {}
-    for s in FRESH["pouring_data_seeds"]:
+    for s in data["pouring_data_seeds"]:
         pouring.main(["--out", str(work / "pouring"), "--work", str(work / f"pouring-ds{s}"), "--label", f"seed{s}",
                       "--data-seed", str(s), "--jobs", str(jobs), *POUR_FLAGS])
         doc = json.loads((work / "pouring" / f"seed{s}.json").read_text())
@@ -68,8 +68,8 @@ def pour(work: Path, jobs: int) -> dict:
     return out
 
 
-def same_task(work: Path, jobs: int) -> dict:
-    doc = sametask.run(FRESH["sametask_seeds"], work / "sametask-out", work / "sametask", jobs=jobs)
+def same_task(data: dict, work: Path, jobs: int) -> dict:
+    doc = sametask.run(data["sametask_seeds"], work / "sametask-out", work / "sametask", jobs=jobs)
     same, new = doc["summary"]["same"], doc["summary"]["new"]
     return {"same_task": {"cases": same["of"], "no_growth": same["of"] - same["grew"],
                           "no_growth_share": (same["of"] - same["grew"]) / same["of"], "selected": same["selected"]},
@@ -78,9 +78,9 @@ def same_task(work: Path, jobs: int) -> dict:
             "init_gmm_nodes": doc["summary"].get("init_gmm_nodes")}
 
 
-def real_demos(work: Path, jobs: int) -> dict:
+def real_demos(data: dict, work: Path, jobs: int) -> dict:
     real.main(["--out", str(work / "real-out"), "--work", str(work / "real"), "--jobs", str(jobs),
-               "--parts", *FRESH["real_parts"]])
+               "--parts", *data["real_parts"]])
     doc = json.loads((work / "real-out" / "real.json").read_text())
     return {"parts": [{k: r.get(k) for k in ("part", "task", "verdict")} for r in doc["results"]]}
 
@@ -105,7 +105,7 @@ def verdicts(doc: dict) -> dict:
 def markdown(doc: dict) -> str:
     lines = ["# Pre-registered evaluation on fresh data", "",
              f"configuration: the defaults (preset `recommended`: {json.dumps(doc['configuration'])}); "
-             f"registered data: {json.dumps(FRESH)}; targets: {json.dumps(TARGETS)}", "",
+             f"registered data: {json.dumps(doc['registered']['data'])}; targets: {json.dumps(TARGETS)}", "",
              "| experiment | result | target | met |", "|---|---|---|---|"]
     v = doc["verdicts"]
     if "fig6" in doc:
@@ -143,15 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--parts", nargs="*", default=list(PARTS), choices=list(PARTS))
     ap.add_argument("--round", type=int, default=max(ROUNDS), choices=list(ROUNDS))
     a = ap.parse_args(argv)
-    FRESH.clear()
-    FRESH.update(ROUNDS[a.round])
     a.work.mkdir(parents=True, exist_ok=True)
     preset = api.get_preset(None)
     doc: dict = {"configuration": {"hyper": preset.hyper, "criterion": preset.criterion, "penalty": preset.penalty},
-                 "registered": {"data": FRESH, "targets": TARGETS}}
+                 "registered": {"data": ROUNDS[a.round], "targets": TARGETS}}
     for name in a.parts:
         t0 = time.perf_counter()
-        doc[name] = PARTS[name](a.work, a.jobs)
+        doc[name] = PARTS[name](ROUNDS[a.round], a.work, a.jobs)
         doc.setdefault("runtime_s", {})[name] = round(time.perf_counter() - t0, 1)
         print(f"fresh: {name} done in {doc['runtime_s'][name]:.0f} s", flush=True)
     doc["verdicts"] = verdicts(doc)

@@ -173,7 +173,7 @@ def update_fsa(
 
     New nodes no sequence uses are dropped; kept new nodes get consecutive ids and fresh names
     ``new_1``, ...; their policies are fitted on the steps Viterbi assigned to them (with the dynamics
-    likelihood: :func:`starhmm.segment_policy`; ``scales`` are EM's).
+    likelihood: :func:`starhmm.segment_policies`; ``scales`` are EM's).
     With ``drop_variants`` (hyper-parameter), new nodes that are variants of an existing node
     (:func:`same_role`) are not new primitives: the paths are recomputed without them.
     Returns the updated model, each corrective demo's collapsed node-id sequence, and the variants
@@ -201,11 +201,10 @@ def update_fsa(
     names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
     ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
     kept = list(nodes[:kappa])
-    ridge = starhmm.hyper_of(model)["ridge"]
+    fitted = starhmm.segment_policies(nodes, used_new, steps, paths, scales, hyper["ridge"])
     for rank, q in enumerate(used_new):
         ids[q] = first_id + rank
-        nd = starhmm.segment_policy(nodes[q], q, steps, paths, scales, ridge)
-        kept.append(replace(nd, id=first_id + rank, name=names[rank]))
+        kept.append(replace(fitted[q], id=first_id + rank, name=names[rank]))
     sequences = [[ids[int(q)] for q in fsa.collapse(p)] for p in paths]
     node_ids, edges, start = fsa.merge([nd.id for nd in model.nodes], model.edges, model.start, sequences)
     assert set(node_ids) == {nd.id for nd in kept}

@@ -260,15 +260,12 @@ def _order_of_use(paths: list[np.ndarray]) -> list[int]:
 
 def fsa_from_paths(base: Model, nodes, steps, paths, scales: starhmm.Scales) -> Model:
     """Merge the collapsed Viterbi paths into an FSA with no prior nodes; unused nodes dropped; policies
-    on the Viterbi segments (:func:`starhmm.segment_policy`)."""
+    on the Viterbi segments (:func:`starhmm.segment_policies`)."""
     order = _order_of_use(paths)
     new_id = {q: i for i, q in enumerate(order)}
     ids, edges, start = fsa.merge([], [], [], model_sequences(paths))
-    ridge = starhmm.hyper_of(base)["ridge"]
-    kept = []
-    for q in order:
-        nd = starhmm.segment_policy(nodes[q], q, steps, paths, scales, ridge)
-        kept.append(replace(nd, id=new_id[q], name=f"p{new_id[q]}"))
+    fitted = starhmm.segment_policies(nodes, order, steps, paths, scales, starhmm.hyper_of(base)["ridge"])
+    kept = [replace(fitted[q], id=new_id[q], name=f"p{new_id[q]}") for q in order]
     assert ids == [nd.id for nd in kept]
     return base.with_(nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
 

@@ -146,8 +146,9 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
 
 
 def _refit_policies(nodes, model: Model, demos, structure, scales) -> tuple[Node, ...]:
-    """Policies on the Viterbi segments after EM (:func:`starhmm.segment_policy`)."""
+    """Policies on the Viterbi segments after EM (:func:`starhmm.segment_policies`)."""
     steps = starhmm.prepare(model, demos)
     paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps)]
     ridge = starhmm.hyper_of(model)["ridge"]
-    return tuple(starhmm.segment_policy(nd, i, steps, paths, scales, ridge) for i, nd in enumerate(nodes))
+    fitted = starhmm.segment_policies(nodes, range(len(nodes)), steps, paths, scales, ridge)
+    return tuple(fitted[i] for i in range(len(nodes)))

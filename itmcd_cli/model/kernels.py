@@ -212,7 +212,8 @@ def _prep_step(init_logit, term_logit, t, W, logW, sig, logsig, lq, l1b):
     The same operations, in the same order, as :func:`_prep`'s loop body (and :func:`_predict_step` as
     :func:`_forward`'s): the online filter's results are the forward pass's, bit for bit (tests/test_tracking.py).
     The batch loops keep their own inlined copies: calling these per step made the batch forward pass
-    ~25% slower."""
+    ~25% slower, and with numba's ``inline="always"`` still 5% (``_prep``) and 15% (``_prep`` and
+    ``_forward``; T = 10^5, K = 10, bit-identical results)."""
     k = init_logit.shape[1]
     lm = _shifted_sigmoids(init_logit[t], sig[t], logsig[t])
     for i in range(k):

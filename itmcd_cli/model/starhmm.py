@@ -25,7 +25,7 @@ import numpy as np
 
 from itmcd_cli.model import classifiers, dynamics, kernels
 from itmcd_cli.model.fsa import allowed_fsa
-from itmcd_cli.model.task import LIKELIHOODS, Model, Node, bad_likelihood  # noqa: F401 (re-exported)
+from itmcd_cli.model.task import Model, Node, likelihood_of
 
 DEFAULT_HYPER = {
     "l2": 1.0,          # L2 penalty on standardised classifier weights (biases: none, initiation 1e-4)
@@ -51,7 +51,7 @@ def hyper_of(model: Model) -> dict:
 
 def is_joint(hyper: dict) -> bool:
     """Whether the hyper-parameters ask for the joint (dynamics + policy) likelihood."""
-    return hyper.get("likelihood", DEFAULT_HYPER["likelihood"]) == "joint"
+    return likelihood_of(hyper) == "joint"
 
 
 @dataclass(frozen=True)
@@ -246,17 +246,21 @@ def m_step(
     return tuple(replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(new))
 
 
-def segment_policy(nd: Node, q: int, steps: Sequence[Steps], paths: Sequence[np.ndarray], scales: Scales,
-                   ridge: float) -> Node:
-    """``nd`` with its policy fitted on the steps the Viterbi ``paths`` (N,) assign to its phase ``q``, as the
-    paper does after EM (dynamics likelihood: EM does not learn policies). Under the joint likelihood EM
-    learned the policy with everything else, and ``nd`` is returned unchanged; so is a node with too few
-    steps."""
+def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequence[Steps],
+                     paths: Sequence[np.ndarray], scales: Scales, ridge: float) -> dict[int, Node]:
+    """``{q: nodes[q]}`` for each phase q in ``phases``, with its policy fitted on the steps the Viterbi
+    ``paths`` (N,) assign to q, as the paper does after EM (dynamics likelihood: EM does not learn
+    policies). Under the joint likelihood EM learned the policies with everything else, and the nodes are
+    returned unchanged; so is a node with too few steps."""
     if any(st.joint for st in steps):
-        return nd
-    w = np.concatenate([(p == q).astype(float) for p in paths])
-    pol = scales.policy(np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps]), w, ridge)
-    return replace(nd, policy=pol if pol is not None else nd.policy)
+        return {q: nodes[q] for q in phases}
+    S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
+    flat = np.concatenate(paths)
+    out = {}
+    for q in phases:
+        pol = scales.policy(S, A, (flat == q).astype(float), ridge)
+        out[q] = replace(nodes[q], policy=pol if pol is not None else nodes[q].policy)
+    return out
 
 
 def _joint(steps: Sequence[Steps], hyper: dict) -> bool:

@@ -19,9 +19,14 @@ from itmcd_cli.model.fsa import eta, graph
 LIKELIHOODS = ("dynamics", "joint")  # the emission: dynamics only (the paper), or dynamics + policy
 
 
+def likelihood_of(hyper: dict) -> str:
+    """The likelihood setting of hyper-parameters (absent: ``dynamics``, the paper's)."""
+    return hyper.get("likelihood", LIKELIHOODS[0])
+
+
 def bad_likelihood(hyper: dict) -> str | None:
     """Why ``hyper['likelihood']`` is not a known setting (None when it is, or is absent)."""
-    v = hyper.get("likelihood", LIKELIHOODS[0])
+    v = likelihood_of(hyper)
     return None if v in LIKELIHOODS else f"likelihood: expected one of {', '.join(LIKELIHOODS)}, got {v!r}"
 
 
@@ -144,7 +149,7 @@ def check_likelihood(model: Model, where: str) -> None:
     """The model's likelihood setting is known, and under ``joint`` every node has a policy."""
     if (why := bad_likelihood(model.hyper)) is not None:
         raise ItmcdError(why, where=where, field="$.hyper.likelihood")
-    if model.hyper.get("likelihood") == "joint":
+    if likelihood_of(model.hyper) == "joint":
         for i, nd in enumerate(model.nodes):
             if nd.policy is None:
                 raise ItmcdError(f"node {nd.name!r} has no policy; the joint likelihood needs one", where=where,
@@ -173,7 +178,7 @@ def node_params(model: Model) -> dict[int, int]:
     """
     g = graph([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
-    pol = model.m * (model.n + 1) + model.m * (model.m + 1) // 2 if model.hyper.get("likelihood") == "joint" else 0
+    pol = model.m * (model.n + 1) + model.m * (model.m + 1) // 2 if likelihood_of(model.hyper) == "joint" else 0
     return {nd.id: eta(g, nd.id) * 2 * d + nd.dynamics.n_params + pol for nd in model.nodes}
 
 
