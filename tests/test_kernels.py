@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
+from itmcd_cli.model import kernels
 from itmcd_cli.model.kernels import forward_backward, log_likelihood, log_likelihood_and_viterbi, viterbi
 
 NEG_INF = -np.inf
@@ -303,6 +304,105 @@ def test_wide_gaps_against_dense_log_reference(seed):
     want = dense_log_reference(*args)
     post = forward_backward(*args)
     np.testing.assert_allclose(post.loglik, want[0], rtol=1e-9)
+    for got, ref in zip(post[1:], want[1:], strict=True):
+        np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9)
+
+
+def dense_log_viterbi(log_emit, init_logit, term_logit, allowed, pi):
+    """Textbook log-space max-product over the dense (N, K, K) transition table: (path, log P)."""
+    n, k = log_emit.shape
+    log_init = _log_init_table(init_logit, allowed, pi)
+    logb = -np.logaddexp(0.0, -term_logit)
+    log1mb = -np.logaddexp(0.0, term_logit)
+    log_m = logb[:, :, None] + log_init[:, :k]
+    idx = np.arange(k)
+    log_m[:, idx, idx] = np.logaddexp(log1mb, log_m[:, idx, idx])
+    delta = log_init[0, k] + log_emit[0]
+    back = np.zeros((n, k), dtype=int)
+    for t in range(1, n):
+        cand = delta[:, None] + log_m[t]
+        back[t] = cand.argmax(0)
+        delta = cand.max(0) + log_emit[t]
+    path = np.empty(n, dtype=int)
+    path[-1] = delta.argmax()
+    for t in range(n - 1, 0, -1):
+        path[t - 1] = back[t, path[t]]
+    return path, delta.max()
+
+
+def test_pieces_against_log_space_reference(monkeypatch):
+    """Each per-step piece (kernels._prep, made in blocks of kernels._BLOCK rows from vectorised exp/log) equals
+    its definition evaluated in log space, also where the fast probability-space forms underflow: a stay
+    factor whose both branches are below 1e-300 (termination logit 800, its own initiation -800), rows of
+    tiny normalisers (every initiation logit -800), rows where no phase can be initiated (-inf)."""
+    from scipy.special import logsumexp
+
+    monkeypatch.setattr(kernels, "_BLOCK", 16)
+    rng = np.random.default_rng(3)
+    n, k = 60, 4
+    il = rng.normal(scale=3.0, size=(n, k))
+    tl = rng.normal(scale=3.0, size=(n, k))
+    il[5:9, 2], tl[5:9, 2] = -800.0, 800.0  # M_ii = e^-800 + e^-800-ish: needs the exact logaddexp
+    il[20] = -800.0  # Z_i ~ e^-800 for every row: exact log normalisers
+    il[30] = -np.inf  # no phase can be initiated
+    il[31:33, 1], tl[40:43, 0], tl[44, 3] = np.inf, np.inf, -np.inf
+    allowed = np.ones((k + 1, k), bool)
+    allowed[0, 3] = allowed[2, 1] = False
+    pi = rng.uniform(0.2, 2.0, size=(k + 1, k))
+    W, logW = kernels.transition_weights(allowed, pi, k)
+    logsig, lq, l1b, sig, lmax, diag = kernels._prep(il, tl, W, logW)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ls_ref = -np.logaddexp(0.0, -il)
+        lb_ref = -np.logaddexp(0.0, -tl)
+        l1b_ref = -np.logaddexp(0.0, tl)
+        logz = logsumexp(logW[None, :k, :] + ls_ref[:, None, :], axis=2)
+        lq_ref = np.where((logz == -np.inf) | (lb_ref == -np.inf), -np.inf, lb_ref - logz)
+        lmax_ref = ls_ref.max(axis=1)
+        sig_ref = np.where(lmax_ref[:, None] > -np.inf, np.exp(ls_ref - lmax_ref[:, None]), 0.0)
+        diag_ref = np.logaddexp(l1b_ref, lq_ref + np.diagonal(logW)[None] + ls_ref)
+    assert (diag_ref[5:9, 2] < -700).all()  # the rows meant to need the exact form do
+    for got, want in ((logsig, ls_ref), (lq, lq_ref), (l1b, l1b_ref), (sig, sig_ref), (lmax, lmax_ref),
+                      (diag, diag_ref)):
+        got, want = got[1:], want[1:]  # row 0 unused
+        np.testing.assert_array_equal(np.isneginf(got), np.isneginf(want))
+        fin = np.isfinite(want)
+        np.testing.assert_allclose(got[fin], want[fin], rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("block", [37, 1024])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_blocked_pieces_against_dense_log_reference(monkeypatch, block, seed):
+    """The per-step pieces are made block by block (kernels._BLOCK rows) and the standalone Viterbi runs on
+    each block as it is made: across block boundaries (uneven last block) and with extreme logits (-800,
+    +-inf: the exact fallbacks), it equals the dense references, and the Viterbi run on the forward pass's
+    pieces (log_likelihood_and_viterbi) gives the same path and log-probability."""
+    monkeypatch.setattr(kernels, "_BLOCK", block)
+    n, k = 1500, 4
+    rng = np.random.default_rng(seed)
+    allowed, _ = _graph(k, [(0, 1), (1, 2), (2, 3), (1, 3), (3, 1)], [0, 1])
+    pi = rng.uniform(0.2, 2.0, size=(k + 1, k))
+    log_emit = rng.normal(scale=4.0, size=(n, k))
+    init_logit = rng.normal(scale=3.0, size=(n, k))
+    term_logit = rng.normal(scale=3.0, size=(n, k)) - 1.0
+    for logit, values in ((init_logit, (-800.0, -np.inf, np.inf)), (term_logit, (-800.0, 800.0, -np.inf))):
+        for v in values:
+            pos = rng.choice(n * k, size=n // 20, replace=False)
+            logit.flat[pos] = v
+    init_logit[rng.choice(n, size=5, replace=False)] = -800.0  # whole steps of tiny sigmoids
+    init_logit[:, 0] = np.maximum(init_logit[:, 0], -5.0)  # phase 0 can always start the demo
+    args = (log_emit, init_logit, term_logit, allowed, pi)
+    want_path, want_lp = dense_log_viterbi(*args)
+    assert np.isfinite(want_lp)
+    path, logp = viterbi(*args)
+    np.testing.assert_array_equal(path, want_path)
+    np.testing.assert_allclose(logp, want_lp, rtol=1e-10)
+    ll, path2, logp2 = log_likelihood_and_viterbi(*args)
+    np.testing.assert_array_equal(path2, path)
+    assert logp2 == logp
+    want = dense_log_reference(*args)
+    np.testing.assert_allclose(ll, want[0], rtol=1e-10)
+    post = forward_backward(*args)
+    np.testing.assert_allclose(post.loglik, want[0], rtol=1e-10)
     for got, ref in zip(post[1:], want[1:], strict=True):
         np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9)
 

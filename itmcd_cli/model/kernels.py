@@ -54,6 +54,8 @@ _P_SAFE = 1e-280
 _P_FLOOR = 1e-300
 # If every initiation logit of a step exceeds this, sigmoids are evaluated directly (one exp each).
 _FAST_LOGIT = -700.0
+_LOG_Z_RESCUE = math.log(_Z_RESCUE)
+_LOG_P_SAFE = math.log(_P_SAFE)
 
 
 class Posterior(NamedTuple):
@@ -206,14 +208,12 @@ def _start_scores(log_emit, logW, logsig, delta):
 
 @numba.njit(cache=True)
 def _prep_step(init_logit, term_logit, t, W, logW, sig, logsig, lq, l1b):
-    """Row t of :func:`_prep`'s pieces from row t of the logits (2-D arrays, row index t): fills
-    ``sig[t]``, ``logsig[t]``, ``lq[t]``, ``l1b[t]`` and returns ``lmax[t]``.
-
-    The same operations, in the same order, as :func:`_prep`'s loop body (and :func:`_predict_step` as
-    :func:`_forward`'s): the online filter's results are the forward pass's, bit for bit (tests/test_tracking.py).
-    The batch loops keep their own inlined copies: calling these per step made the batch forward pass
-    ~25% slower, and with numba's ``inline="always"`` still 5% (``_prep``) and 15% (``_prep`` and
-    ``_forward``; T = 10^5, K = 10, bit-identical results)."""
+    """Row t of :func:`_prep`'s pieces (but ``diag``) from row t of the logits (2-D arrays, row index t),
+    in scalar code for the online tracker: fills ``sig[t]``, ``logsig[t]``, ``lq[t]``, ``l1b[t]`` and
+    returns ``lmax[t]``. The batch :func:`_prep` computes the same quantities vectorised over all steps;
+    they agree to rounding, so the online filter equals the forward pass to ~1e-15 (tests/test_tracking.py).
+    The batch :func:`_forward` keeps its own inlined copy of :func:`_predict_step`: calling it per step
+    made the batch forward pass ~15% slower (T = 10^5, K = 10, bit-identical results)."""
     k = init_logit.shape[1]
     lm = _shifted_sigmoids(init_logit[t], sig[t], logsig[t])
     for i in range(k):
@@ -236,41 +236,159 @@ def _prep_step(init_logit, term_logit, t, W, logW, sig, logsig, lq, l1b):
 
 
 @numba.njit(cache=True)
-def _prep(init_logit, term_logit, W, logW, logsig, lq, l1b, sig, lmax):
-    """Per-step log pieces for ``t >= 1`` (row 0 unused).
+def _neg_abs(x, y, ex, ey):
+    """``ex = -|x|``, ``ey = -|y|`` (row blocks of the logits)."""
+    n, k = x.shape
+    for t in range(n):
+        for j in range(k):
+            ex[t, j] = -abs(x[t, j])
+            ey[t, j] = -abs(y[t, j])
 
-    ``logsig[t] = log sigma(t)``, ``l1b[t] = log(1 - beta(t))`` and
-    ``lq[t, i] = log beta_i(t) - log Z_i(t)`` with ``Z_i = sum_k W_ik sigma_k`` (``-inf`` if Z_i = 0),
-    so that ``log(beta_i Init_ij) = lq_i + log W_ij + log sigma_j``; ``lmax[t] = max_j logsig[t, j]``
-    and ``sig[t] = exp(logsig[t] - lmax[t])``.
-    """
-    n, k = init_logit.shape
-    lmax[0] = 0.0
-    for j in range(k):
-        sig[0, j] = 0.0
-        logsig[0, j] = 0.0
-        lq[0, j] = -np.inf
-        l1b[0, j] = 0.0
-    for t in range(1, n):
-        st = sig[t]
-        lm = _shifted_sigmoids(init_logit[t], st, logsig[t])
+
+@numba.njit(cache=True)
+def _prep_init(x, ex, lx, logsig, sig, lmax):
+    """Pass 1 of :func:`_prep` over a block of rows (every array a block of the same rows): with
+    ``ex = exp(-|x|)`` and ``lx = log1p(ex)``, ``log sigma(x) = min(x, 0) - lx`` exactly and
+    ``sigma(x)`` = ``1 / (1 + ex)`` or ``ex / (1 + ex)`` without a further exp; fills ``logsig``,
+    ``lmax`` and the shifted ``sig``. A step whose smallest logit is below ``_FAST_LOGIT`` (a sigmoid
+    might underflow) gets its shifted sigmoids from the logs (``exp(logsig - lmax)``, scalar code)."""
+    m, k = x.shape
+    for r in range(m):
+        t = r
+        lm = -np.inf
+        smax = 0.0
+        xmin = np.inf
+        for j in range(k):
+            xj = x[r, j]
+            e = ex[r, j]
+            v = (xj if xj < 0.0 else 0.0) - lx[r, j]
+            logsig[t, j] = v
+            lm = v if v > lm else lm
+            sj = (e if xj < 0.0 else 1.0) / (1.0 + e)
+            sig[t, j] = sj
+            smax = sj if sj > smax else smax
+            xmin = xj if xj < xmin else xmin
         lmax[t] = lm
+        if xmin > _FAST_LOGIT:
+            inv = 1.0 / smax
+            for j in range(k):
+                sig[t, j] *= inv
+        else:
+            for j in range(k):
+                sig[t, j] = 0.0 if lm == -np.inf else math.exp(logsig[t, j] - lm)
+
+
+@numba.njit(cache=True)
+def _prep_term(y, ey, ly, W, sig, z, l1b, mii):
+    """Pass 2 of :func:`_prep` over a block: ``l1b = log(1 - beta) = min(-y, 0) - ly`` and, from the
+    shifted normalisers ``z = Z`` (``sig @ W[:K].T``), ``mii[r, i] = (1 - beta_i) + beta_i W_ii sig_i / Z_i``
+    (= ``M_t[i, i]``; 0 where ``Z_i`` is below ``_Z_RESCUE``, done exactly in the last pass)."""
+    m, k = y.shape
+    for r in range(m):
+        t = r
         for i in range(k):
-            zt = 0.0
-            for kk in range(k):
-                zt += W[i, kk] * st[kk]
-            b, ob = _sigmoid_pair(term_logit[t, i])
-            if zt >= _Z_RESCUE and b > _P_FLOOR and ob > _P_FLOOR:
-                lq[t, i] = math.log(b / zt) - lm
-                l1b[t, i] = math.log(ob)
-                continue
-            if zt >= _Z_RESCUE:
-                lz = lm + math.log(zt)
+            yi = y[r, i]
+            e = ey[r, i]
+            l1b[t, i] = (-yi if yi > 0.0 else 0.0) - ly[r, i]
+            d = 1.0 / (1.0 + e)
+            b = d if yi >= 0.0 else e * d
+            ob = e * d if yi >= 0.0 else d
+            zt = z[r, i]
+            mii[r, i] = ob + b * W[i, i] * sig[t, i] / zt if zt >= _Z_RESCUE else 0.0
+
+
+@numba.njit(cache=True)
+def _prep_finish(y, ly, logW, logz, logm, logsig, l1b, lq, lmax, diag, stay):
+    """Last pass of :func:`_prep` over a block (``logz = log z``, ``logm = log mii`` of pass 2):
+    ``lq = log beta - log Z - lmax`` and (if ``stay``) ``diag = log M_t[i, i]``; rows whose normaliser is tiny
+    (``Z_i < _Z_RESCUE``) get ``lq`` exactly in log space, and a stay factor below ``_P_SAFE`` an exact
+    ``logaddexp`` of its two branches."""
+    m, k = y.shape
+    for r in range(m):
+        t = r
+        for i in range(k):
+            yi = y[r, i]
+            lb = (yi if yi < 0.0 else 0.0) - ly[r, i]
+            if logz[r, i] >= _LOG_Z_RESCUE:
+                q = -np.inf if lb == -np.inf else lb - logz[r, i] - lmax[t]
             else:
                 lz = _row_logz(logW, i, logsig[t])
-            lb, lob = _log_sigmoid_pair(term_logit[t, i])
-            l1b[t, i] = lob
-            lq[t, i] = -np.inf if lz == -np.inf else lb - lz
+                q = -np.inf if lz == -np.inf or lb == -np.inf else lb - lz
+            lq[t, i] = q
+            if not stay:
+                continue
+            if logm[r, i] >= _LOG_P_SAFE:
+                diag[t, i] = logm[r, i]
+            elif q == -np.inf:
+                diag[t, i] = l1b[t, i]
+            else:
+                diag[t, i] = _logaddexp(l1b[t, i], q + logW[i, i] + logsig[t, i])
+
+
+# Rows per block: the block's scratch arrays are reused (in cache, no fresh pages) between the passes,
+# and its (block, K) x (K, K) product ``Z = sig @ W[:K].T`` is below OpenBLAS's threshold for threading
+# (m n k < 262,144 for K <= 16), so it runs in the calling thread (one threaded product over all rows
+# stalled ~20x under load).
+_BLOCK = 1024
+
+
+def _blocks(il: np.ndarray, tl: np.ndarray, W: np.ndarray, logW: np.ndarray, out: tuple, stay: bool):
+    """Compute the per-step pieces block by block: yields ``(lo, hi, logsig, lq, l1b, sig, lmax, diag)`` with
+    each piece the block's rows of its array in ``out`` (``(logsig, lq, l1b, sig, lmax, diag)``, full (N, .)
+    arrays), or of a reused scratch block where ``out`` has None; ``diag`` only if ``stay``.
+
+    Six transcendental functions per element, all numpy's vectorised ones (exp, log1p of -|logit| for
+    both classifiers; log of Z and of M_ii; one scalar exp/log per element, as before, cost ~5x more);
+    the arithmetic around them in four fused numba passes per block."""
+    n, k = il.shape
+    b = min(n, _BLOCK)
+    ex, ey, lx, ly, z, mii = (np.empty((b, k)) for _ in range(6))
+    scratch = [np.empty((b, k)) if o is None else None for o in out]
+    if out[4] is None:
+        scratch[4] = np.empty(b)
+    WT = np.ascontiguousarray(W[:k].T)
+    with np.errstate(divide="ignore"):
+        for lo in range(0, n, b):
+            hi = min(n, lo + b)
+            m = hi - lo
+            x, y = il[lo:hi], tl[lo:hi]
+            bx, by, blx, bly, bz, bm = (a[:m] for a in (ex, ey, lx, ly, z, mii))
+            ls, q, o1b, osig, omax, odg = (o[lo:hi] if o is not None else c[:m] for o, c in zip(out, scratch))
+            _neg_abs(x, y, bx, by)
+            np.exp(bx, out=bx)
+            np.exp(by, out=by)
+            np.log1p(bx, out=blx)
+            np.log1p(by, out=bly)
+            _prep_init(x, bx, blx, ls, osig, omax)
+            np.matmul(osig, WT, out=bz)
+            _prep_term(y, by, bly, W, osig, bz, o1b, bm)
+            np.log(bz, out=bz)
+            if stay:
+                np.log(bm, out=bm)
+            _prep_finish(y, bly, logW, bz, bm, ls, o1b, q, omax, odg, stay)
+            yield lo, hi, ls, q, o1b, osig, omax, odg
+
+
+def _prep(il: np.ndarray, tl: np.ndarray, W: np.ndarray, logW: np.ndarray, *, forward: bool = True,
+          viterbi: bool = True) -> tuple:
+    """Per-step log pieces for ``t >= 1`` (row 0 unused; ``il, tl (N, K)``): ``logsig[t] = log sigma(t)``,
+    ``lq[t, i] = log beta_i(t) - log Z_i(t)`` with ``Z_i = sum_k W_ik sigma_k`` (``-inf`` if Z_i = 0), so
+    that ``log(beta_i Init_ij) = lq_i + log W_ij + log sigma_j``; for the forward-backward passes
+    ``l1b[t] = log(1 - beta(t))``, ``sig[t] = exp(logsig[t] - lmax[t])`` and ``lmax[t] = max_j logsig[t, j]``;
+    for Viterbi the stay factor ``diag[t, i] = log M_t[i, i] = log((1 - beta_i) + beta_i Init_ii)``.
+    Returns ``(logsig, lq, l1b, sig, lmax, diag)``, None for the pieces not asked for (fresh memory costs
+    about as much as the arithmetic). The online tracker computes the same pieces one step at a time
+    (:func:`_prep_step`, scalar code); both agree to rounding (tests).
+    """
+    n, k = il.shape
+    f = (lambda *shape: np.empty(shape)) if forward else (lambda *shape: None)
+    out = (np.empty((n, k)), np.empty((n, k)), f(n, k), f(n, k), f(n), np.empty((n, k)) if viterbi else None)
+    for _ in _blocks(il, tl, W, logW, out, viterbi):
+        pass
+    for piece, row0 in zip(out, (0.0, -np.inf, 0.0, 0.0, 0.0, 0.0)):
+        if piece is not None:
+            piece[0] = row0
+    return out
 
 
 @numba.njit(cache=True)
@@ -671,62 +789,53 @@ def _normalise_log(x, out):
 
 
 @numba.njit(cache=True)
-def _leave_stay(logsig, lq, l1b, logW, t, h, diag):
-    """Step t's factors of ``log M_t`` from the forward pass's pieces (:func:`_prep`):
-    ``log M_t[i, j] = h[i] + log W_ij + log sigma_j(t)`` for j != i (leave i for j) and
-    ``log M_t[i, i] = diag[i]`` (stay, or terminate and re-enter i)."""
-    k = logW.shape[1]
-    for i in range(k):
-        h[i] = lq[t, i]
-        if lq[t, i] == -np.inf:
-            diag[i] = l1b[t, i]
-        else:
-            diag[i] = _logaddexp(l1b[t, i], lq[t, i] + logW[i, i] + logsig[t, i])
+def _viterbi_steps(le, logWT, logsig, lq, diag, r0, delta, bp):
+    """Viterbi's max-product over rows ``r0..`` of a block of steps (every array the block's rows), the
+    scores ``delta (K,)`` carried in place; ``bp[r, j]`` the phase step r came from; ``logWT = log W[:K].T``
+    (contiguous). Returns False when no phase is reachable.
 
-
-@numba.njit(cache=True)
-def _viterbi(log_emit, init_logit, logW, logsig, lq, l1b, path):
-    """Viterbi from the pieces of :func:`_prep` (``logsig``, ``lq``, ``l1b``; row 0 unused)."""
-    n, k = log_emit.shape
-    delta = np.empty(k)
+    ``log M_t[i, j] = lq_i + log W_ij + logsig_j`` for j != i (leave i for j) and ``diag_j`` for j = i
+    (stay, or terminate and re-enter j; it bounds the i = j leave term, so the max may include it).
+    Ties keep staying, then the first predecessor."""
+    m, k = le.shape
+    g = np.empty(k)
     new = np.empty(k)
-    ls0 = np.empty(k)
-    h = np.empty(k)
-    diag = np.empty(k)
-    bp = np.empty((n, k), dtype=np.int32)
-    _fill_logsig(init_logit, 0, ls0)
-    if _start_scores(log_emit, logW, ls0, delta) == -np.inf:
-        return -np.inf
-    for t in range(1, n):
-        _leave_stay(logsig, lq, l1b, logW, t, h, diag)
+    for r in range(r0, m):
+        for i in range(k):
+            g[i] = delta[i] + lq[r, i]
         best = -np.inf
         for j in range(k):
-            # staying (no termination, or terminated and re-initiated itself)
-            val = delta[j] + diag[j]
-            arg = j
             off = -np.inf
             oarg = j
             for i in range(k):
-                c = delta[i] + h[i] + logW[i, j]
-                if c > off:
-                    off = c
+                v = g[i] + logWT[j, i]
+                if v > off:
+                    off = v
                     oarg = i
-            off += logsig[t, j]
-            if off > val:
-                val = off
-                arg = oarg
-            val += log_emit[t, j]
-            new[j] = val
-            bp[t, j] = arg
-            if val > best:
-                best = val
+            a = delta[j] + diag[r, j]
+            b = off + logsig[r, j]
+            if a >= b:
+                v = a + le[r, j]
+                bp[r, j] = j
+            else:
+                v = b + le[r, j]
+                bp[r, j] = oarg
+            new[j] = v
+            best = v if v > best else best
         if best == -np.inf:
-            return -np.inf
+            return False
         for j in range(k):
             delta[j] = new[j]
+    return True
+
+
+@numba.njit(cache=True)
+def _trace_back(delta, bp, path):
+    """``path`` from the last step's scores ``delta (K,)`` and back-pointers ``bp (N, K)``; returns the best score."""
+    n = bp.shape[0]
     best = -np.inf
     arg = 0
-    for j in range(k):
+    for j in range(delta.shape[0]):
         if delta[j] > best:
             best = delta[j]
             arg = j
@@ -737,8 +846,16 @@ def _viterbi(log_emit, init_logit, logW, logsig, lq, l1b, path):
     return best
 
 
+def _viterbi_start(le: np.ndarray, il: np.ndarray, logW: np.ndarray) -> np.ndarray | None:
+    """Step 0's scores ``log Init_{START, j}(0) + log e_0(j)``, shape (K,); None when no phase can start."""
+    k = le.shape[1]
+    ls0, delta = np.empty(k), np.empty(k)
+    _fill_logsig(il, 0, ls0)
+    return None if _start_scores(le, logW, ls0, delta) == -np.inf else delta
+
+
 @numba.njit(cache=True)
-def _viterbi_min(log_emit, init_logit, logW, logsig, lq, l1b, d, path):
+def _viterbi_min(log_emit, init_logit, logW, logsig, lq, diag, d, path):
     """Viterbi over paths whose every segment (run of one phase) lasts at least ``d >= 2`` steps.
 
     State (j, a): phase j, a + 1 steps into its segment (a = d - 1: d or more). A segment is left
@@ -750,8 +867,6 @@ def _viterbi_min(log_emit, init_logit, logW, logsig, lq, l1b, d, path):
     delta = np.full((k, d), -np.inf)
     new = np.empty((k, d))
     ls0 = np.empty(k)
-    h = np.empty(k)
-    diag = np.empty(k)
     bp = np.empty((n, k), dtype=np.int32)  # backpointer of (j, a = 0): the phase left
     _fill_logsig(init_logit, 0, ls0)
     d0 = np.empty(k)
@@ -762,14 +877,13 @@ def _viterbi_min(log_emit, init_logit, logW, logsig, lq, l1b, d, path):
     # (j, a >= 1) always came from (j, a - 1) except (j, d - 1), which may have come from itself
     stay_full = np.zeros((n, k), dtype=np.bool_)
     for t in range(1, n):
-        _leave_stay(logsig, lq, l1b, logW, t, h, diag)
         best = -np.inf
         for j in range(k):
             off = -np.inf
             oarg = j
             for i in range(k):
                 if i != j:
-                    c = delta[i, d - 1] + h[i] + logW[i, j]
+                    c = delta[i, d - 1] + lq[t, i] + logW[i, j]
                     if c > off:
                         off = c
                         oarg = i
@@ -777,11 +891,11 @@ def _viterbi_min(log_emit, init_logit, logW, logsig, lq, l1b, d, path):
             new[j, 0] = off + logsig[t, j] + e
             bp[t, j] = oarg
             for a in range(1, d - 1):
-                new[j, a] = delta[j, a - 1] + diag[j] + e
+                new[j, a] = delta[j, a - 1] + diag[t, j] + e
             grow = delta[j, d - 2]
             keep = delta[j, d - 1]
             stay_full[t, j] = keep > grow
-            new[j, d - 1] = (keep if keep > grow else grow) + diag[j] + e
+            new[j, d - 1] = (keep if keep > grow else grow) + diag[t, j] + e
             for a in range(d):
                 if new[j, a] > best:
                     best = new[j, a]
@@ -842,7 +956,7 @@ def _validate(log_emit, init_logit, term_logit, allowed, pi):
     n, k = le.shape
     if n < 1 or k < 1:
         raise ValueError(f"log_emit must have shape (N, K) with N >= 1 and K >= 1, got {le.shape}")
-    if np.isposinf(le).any():
+    if le.max() == np.inf:  # one reduction (np.isposinf builds two masks)
         raise ValueError("log_emit must not contain +inf")
     il = _as_float_2d("init_logit", init_logit, (n, k))
     tl = _as_float_2d("term_logit", term_logit, (n, k))
@@ -882,21 +996,9 @@ def _csr(mask):
     return ptr, np.ascontiguousarray(np.nonzero(mask)[1], dtype=np.int64)
 
 
-def _pieces(il, tl, W, logW):
-    """The per-step pieces every recursion uses (:func:`_prep`): logsig, lq, l1b, sig, lmax."""
-    n, k = il.shape
-    logsig = np.empty((n, k))
-    lq = np.empty((n, k))
-    l1b = np.empty((n, k))
-    sig = np.empty((n, k))
-    lmax = np.empty(n)
-    _prep(il, tl, W, logW, logsig, lq, l1b, sig, lmax)
-    return logsig, lq, l1b, sig, lmax
-
-
 def _run_forward(le, il, tl, W, logW, pieces=None):
     n, k = le.shape
-    logsig, lq, l1b, sig, lmax = pieces if pieces is not None else _pieces(il, tl, W, logW)
+    logsig, lq, l1b, sig, lmax, _ = pieces if pieces is not None else _prep(il, tl, W, logW, viterbi=False)
     pred_ptr, pred_idx = _csr((W[:k] > 0).T)
     la = np.empty((n, k))
     ll = _forward(le, il, W, logW, logsig, lq, l1b, sig, lmax, pred_ptr, pred_idx, la)
@@ -975,24 +1077,47 @@ def viterbi(log_emit, init_logit, term_logit, allowed, pi, min_steps: int = 1) -
         ``argmax_rho P(rho, data)``; ``np.full(N, -1)`` if no path has positive probability.
     logp : float
         ``log P(path, data)``; ``-inf`` if no path is possible.
+
+    Notes
+    -----
+    With ``min_steps = 1`` the per-step pieces are computed block by block into reused scratch and the
+    recursion runs on each block as it is made (nothing of size N x K but the back-pointers);
+    :func:`log_likelihood_and_viterbi` runs the same recursion on the forward pass's pieces.
     """
     le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
-    return _run_viterbi(le, il, logW, _pieces(il, tl, W, logW), min_steps)
+    if int(min_steps) != 1:
+        return _run_viterbi(le, il, logW, _prep(il, tl, W, logW, forward=False), min_steps)
+    n, k = le.shape
+    fail = np.full(n, -1, dtype=np.int64), -np.inf
+    delta = _viterbi_start(le, il, logW)
+    if delta is None:
+        return fail
+    bp = np.empty((n, k), dtype=np.int32)
+    logWT = np.ascontiguousarray(logW[:k].T)
+    for lo, hi, ls, q, _, _, _, dg in _blocks(il, tl, W, logW, (None,) * 6, True):
+        if not _viterbi_steps(le[lo:hi], logWT, ls, q, dg, 1 if lo == 0 else 0, delta, bp[lo:hi]):
+            return fail
+    path = np.empty(n, dtype=np.int64)
+    return path, float(_trace_back(delta, bp, path))
 
 
 def _run_viterbi(le, il, logW, pieces, min_steps):
-    n = le.shape[0]
-    logsig, lq, l1b = pieces[:3]
-    path = np.empty(n, dtype=np.int64)
+    """Viterbi on precomputed pieces (:func:`_prep` with ``viterbi=True``)."""
+    n, k = le.shape
+    logsig, lq, diag = pieces[0], pieces[1], pieces[5]
     if int(min_steps) < 1:
         raise ValueError(f"min_steps must be >= 1, got {min_steps}")
-    if int(min_steps) == 1:
-        logp = float(_viterbi(le, il, logW, logsig, lq, l1b, path))
-    else:
-        logp = float(_viterbi_min(le, il, logW, logsig, lq, l1b, int(min_steps), path))
-    if logp == -np.inf:
-        return np.full(n, -1, dtype=np.int64), -np.inf
-    return path, logp
+    path = np.empty(n, dtype=np.int64)
+    fail = np.full(n, -1, dtype=np.int64), -np.inf
+    if int(min_steps) > 1:
+        logp = float(_viterbi_min(le, il, logW, logsig, lq, diag, int(min_steps), path))
+        return fail if logp == -np.inf else (path, logp)
+    delta = _viterbi_start(le, il, logW)
+    bp = np.empty((n, k), dtype=np.int32)
+    logWT = np.ascontiguousarray(logW[:k].T)
+    if delta is None or not _viterbi_steps(le, logWT, logsig, lq, diag, 1, delta, bp):
+        return fail
+    return path, float(_trace_back(delta, bp, path))
 
 
 def log_likelihood_and_viterbi(log_emit, init_logit, term_logit, allowed, pi,
@@ -1000,7 +1125,7 @@ def log_likelihood_and_viterbi(log_emit, init_logit, term_logit, allowed, pi,
     """:func:`log_likelihood` and :func:`viterbi` of one demo from one computation of the per-step pieces:
     ``(loglik, path, logp)``."""
     le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
-    pieces = _pieces(il, tl, W, logW)
+    pieces = _prep(il, tl, W, logW)
     ll = _run_forward(le, il, tl, W, logW, pieces)[0]
     path, logp = _run_viterbi(le, il, logW, pieces, min_steps)
     return ll, path, logp
