@@ -353,7 +353,8 @@ def _blocks(il: np.ndarray, tl: np.ndarray, W: np.ndarray, logW: np.ndarray, out
             m = hi - lo
             x, y = il[lo:hi], tl[lo:hi]
             bx, by, blx, bly, bz, bm = (a[:m] for a in (ex, ey, lx, ly, z, mii))
-            ls, q, o1b, osig, omax, odg = (o[lo:hi] if o is not None else c[:m] for o, c in zip(out, scratch))
+            views = (o[lo:hi] if o is not None else c[:m] for o, c in zip(out, scratch, strict=True))
+            ls, q, o1b, osig, omax, odg = views
             _neg_abs(x, y, bx, by)
             np.exp(bx, out=bx)
             np.exp(by, out=by)
@@ -385,7 +386,7 @@ def _prep(il: np.ndarray, tl: np.ndarray, W: np.ndarray, logW: np.ndarray, *, fo
     out = (np.empty((n, k)), np.empty((n, k)), f(n, k), f(n, k), f(n), np.empty((n, k)) if viterbi else None)
     for _ in _blocks(il, tl, W, logW, out, viterbi):
         pass
-    for piece, row0 in zip(out, (0.0, -np.inf, 0.0, 0.0, 0.0, 0.0)):
+    for piece, row0 in zip(out, (0.0, -np.inf, 0.0, 0.0, 0.0, 0.0), strict=True):
         if piece is not None:
             piece[0] = row0
     return out
