@@ -236,13 +236,12 @@ def _prep_step(init_logit, term_logit, t, W, logW, sig, logsig, lq, l1b):
 
 
 @numba.njit(cache=True)
-def _neg_abs(x, y, ex, ey):
-    """``ex = -|x|``, ``ey = -|y|`` (row blocks of the logits)."""
-    n, k = x.shape
-    for t in range(n):
-        for j in range(k):
-            ex[t, j] = -abs(x[t, j])
-            ey[t, j] = -abs(y[t, j])
+def _neg_abs(x, out):
+    """``out = -|x|`` (contiguous arrays, flat: 2-D indexing kept this loop from vectorising)."""
+    xf = x.ravel()
+    of = out.ravel()
+    for i in range(xf.size):
+        of[i] = -abs(xf[i])
 
 
 @numba.njit(cache=True)
@@ -355,7 +354,8 @@ def _blocks(il: np.ndarray, tl: np.ndarray, W: np.ndarray, logW: np.ndarray, out
             bx, by, blx, bly, bz, bm = (a[:m] for a in (ex, ey, lx, ly, z, mii))
             views = (o[lo:hi] if o is not None else c[:m] for o, c in zip(out, scratch, strict=True))
             ls, q, o1b, osig, omax, odg = views
-            _neg_abs(x, y, bx, by)
+            _neg_abs(x, bx)
+            _neg_abs(y, by)
             np.exp(bx, out=bx)
             np.exp(by, out=by)
             np.log1p(bx, out=blx)
