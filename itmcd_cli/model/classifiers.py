@@ -83,135 +83,156 @@ def logistic_objective(X: np.ndarray, pos: np.ndarray, neg: np.ndarray, w: np.nd
 
 
 @numba.njit(cache=True)
-def _step_sigmoids(Wt, Phi, t, ls, sg, om, st):
-    """Step t's initiation sigmoids of every node, stably: ``ls = log sigmoid(z)``, ``sg = sigmoid(z)``,
-    ``om = sigmoid(-z)``, ``st = exp(ls - max ls)``; returns the max (the shift)."""
-    K, d = Wt.shape
-    shift = -np.inf
+def _sigmoid_parts(Z, E, L1, ls, sg, om, st):
+    """From the logits ``Z (K, N)``, ``E = exp(-|Z|)`` and ``L1 = log1p(E)``: ``ls = log sigmoid(z)``,
+    ``sg = sigmoid(z)``, ``om = sigmoid(-z)`` and ``st = sg / max_k sg`` (each step's sigmoids scaled by one
+    factor, which cancels in every ratio); returns ``shift (N,) = max_k ls``."""
+    K, N = Z.shape
+    shift = np.full(N, -np.inf)
     for k in range(K):
-        z = 0.0
-        for j in range(d):
-            z += Wt[k, j] * Phi[t, j]
-        if z >= 0:
-            e = np.exp(-z)
-            ls[k] = -np.log1p(e)
-            sg[k] = 1.0 / (1.0 + e)
-            om[k] = e / (1.0 + e)
+        for t in range(N):
+            z, e = Z[k, t], E[k, t]
+            inv = 1.0 / (1.0 + e)
+            nonneg = z >= 0.0
+            ls[k, t] = (0.0 if nonneg else z) - L1[k, t]
+            sg[k, t] = inv if nonneg else e * inv
+            om[k, t] = e * inv if nonneg else inv
+            shift[t] = max(shift[t], ls[k, t])
+    for t in range(N):
+        if shift[t] < -600.0:  # every sigmoid tiny: scale in the log domain
+            for k in range(K):
+                st[k, t] = np.exp(ls[k, t] - shift[t])
         else:
-            e = np.exp(z)
-            ls[k] = z - np.log1p(e)
-            sg[k] = e / (1.0 + e)
-            om[k] = 1.0 / (1.0 + e)
-        if ls[k] > shift:
-            shift = ls[k]
-    for k in range(K):
-        st[k] = np.exp(ls[k] - shift)
+            top = np.exp(shift[t])
+            for k in range(K):
+                st[k, t] = sg[k, t] / top
     return shift
 
 
 @numba.njit(cache=True)
-def _initiation_terms(Wt, Phi, enter, rows, W):
-    """J (without penalty) and dJ/dWt of :func:`initiation_objective`, one fused pass over the steps."""
-    N, d = Phi.shape
-    K = Wt.shape[0]
-    R = W.shape[0]
-    grad = np.zeros((K, d))
-    J = 0.0
-    ls = np.empty(K)
-    st = np.empty(K)
-    sg = np.empty(K)
-    om = np.empty(K)
-    ratio = np.empty(R)
-    for t in range(N):
-        shift = _step_sigmoids(Wt, Phi, t, ls, sg, om, st)
-        for i in range(R):
-            ratio[i] = 0.0
-            if rows[t, i] > 0:
-                zt = 0.0
-                for k in range(K):
-                    zt += W[i, k] * st[k]
-                if zt > 0:
-                    J -= rows[t, i] * (np.log(zt) + shift)
-                    ratio[i] = rows[t, i] / zt
-                else:
-                    J = -np.inf
-        for k in range(K):
-            c = 0.0
-            for i in range(R):
-                c += ratio[i] * W[i, k]
-            g = -st[k] * om[k] * c
-            if enter[t, k] > 0:
-                J += enter[t, k] * ls[k]
-                g += enter[t, k] * om[k]
-            for j in range(d):
-                grad[k, j] += g * Phi[t, j]
-    return J, grad
+def _row_terms(rows, ZT, LZ, ratio):
+    """``ratio = rows / ZT`` (R, N) and ``sum rows log ZT``; ZT <= 0 where rows > 0 makes the sum -inf (the
+    step is impossible), ratio 0 there."""
+    R, N = rows.shape
+    s = 0.0
+    for i in range(R):
+        for t in range(N):
+            r = rows[i, t]
+            if ZT[i, t] > 0.0:
+                s += r * LZ[i, t]
+                ratio[i, t] = r / ZT[i, t]
+            else:
+                ratio[i, t] = 0.0
+                if r > 0.0:
+                    s = -np.inf
+    return s
 
 
 @numba.njit(cache=True)
-def _logit_hessians_nb(Wt, Phi, enter, rows, W, fi, WW):
-    """The per-step Hessian of the initiation objective (no penalty) in the logits of the free nodes
-    ``fi (F,)``, packed: ``(N, F(F+1)/2)``, pairs a <= b row-major; ``WW (R, F(F+1)/2)`` = W_ia W_ib.
+def _logit_gradients(enter, st, om, Cc, som, gz):
+    """``som = st om`` and the logit gradients ``gz = enter om - som Cc``, all (K, N)."""
+    K, N = st.shape
+    for k in range(K):
+        for t in range(N):
+            so = st[k, t] * om[k, t]
+            som[k, t] = so
+            gz[k, t] = enter[k, t] * om[k, t] - so * Cc[k, t]
 
-    With s_k = sigmoid(z_k), w_k = 1 - s_k, Z_i = sum_k W_ik s_k, u_ik = rows_i W_ik s_k / Z_i and
-    c_k = sum_i u_ik:  d2J/dz_k dz_l = [k = l] (-enter_k s_k w_k - w_k (1 - 2 s_k) c_k)
-    + s_k w_k s_l w_l sum_i (rows_i / Z_i^2) W_ik W_il  (s and Z scaled by one factor per step, which cancels).
+
+@numba.njit(cache=True)
+def _finish_logit_hessians(Hz, som, enter, sg, om, st, Cc, fi, fa, fb):
+    """In place, ``Hz (P, N)`` from ``sum_i rows_i / Z_i^2 W_ia W_ib`` to the per-step logit Hessians of
+    the free nodes ``fi``, pairs ``(fa[p], fb[p])`` (see :meth:`_InitiationWork.hessian`)."""
+    P, N = Hz.shape
+    for p in range(P):
+        a, b = fi[fa[p]], fi[fb[p]]
+        if a == b:
+            for t in range(N):
+                Hz[p, t] = (Hz[p, t] * som[a, t] * som[a, t] - enter[a, t] * sg[a, t] * om[a, t]
+                            - om[a, t] * (1.0 - 2.0 * sg[a, t]) * st[a, t] * Cc[a, t])
+        else:
+            for t in range(N):
+                Hz[p, t] *= som[a, t] * som[b, t]
+
+
+class _InitiationWork:
+    """One initiation problem (DESIGN §4) with its work arrays, allocated once: :meth:`evaluate` gives J and
+    its gradient at a point, :meth:`hessian` the Hessian at the last point evaluated.
+
+    Phi (N, d), enter (N, kappa), rows (N, kappa+1), W (kappa+1, kappa), free (kappa,) as in
+    :func:`initiation_objective`. The per-step arrays are stored node-major, (kappa, N), and reused:
+    allocating fresh temporaries at every evaluation costs more than the arithmetic (page faults). The
+    transcendental functions run over whole arrays in numpy (vectorised), the rest in compiled loops.
     """
-    N, d = Phi.shape
-    K = Wt.shape[0]
-    R = W.shape[0]
-    F = fi.shape[0]
-    P = WW.shape[1]
-    Hz = np.empty((N, P))
-    ls = np.empty(K)
-    st = np.empty(K)
-    sg = np.empty(K)
-    om = np.empty(K)
-    c = np.empty(F)
-    g = np.empty(F)
-    alpha = np.empty(R)
-    acc = np.empty(P)
-    for t in range(N):
-        _step_sigmoids(Wt, Phi, t, ls, sg, om, st)
-        for a in range(F):
-            c[a] = 0.0
-        for p in range(P):
-            acc[p] = 0.0
-        for i in range(R):
-            alpha[i] = 0.0
-            r = rows[t, i]
-            if r <= 0:
-                continue
-            zt = 0.0
-            for k in range(K):
-                zt += W[i, k] * st[k]
-            if zt <= 0:
-                continue
-            al = r / (zt * zt)
-            ratio = r / zt
-            for a in range(F):
-                c[a] += ratio * W[i, fi[a]] * st[fi[a]]
-            for p in range(P):
-                acc[p] += al * WW[i, p]
-        for a in range(F):
-            g[a] = st[fi[a]] * om[fi[a]]
-        p = 0
-        for a in range(F):
-            k = fi[a]
-            for b in range(a, F):
-                h = acc[p] * g[a] * g[b]
-                if b == a:
-                    h -= enter[t, k] * sg[k] * om[k] + om[k] * (1.0 - 2.0 * sg[k]) * c[a]
-                Hz[t, p] = h
-                p += 1
-    return Hz
 
+    def __init__(self, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray, l2: float,
+                 free: np.ndarray):
+        f64 = np.float64
+        self.Phi = np.ascontiguousarray(Phi, f64)
+        self.PhiT = np.ascontiguousarray(self.Phi.T)
+        self.enterT = np.ascontiguousarray(np.asarray(enter, f64).T)
+        self.rowsT = np.ascontiguousarray(np.asarray(rows, f64).T)
+        self.W = np.ascontiguousarray(W, f64)
+        self.free = np.asarray(free, bool)
+        self.fi = np.flatnonzero(self.free)
+        N, d = self.Phi.shape
+        R, K = self.W.shape
+        self.F, self.d = len(self.fi), d
+        self.pen = _penalty_diag(d, l2)
+        self.row_sum = self.rowsT.sum(axis=0)
+        self.total = float(self.enterT.sum() + self.row_sum.sum())
+        self.fa, self.fb = np.triu_indices(self.F)
+        self.WWT = np.ascontiguousarray((self.W[:, self.fi[self.fa]] * self.W[:, self.fi[self.fb]]).T)
+        self._PP: np.ndarray | None = None
+        self._Hz: np.ndarray | None = None
+        kn = lambda: np.empty((K, N))  # noqa: E731
+        self.Z, self.E, self.L1, self.ls, self.sg, self.om, self.st = (kn() for _ in range(7))
+        self.Cc, self.som, self.gz = kn(), kn(), kn()
+        self.ZT, self.LZ, self.ratio = np.empty((R, N)), np.empty((R, N)), np.empty((R, N))
 
-def _logit_hessians(Wt, Phi, enter, rows, W, fi) -> np.ndarray:
-    """The per-step logit Hessians of the free nodes, packed: ``(N, F(F+1)/2)`` (:func:`_logit_hessians_nb`)."""
-    fa, fb = np.triu_indices(len(fi))
-    WW = np.ascontiguousarray(W[:, fi[fa]] * W[:, fi[fb]])
-    return _logit_hessians_nb(Wt, Phi, enter, rows, W, np.asarray(fi, np.int64), WW)
+    def evaluate(self, Wt: np.ndarray) -> tuple[float, np.ndarray]:
+        """(J, dJ/dWt (kappa, d), zero in fixed rows) of :func:`initiation_objective` at ``Wt (kappa, d)``."""
+        Wt = np.ascontiguousarray(Wt, np.float64)
+        Z, E = self.Z, self.E
+        np.matmul(Wt, self.PhiT, out=Z)
+        np.abs(Z, out=E)
+        np.negative(E, out=E)
+        np.exp(E, out=E)
+        np.log1p(E, out=self.L1)
+        shift = _sigmoid_parts(Z, E, self.L1, self.ls, self.sg, self.om, self.st)
+        np.matmul(self.W, self.st, out=self.ZT)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.log(self.ZT, out=self.LZ)
+        rows_log = _row_terms(self.rowsT, self.ZT, self.LZ, self.ratio)
+        J = float(np.vdot(self.enterT, self.ls)) - rows_log - float(self.row_sum @ shift)
+        np.matmul(self.W.T, self.ratio, out=self.Cc)
+        _logit_gradients(self.enterT, self.st, self.om, self.Cc, self.som, self.gz)
+        grad = self.gz @ self.Phi
+        Wf = Wt * self.free[:, None]
+        J -= 0.5 * float(np.sum(self.pen * Wf * Wf))
+        grad -= self.pen * Wf
+        grad[~self.free] = 0.0
+        return J, grad
+
+    def hessian(self) -> np.ndarray:
+        """d2J/dw dw over the free rows at the last point evaluated: ``(F d, F d)`` (see
+        :func:`initiation_hessian`). The per-step logit Hessians, with s_k = sigmoid(z_k), w_k = 1 - s_k,
+        Z_i = sum_k W_ik s_k, c_k = s_k sum_i rows_i W_ik / Z_i:  d2J/dz_k dz_l = [k = l] (-enter_k s_k w_k
+        - w_k (1 - 2 s_k) c_k) + s_k w_k s_l w_l sum_i (rows_i / Z_i^2) W_ik W_il (s and Z scaled by one
+        factor per step, which cancels), packed (F(F+1)/2, N), then one GEMM against the packed phi phi^T."""
+        if self._Hz is None:
+            ia, ib = np.triu_indices(self.d)
+            self._PP = self.Phi[:, ia] * self.Phi[:, ib]
+            self._Hz = np.empty((len(self.fa), self.Phi.shape[0]))
+        al = self.LZ  # free again: rows_i / Z_i^2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.divide(self.ratio, self.ZT, out=al)
+        np.matmul(self.WWT, al, out=self._Hz)
+        _finish_logit_hessians(self._Hz, self.som, self.enterT, self.sg, self.om, self.st, self.Cc, self.fi,
+                               self.fa, self.fb)
+        H = _assemble(self._Hz @ self._PP, self.F, self.d)
+        H[np.diag_indices_from(H)] -= np.tile(self.pen, self.F)
+        return H
 
 
 def _penalty_diag(d: int, l2: float) -> np.ndarray:
@@ -234,17 +255,7 @@ def initiation_objective(
     rows : (N, kappa+1) expected initiations from i (last column START); W : (kappa+1, kappa) allowed*pi;
     free : (kappa,) bool, the nodes whose weights move. Returns (J, dJ/dWt (kappa, d), zero for fixed rows).
     """
-    f64 = np.float64
-    J, grad = _initiation_terms(np.ascontiguousarray(Wt, f64), np.ascontiguousarray(Phi, f64),
-                                np.ascontiguousarray(enter, f64), np.ascontiguousarray(rows, f64),
-                                np.ascontiguousarray(W, f64))
-    free = np.asarray(free, bool)
-    pen = _penalty_diag(Wt.shape[1], l2)
-    Wf = Wt * free[:, None]
-    J -= 0.5 * float(np.sum(pen * Wf * Wf))
-    grad -= pen * Wf
-    grad[~free] = 0.0
-    return float(J), grad
+    return _InitiationWork(Phi, enter, rows, W, l2, free).evaluate(Wt)
 
 
 def initiation_penalty(Wt: np.ndarray, l2: float) -> float:
@@ -256,26 +267,15 @@ def initiation_penalty(Wt: np.ndarray, l2: float) -> float:
 def initiation_hessian(Wt: np.ndarray, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray,
                        l2: float, free: np.ndarray) -> np.ndarray:
     """d2J/dw dw of :func:`initiation_objective` over the free rows: ``(F d, F d)``, F the free nodes in
-    order, each node's d weights contiguous. One GEMM of the packed per-step logit Hessians against the
-    packed phi phi^T."""
-    f64 = np.float64
-    fi = np.flatnonzero(np.asarray(free, bool))
-    F, d = len(fi), Wt.shape[1]
-    Phi = np.ascontiguousarray(Phi, f64)
-    Hz = _logit_hessians(np.ascontiguousarray(Wt, f64), Phi, np.ascontiguousarray(enter, f64),
-                         np.ascontiguousarray(rows, f64), np.ascontiguousarray(W, f64), fi)
-    return _assemble(Hz, _packed_outer(Phi), F, d) - np.diag(np.tile(_penalty_diag(d, l2), F))
+    order, each node's d weights contiguous."""
+    work = _InitiationWork(Phi, enter, rows, W, l2, free)
+    work.evaluate(Wt)
+    return work.hessian()
 
 
-def _packed_outer(Phi: np.ndarray) -> np.ndarray:
-    """``(N, d(d+1)/2)``: phi_a phi_b for a <= b, row-major pairs."""
-    ia, ib = np.triu_indices(Phi.shape[1])
-    return Phi[:, ia] * Phi[:, ib]
-
-
-def _assemble(Hz: np.ndarray, PP: np.ndarray, F: int, d: int) -> np.ndarray:
-    """Sum over steps of (per-step logit Hessian) x (phi phi^T) as a dense (F d, F d) matrix."""
-    G = Hz.T @ PP  # (F(F+1)/2, d(d+1)/2)
+def _assemble(G: np.ndarray, F: int, d: int) -> np.ndarray:
+    """The dense (F d, F d) matrix whose (a, b) block has the packed entries ``G (F(F+1)/2, d(d+1)/2)``
+    (pairs a <= b and row-major within a block's upper triangle), symmetric."""
     fa, fb = np.triu_indices(F)
     da, db = np.triu_indices(d)
     blocks = np.zeros((F, F, d, d))
@@ -310,25 +310,18 @@ def fit_initiation(
     free = np.asarray(free, bool)
     if not free.any():
         return InitiationFit(Wt0, True, 0, 0.0)
-    f64 = np.float64
-    Phi = np.ascontiguousarray(Phi, f64)
-    enter = np.ascontiguousarray(enter, f64)
-    rows = np.ascontiguousarray(rows, f64)
-    W = np.ascontiguousarray(W, f64)
-    fi = np.flatnonzero(free)
-    F, d = len(fi), Wt0.shape[1]
-    PP = _packed_outer(Phi)
-    pen = np.tile(_penalty_diag(d, l2), F)
-    tol = gtol * (1.0 + float(enter.sum() + rows.sum()))
-    Wt = np.array(Wt0, f64)
-    J, g = initiation_objective(Wt, Phi, enter, rows, W, l2, free)
+    work = _InitiationWork(Phi, enter, rows, W, l2, free)
+    fi = work.fi
+    F, d = work.F, work.d
+    tol = gtol * (1.0 + work.total)
+    Wt = np.array(Wt0, np.float64)
+    J, g = work.evaluate(Wt)
     lam, nu = None, 2.0
     it = 0
     gmax = float(np.abs(g[free]).max())
     while gmax > tol and it < max_iter:
         it += 1
-        Hz = _logit_hessians(Wt, Phi, enter, rows, W, fi)
-        negH = -_assemble(Hz, PP, F, d) + np.diag(pen)
+        negH = -work.hessian()  # at Wt: the last point evaluated is always the one accepted
         if not np.all(np.isfinite(negH)):
             break
         gv = g[fi].ravel()
@@ -343,7 +336,7 @@ def fit_initiation(
             step = np.linalg.solve(L.T, np.linalg.solve(L, gv))
             cand = Wt.copy()
             cand[fi] += step.reshape(F, d)
-            Jc, gc = initiation_objective(cand, Phi, enter, rows, W, l2, free)
+            Jc, gc = work.evaluate(cand)
             pred = float(gv @ step - 0.5 * step @ (negH @ step))
             if np.isfinite(Jc) and Jc >= J:
                 rho = (Jc - J) / pred if pred > 0 else 1.0
