@@ -21,57 +21,117 @@ INIT_BIAS_L2 = 1e-4  # penalty on each initiation bias (nats per unit^2): makes 
 def fit_logistic(
     X: np.ndarray, pos: np.ndarray, neg: np.ndarray, *, l2: float, w0: np.ndarray | None = None
 ) -> np.ndarray:
-    """Weighted logistic regression on soft labels.
+    """Weighted logistic regression on soft labels (:func:`fit_logistic_nodes` with one column).
 
     Maximises ``sum_t pos_t log s(w.x_t) + neg_t log(1 - s(w.x_t)) - l2/2 |w[1:]|^2``.
 
     X : (N, d) features (column 0 the bias); pos, neg : (N,) non-negative weights.
     Returns w : (d,).
     """
-    from scipy.special import expit, log_expit  # lazily: scoring needs no scipy
+    return fit_logistic_nodes(X, np.asarray(pos, float)[:, None], np.asarray(neg, float)[:, None], l2=l2,
+                              W0=None if w0 is None else np.asarray(w0, float)[None])[0]
 
-    X = np.asarray(X, float)
-    pos = np.clip(np.asarray(pos, float), 0.0, None)
-    neg = np.clip(np.asarray(neg, float), 0.0, None)
-    d = X.shape[1]
-    pen = np.full(d, l2)
+
+def fit_logistic_nodes(
+    X: np.ndarray, pos: np.ndarray, neg: np.ndarray, *, l2: float, W0: np.ndarray | None = None,
+    max_iter: int = 100,
+) -> np.ndarray:
+    """Independent weighted logistic regressions on one design, all nodes together.
+
+    Column k maximises ``sum_t pos[t,k] log s(w_k.x_t) + neg[t,k] log(1 - s(w_k.x_t)) - l2/2 |w_k[1:]|^2``
+    by Newton's method with a backtracking line search (concave, d small), until a step gains less than
+    1e-12 (1 + |value|) or no step along the Newton direction gains. The nodes still moving share each
+    iteration's matrix products: their Hessians are one GEMM against the packed x x^T.
+
+    X : (N, d) features (column 0 the bias); pos, neg : (N, K) weights (negative ones count as 0);
+    W0 : (K, d) start (default: zero slopes, the bias at the labels' log-odds). Returns W : (K, d).
+    """
+    X = np.ascontiguousarray(X, float)
+    N, d = X.shape
+    # node-major (K, N) copies and work arrays, allocated once (fresh temporaries cost more than the arithmetic)
+    posT = np.ascontiguousarray(np.clip(np.asarray(pos, float), 0.0, None).T)
+    negT = np.ascontiguousarray(np.clip(np.asarray(neg, float), 0.0, None).T)
+    totT = posT + negT
+    K = posT.shape[0]
+    pen = np.full(d, float(l2))
     pen[0] = 0.0
-    if w0 is None:
-        w0 = np.zeros(d)
-        tot = pos.sum() + neg.sum()
-        if tot > 0:
-            p = np.clip(pos.sum() / tot, 1e-6, 1 - 1e-6)
-            w0[0] = np.log(p / (1 - p))
+    if W0 is None:
+        W = np.zeros((K, d))
+        wp, wt = posT.sum(axis=1), totT.sum(axis=1)
+        p = np.clip(np.divide(wp, wt, out=np.full(K, 0.5), where=wt > 0), 1e-6, 1 - 1e-6)
+        W[:, 0] = np.where(wt > 0, np.log(p / (1 - p)), 0.0)
+    else:
+        W = np.array(W0, float).reshape(K, d)
+    XT = np.ascontiguousarray(X.T)
+    ia, ib = np.triu_indices(d)
+    XX = X[:, ia] * X[:, ib]  # (N, d(d+1)/2)
+    ridge = pen + 1e-10 * (1.0 + totT.sum(axis=1))[:, None]  # (K, d)
+    Zb, Lb, Sb = np.empty((K, N)), np.empty((K, N)), np.empty((K, N))
+    nonneg = np.empty((K, N), bool)
 
-    w = np.asarray(w0, float).copy()
-    tot_w = pos + neg
+    def weights(cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (posT, negT, totT) if len(cols) == K else (posT[cols], negT[cols], totT[cols])
 
-    def value(v: np.ndarray) -> float:
-        z = X @ v
-        return float(pos @ log_expit(z) + neg @ log_expit(-z) - 0.5 * pen @ (v * v))
+    def values(Wk: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """The objective of each node ``cols`` at its weights ``Wk (len(cols), d)``."""
+        Z, L = Zb[: len(cols)], Lb[: len(cols)]
+        P, Q, T = weights(cols)
+        np.matmul(Wk, XT, out=Z)
+        np.abs(Z, out=L)  # log s(z) = min(z, 0) - log1p(exp(-|z|)), log s(-z) = min(-z, 0) - the same
+        np.negative(L, out=L)
+        np.exp(L, out=L)
+        np.log1p(L, out=L)
+        v = -np.einsum("ij,ij->i", T, L)
+        np.minimum(Z, 0.0, out=L)
+        v += np.einsum("ij,ij->i", P, L)
+        np.maximum(Z, 0.0, out=L)
+        v -= np.einsum("ij,ij->i", Q, L)
+        return v - 0.5 * (pen * Wk * Wk).sum(axis=1)
 
-    # Newton's method with a backtracking line search: the objective is concave, d is small
-    f = value(w)
-    scale = 1.0 + float(tot_w.sum())
-    for _ in range(100):
-        s = expit(X @ w)
-        grad = X.T @ (pos - tot_w * s) - pen * w
-        H = (X * (tot_w * s * (1 - s))[:, None]).T @ X
-        H[np.diag_indices(d)] += pen + 1e-10 * scale
-        step = np.linalg.solve(H, grad)
-        t = 1.0
-        while True:
-            cand = w + t * step
-            fc = value(cand)
-            if fc >= f or t < 1e-6:
-                break
-            t *= 0.5
-        if fc < f:  # no ascent along the Newton direction: at the optimum to working precision
+    f = values(W, np.arange(K))
+    active = np.arange(K)
+    for _ in range(max_iter):
+        if not active.size:
             break
-        gain, w, f = fc - f, cand, fc
-        if gain <= 1e-12 * (1.0 + abs(f)):
-            break
-    return w
+        Wa = W[active]
+        P, _, T = weights(active)
+        Z, L, S, nn = Zb[: len(active)], Lb[: len(active)], Sb[: len(active)], nonneg[: len(active)]
+        np.matmul(Wa, XT, out=Z)
+        np.abs(Z, out=L)  # sigmoid(z) = [1 if z >= 0 else e] / (1 + e), e = exp(-|z|)
+        np.negative(L, out=L)
+        np.exp(L, out=L)
+        np.copyto(S, L)
+        np.greater_equal(Z, 0.0, out=nn)
+        np.copyto(S, 1.0, where=nn)
+        np.add(L, 1.0, out=L)
+        np.divide(S, L, out=S)
+        np.multiply(T, S, out=L)
+        np.subtract(P, L, out=L)
+        grad = L @ X - pen * Wa
+        np.subtract(1.0, S, out=L)
+        np.multiply(L, S, out=L)
+        np.multiply(L, T, out=L)
+        Hp = L @ XX
+        H = np.empty((len(active), d, d))
+        H[:, ia, ib] = Hp
+        H[:, ib, ia] = Hp
+        H[:, np.arange(d), np.arange(d)] += ridge[active]
+        step = np.linalg.solve(H, grad[..., None])[..., 0]
+        t = np.ones(len(active))
+        cand, fc = Wa.copy(), np.empty(len(active))
+        search = np.arange(len(active))
+        while search.size:  # halve each node's step until it does not lower the value (or t < 1e-6)
+            cand[search] = Wa[search] + t[search, None] * step[search]
+            fc[search] = values(cand[search], active[search])
+            done = (fc[search] >= f[active[search]]) | (t[search] < 1e-6)
+            t[search[~done]] *= 0.5
+            search = search[~done]
+        up = fc >= f[active]  # otherwise no ascent along the Newton direction: optimal to working precision
+        gain = fc - f[active]
+        W[active[up]] = cand[up]
+        f[active[up]] = fc[up]
+        active = active[up & (gain > 1e-12 * (1.0 + np.abs(fc)))]
+    return W
 
 
 def logistic_objective(X: np.ndarray, pos: np.ndarray, neg: np.ndarray, w: np.ndarray, l2: float) -> float:

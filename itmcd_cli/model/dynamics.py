@@ -67,26 +67,78 @@ def _design(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
     return np.hstack(cols)
 
 
-def _ridge_fit(
-    X: np.ndarray, Y: np.ndarray, w: np.ndarray, lam: float, col_scale: np.ndarray, n_pen: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted ridge regression of ``Y (N, q)`` on ``X (N, p)``, the first ``n_pen`` columns penalised
-    (standardised by ``col_scale (p,)``), the rest (intercepts) free: maximises
-    sum_t w_t log N(y_t; C^T x_t, Sigma) - lam/2 tr(Sigma^-1 C_std^T C_std) over C and Sigma.
+def _grams(Z: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``M[k] = Z^T diag(w[:, k]) Z``: the weighted Gram matrix of ``Z (N, q)`` per column of ``w (N, K)``,
+    (K, q, q)."""
+    K = w.shape[1]
+    M = np.empty((K, Z.shape[1], Z.shape[1]))
+    buf = np.empty_like(Z)
+    for k in range(K):
+        np.multiply(Z, w[:, k:k + 1], out=buf)
+        np.matmul(buf.T, Z, out=M[k])
+    return M
 
-    Returns ``coef (p, q)`` in the original units and the unconstrained optimum of Sigma, (weighted residual
-    scatter + lam C_std^T C_std) / sum(w).
+
+def _ridge_from_gram(M: np.ndarray, reg: np.ndarray, tgt: np.ndarray, weight: float, lam: float,
+                     n_pen: int) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted ridge regression from the Gram matrix ``M (q, q)`` of [regressors, targets] (weights summing
+    to ``weight``): the targets ``tgt`` on the (standardised) regressors ``reg (p,)``, the first ``n_pen``
+    of them penalised, the rest (intercepts) free. Maximises
+    sum_t w_t log N(y_t; C^T x_t, Sigma) - lam/2 tr(Sigma^-1 C_pen^T C_pen) over C and Sigma.
+
+    Returns ``C (p, len(tgt))`` and the unconstrained optimum of Sigma, (weighted residual scatter +
+    lam C_pen^T C_pen) / weight = (Y^T W Y - C^T X^T W Y) / weight (as G C = X^T W Y, G = X^T W X + lam).
     """
-    Xs = X / col_scale
-    Xw = Xs * w[:, None]
-    G = Xw.T @ Xs
+    G = M[np.ix_(reg, reg)]
     G[np.arange(n_pen), np.arange(n_pen)] += lam
-    coef_std = np.linalg.solve(G, Xw.T @ Y)  # (p, q)
-    coef = coef_std / col_scale[:, None]
-    R = Y - X @ coef
-    K = coef_std[:n_pen].T @ coef_std[:n_pen]
-    Sig = ((R * w[:, None]).T @ R + lam * K) / float(w.sum())
-    return coef, Sig
+    b = M[np.ix_(reg, tgt)]
+    C = np.linalg.solve(G, b)
+    Sig = (M[np.ix_(tgt, tgt)] - b.T @ C) / weight
+    return C, (Sig + Sig.T) / 2
+
+
+def fit_dynamics_nodes(
+    S: np.ndarray, A: np.ndarray, S1: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
+    offset: bool, col_scale: np.ndarray | None = None, ref_weight: np.ndarray | None = None,
+    action_floor: np.ndarray | None = None,
+) -> tuple[list[Dynamics | None], list[Policy | None]]:
+    """:func:`fit_dynamics` for every column of the weights ``w (N, K)`` (``ref_weight (K,)``), and, given
+    ``action_floor (m,)``, :func:`fit_policy` with the same weights and ridges (else the policies are None).
+
+    All from one standardised design Z = [s_t, a_t, 1, s_{t+1} - s_t] (regressors divided by ``col_scale``):
+    one weighted Gram matrix Z^T diag(w_k) Z per node holds every regression's normal equations and
+    residual scatter. Returns (dynamics, policies), lists of K.
+    """
+    n, m = S.shape[1], A.shape[1]
+    if col_scale is None:
+        col_scale = regressor_scale(S, A, offset)
+    cs = np.asarray(col_scale, float)[: n + m]
+    Z = np.hstack([S / cs[:n], A / cs[n:], np.ones((len(S), 1)), S1 - S])
+    w = np.asarray(w, float)
+    M = _grams(Z, w)
+    weights = w.sum(axis=0)
+    lams = ridge * (weights if ref_weight is None else np.asarray(ref_weight, float))
+    one, inc = n + m, np.arange(n + m + 1, 2 * n + m + 1)
+    reg_dyn = np.arange(n + m + 1) if offset else np.arange(n + m)
+    reg_pol = np.r_[np.arange(n), one]
+    dyns: list[Dynamics | None] = []
+    pols: list[Policy | None] = []
+    for k in range(w.shape[1]):
+        W, lam = float(weights[k]), float(lams[k])
+        if W < len(reg_dyn) + 1:
+            dyns.append(None)
+        else:
+            C, Sig = _ridge_from_gram(M[k], reg_dyn, inc, W, lam, n + m)
+            coef = C / np.r_[cs, 1.0][: len(reg_dyn), None]
+            dyns.append(Dynamics(np.eye(n) + coef[:n].T, coef[n:n + m].T, floor_covariance(Sig, floor),
+                                 coef[-1] if offset else None))
+        if action_floor is None or W < n + 2 or m == 0:
+            pols.append(None)
+        else:  # a_t / cs_a on [s_t / cs_s, 1]: the ridge in the Sigma^-1 metric is invariant to the target scale
+            C, Sig = _ridge_from_gram(M[k], reg_pol, np.arange(n, n + m), W, lam, n)
+            coef = C / np.r_[cs[:n], 1.0][:, None] * cs[n:]
+            pols.append(Policy(coef[:n].T, coef[n], floor_covariance(Sig * np.outer(cs[n:], cs[n:]), action_floor)))
+    return dyns, pols
 
 
 def fit_dynamics(
@@ -103,17 +155,10 @@ def fit_dynamics(
     and Sigma = (weighted residual scatter + lam K) / sum(w), K = C_std^T C_std. Returns None when the
     weights carry less than one effective sample per regressor (the caller keeps the old dynamics).
     """
-    n, m = S.shape[1], A.shape[1]
-    X = _design(S, A, offset)
-    W = float(w.sum())
-    if W < X.shape[1] + 1:
-        return None
-    if col_scale is None:
-        col_scale = regressor_scale(S, A, offset)
-    lam = ridge * (W if ref_weight is None else ref_weight)
-    coef, Sig = _ridge_fit(X, S1 - S, w, lam, col_scale, n + m)
-    return Dynamics(np.eye(n) + coef[:n].T, coef[n:n + m].T, floor_covariance(Sig, floor),
-                    coef[-1] if offset else None)
+    dyns, _ = fit_dynamics_nodes(S, A, S1, np.asarray(w, float)[:, None], floor=floor, ridge=ridge,
+                                 offset=offset, col_scale=col_scale,
+                                 ref_weight=None if ref_weight is None else np.array([ref_weight], float))
+    return dyns[0]
 
 
 def fit_policy(
@@ -127,14 +172,16 @@ def fit_policy(
     than one effective sample per regressor, or there are no actions.
     """
     n, m = S.shape[1], A.shape[1]
-    W = float(w.sum())
+    W = float(np.sum(w))
     if W < n + 2 or m == 0:
         return None
     if col_scale is None:
         col_scale = regressor_scale(S, S[:, :0], False)
     lam = ridge * (W if ref_weight is None else ref_weight)
-    X = np.hstack([S, np.ones((len(S), 1))])
-    coef, Sig = _ridge_fit(X, A, w, lam, np.r_[col_scale[:n], 1.0], n)
+    cs = np.asarray(col_scale, float)[:n]
+    M = _grams(np.hstack([S / cs, np.ones((len(S), 1)), A]), np.asarray(w, float)[:, None])[0]
+    C, Sig = _ridge_from_gram(M, np.arange(n + 1), np.arange(n + 1, n + 1 + m), W, lam, n)
+    coef = C / np.r_[cs, 1.0][:, None]
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig, floor))
 
 

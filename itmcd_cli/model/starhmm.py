@@ -224,18 +224,20 @@ def m_step(
     tall = np.vstack([p.gamma[:-1] for p in posts])
 
     new = list(nodes)
-    for i in np.flatnonzero(free):
-        nd = nodes[i]
-        dyn = dynamics.fit_dynamics(S, A, S1, gamma[:, i], floor=scales.floor, ridge=hyper["ridge"],
-                                    offset=hyper["offset"], col_scale=scales.col_scale,
-                                    ref_weight=None if ref_weight is None else float(ref_weight[i]))
-        if joint:
-            pol = scales.policy(S, A, gamma[:, i], hyper["ridge"],
-                                None if ref_weight is None else float(ref_weight[i]))
-            nd = replace(nd, policy=pol if pol is not None else nd.policy)
-        on = tall[:, i] > NEGLIGIBLE  # steps where node i may be active: the others weigh nothing
-        term = classifiers.fit_logistic(tX[on], tpos[on, i], tall[on, i] - tpos[on, i], l2=hyper["l2"], w0=nd.term)
-        new[i] = replace(nd, dynamics=dyn if dyn is not None else nd.dynamics, term=term)
+    fi = np.flatnonzero(free)
+    if fi.size:
+        dyns, pols = dynamics.fit_dynamics_nodes(
+            S, A, S1, gamma[:, fi], floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
+            col_scale=scales.col_scale, ref_weight=None if ref_weight is None else np.asarray(ref_weight)[fi],
+            action_floor=scales.action_floor if joint else None)
+        on = tall[:, fi] > NEGLIGIBLE  # steps where node i may be active: the others weigh nothing
+        terms = classifiers.fit_logistic_nodes(
+            tX, np.where(on, tpos[:, fi], 0.0), np.where(on, tall[:, fi] - tpos[:, fi], 0.0), l2=hyper["l2"],
+            W0=np.array([nodes[i].term for i in fi]))
+        for j, i in enumerate(fi):
+            nd = nodes[i]
+            new[i] = replace(nd, dynamics=dyns[j] if dyns[j] is not None else nd.dynamics, term=terms[j],
+                             policy=pols[j] if pols[j] is not None else nd.policy)
     Wt0 = np.array([nd.init for nd in new])
     on = (enter.sum(axis=1) + rows.sum(axis=1)) > NEGLIGIBLE  # steps where an initiation may happen
     fit = classifiers.fit_initiation(Wt0, Phi[on], enter[on], rows[on], structure.W, l2=hyper["l2"], free=free)
