@@ -134,10 +134,8 @@ def fit_dynamics_nodes(
                                  coef[-1] if offset else None))
         if action_floor is None or W < n + 2 or m == 0:
             pols.append(None)
-        else:  # a_t / cs_a on [s_t / cs_s, 1]: the ridge in the Sigma^-1 metric is invariant to the target scale
-            C, Sig = _ridge_from_gram(M[k], reg_pol, np.arange(n, n + m), W, lam, n)
-            coef = C / np.r_[cs[:n], 1.0][:, None] * cs[n:]
-            pols.append(Policy(coef[:n].T, coef[n], floor_covariance(Sig * np.outer(cs[n:], cs[n:]), action_floor)))
+        else:
+            pols.append(_policy_from_gram(M[k], n, m, cs, W, lam, action_floor))
     return dyns, pols
 
 
@@ -168,8 +166,9 @@ def fit_policy(
     """Linear-Gaussian policy a = K s + k + noise: the same penalised weighted least squares as
     :func:`fit_dynamics` (ridge ``ridge × ref_weight`` on the standardised K in the Sigma^-1 metric, k
     free, Sigma >= diag(floor (m,))), regressing ``A (N, m)`` on ``S (N, n)`` with weights ``w (N,)``.
-    ``col_scale (n,)``: the states' std (default: their unweighted std). None when the weights carry less
-    than one effective sample per regressor, or there are no actions.
+    ``col_scale``: the states' std (n,) (default: their unweighted std), or the regressors' (n+m(+1),),
+    whose action part then standardises the target too (the same result up to rounding). None when the
+    weights carry less than one effective sample per regressor, or there are no actions.
     """
     n, m = S.shape[1], A.shape[1]
     W = float(np.sum(w))
@@ -178,11 +177,20 @@ def fit_policy(
     if col_scale is None:
         col_scale = regressor_scale(S, S[:, :0], False)
     lam = ridge * (W if ref_weight is None else ref_weight)
-    cs = np.asarray(col_scale, float)[:n]
-    M = _grams(np.hstack([S / cs, np.ones((len(S), 1)), A]), np.asarray(w, float)[:, None])[0]
-    C, Sig = _ridge_from_gram(M, np.arange(n + 1), np.arange(n + 1, n + 1 + m), W, lam, n)
-    coef = C / np.r_[cs, 1.0][:, None]
-    return Policy(coef[:n].T, coef[n], floor_covariance(Sig, floor))
+    cs = np.asarray(col_scale, float)
+    cs = cs[: n + m] if len(cs) >= n + m else np.r_[cs[:n], np.ones(m)]
+    M = _grams(np.hstack([S / cs[:n], A / cs[n:], np.ones((len(S), 1))]), np.asarray(w, float)[:, None])[0]
+    return _policy_from_gram(M, n, m, cs, W, lam, floor)
+
+
+def _policy_from_gram(M: np.ndarray, n: int, m: int, cs: np.ndarray, weight: float, lam: float,
+                      floor: np.ndarray) -> Policy:
+    """The policy from the Gram matrix ``M`` of [s / cs_s, a / cs_a, 1, ...] (``cs (n+m,)``): a / cs_a
+    regressed on [s / cs_s, 1], then back to a's units (the ridge in the Sigma^-1 metric does not depend
+    on the target's scale)."""
+    C, Sig = _ridge_from_gram(M, np.r_[np.arange(n), n + m], np.arange(n, n + m), weight, lam, n)
+    coef = C / np.r_[cs[:n], 1.0][:, None] * cs[n:]
+    return Policy(coef[:n].T, coef[n], floor_covariance(Sig * np.outer(cs[n:], cs[n:]), floor))
 
 
 def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:
