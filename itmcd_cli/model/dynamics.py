@@ -118,9 +118,8 @@ def fit_dynamics_nodes(
     M = _grams(Z, w)
     weights = w.sum(axis=0)
     lams = ridge * (weights if ref_weight is None else np.asarray(ref_weight, float))
-    one, inc = n + m, np.arange(n + m + 1, 2 * n + m + 1)
+    inc = np.arange(n + m + 1, 2 * n + m + 1)  # the increments' columns
     reg_dyn = np.arange(n + m + 1) if offset else np.arange(n + m)
-    reg_pol = np.r_[np.arange(n), one]
     dyns: list[Dynamics | None] = []
     pols: list[Policy | None] = []
     for k in range(w.shape[1]):
