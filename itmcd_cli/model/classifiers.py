@@ -39,8 +39,8 @@ def fit_logistic_nodes(
     """Independent weighted logistic regressions on one design, all nodes together.
 
     Column k maximises ``sum_t pos[t,k] log s(w_k.x_t) + neg[t,k] log(1 - s(w_k.x_t)) - l2/2 |w_k[1:]|^2``
-    by Newton's method with a backtracking line search (concave, d small), until a step gains less than
-    1e-12 (1 + |value|) or no step along the Newton direction gains. The nodes still moving share each
+    by Newton's method with a backtracking line search (concave, d small), until a step gains, or the
+    Newton step promises, less than 1e-12 (1 + |value|), or no step along the Newton direction gains. The nodes still moving share each
     iteration's matrix products: their Hessians are one GEMM against the packed x x^T.
 
     X : (N, d) features (column 0 the bias); pos, neg : (N, K) weights (negative ones count as 0);
@@ -117,6 +117,12 @@ def fit_logistic_nodes(
         H[:, ib, ia] = Hp
         H[:, np.arange(d), np.arange(d)] += ridge[active]
         step = np.linalg.solve(H, grad[..., None])[..., 0]
+        # a node whose Newton step promises (quadratic model) no more than the gain that ends the search is done
+        moving = 0.5 * np.einsum("ij,ij->i", grad, step) > 1e-12 * (1.0 + np.abs(f[active]))
+        if not moving.all():
+            active, Wa, step = active[moving], Wa[moving], step[moving]
+            if not active.size:
+                break
         t = np.ones(len(active))
         cand, fc = Wa.copy(), np.empty(len(active))
         search = np.arange(len(active))
@@ -167,25 +173,6 @@ def _sigmoid_parts(Z, E, L1, ls, sg, om, st):
             for k in range(K):
                 st[k, t] = sg[k, t] / top
     return shift
-
-
-@numba.njit(cache=True)
-def _row_terms(rows, ZT, LZ, ratio):
-    """``ratio = rows / ZT`` (R, N) and ``sum rows log ZT``; ZT <= 0 where rows > 0 makes the sum -inf (the
-    step is impossible), ratio 0 there."""
-    R, N = rows.shape
-    s = 0.0
-    for i in range(R):
-        for t in range(N):
-            r = rows[i, t]
-            if ZT[i, t] > 0.0:
-                s += r * LZ[i, t]
-                ratio[i, t] = r / ZT[i, t]
-            else:
-                ratio[i, t] = 0.0
-                if r > 0.0:
-                    s = -np.inf
-    return s
 
 
 @numba.njit(cache=True)
@@ -260,11 +247,18 @@ class _InitiationWork:
         np.exp(E, out=E)
         np.log1p(E, out=self.L1)
         shift = _sigmoid_parts(Z, E, self.L1, self.ls, self.sg, self.om, self.st)
-        np.matmul(self.W, self.st, out=self.ZT)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            np.log(self.ZT, out=self.LZ)
-        rows_log = _row_terms(self.rowsT, self.ZT, self.LZ, self.ratio)
-        J = float(np.vdot(self.enterT, self.ls)) - rows_log - float(self.row_sum @ shift)
+        ZT, ratio = self.ZT, self.ratio
+        np.matmul(self.W, self.st, out=ZT)
+        zero = ZT <= 0.0 if ZT.min() <= 0.0 else None  # a row with nothing allowed, or all its sigmoids tiny
+        if zero is not None:
+            ZT[zero] = 1.0  # weighs nothing below; J is -inf if such a step has initiation mass
+        np.log(ZT, out=self.LZ)
+        np.divide(self.rowsT, ZT, out=ratio)
+        J = float(np.vdot(self.enterT, self.ls) - np.vdot(self.rowsT, self.LZ) - self.row_sum @ shift)
+        if zero is not None:
+            ratio[zero] = 0.0
+            if np.any(self.rowsT[zero] > 0):
+                J = -np.inf
         np.matmul(self.W.T, self.ratio, out=self.Cc)
         _logit_gradients(self.enterT, self.st, self.om, self.Cc, self.som, self.gz)
         grad = self.gz @ self.Phi
@@ -284,14 +278,16 @@ class _InitiationWork:
             ia, ib = np.triu_indices(self.d)
             self._PP = self.Phi[:, ia] * self.Phi[:, ib]
             self._Hz = np.empty((len(self.fa), self.Phi.shape[0]))
+            self._unpack = _unpacking(self.F, self.d)
+            self._diag = np.diag_indices(self.F * self.d)
+            self._pen_all = np.tile(self.pen, self.F)
         al = self.LZ  # free again: rows_i / Z_i^2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            np.divide(self.ratio, self.ZT, out=al)
+        np.divide(self.ratio, self.ZT, out=al)
         np.matmul(self.WWT, al, out=self._Hz)
         _finish_logit_hessians(self._Hz, self.som, self.enterT, self.sg, self.om, self.st, self.Cc, self.fi,
                                self.fa, self.fb)
-        H = _assemble(self._Hz @ self._PP, self.F, self.d)
-        H[np.diag_indices_from(H)] -= np.tile(self.pen, self.F)
+        H = (self._Hz @ self._PP).ravel()[self._unpack]
+        H[self._diag] -= self._pen_all
         return H
 
 
@@ -333,17 +329,18 @@ def initiation_hessian(Wt: np.ndarray, Phi: np.ndarray, enter: np.ndarray, rows:
     return work.hessian()
 
 
-def _assemble(G: np.ndarray, F: int, d: int) -> np.ndarray:
-    """The dense (F d, F d) matrix whose (a, b) block has the packed entries ``G (F(F+1)/2, d(d+1)/2)``
-    (pairs a <= b and row-major within a block's upper triangle), symmetric."""
-    fa, fb = np.triu_indices(F)
-    da, db = np.triu_indices(d)
-    blocks = np.zeros((F, F, d, d))
-    blocks[fa[:, None], fb[:, None], da[None, :], db[None, :]] = G
-    blocks[fa[:, None], fb[:, None], db[None, :], da[None, :]] = G
-    blocks[fb[:, None], fa[:, None], da[None, :], db[None, :]] = G
-    blocks[fb[:, None], fa[:, None], db[None, :], da[None, :]] = G
-    return blocks.transpose(0, 2, 1, 3).reshape(F * d, F * d)
+def _unpacking(F: int, d: int) -> np.ndarray:
+    """``(F d, F d)`` indices into the flattened packed ``G (F(F+1)/2, d(d+1)/2)`` (node pairs a <= b,
+    weight pairs i <= j, row-major) that give the dense symmetric matrix with (a, b) blocks, each node's d
+    weights contiguous: ``G.ravel()[_unpacking(F, d)]``."""
+    def pair(x: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:  # index of (min, max) among the pairs of k
+        lo, hi = np.minimum(x, y), np.maximum(x, y)
+        return lo * k - lo * (lo - 1) // 2 + (hi - lo)
+
+    r = np.arange(F * d)
+    a, i = np.divmod(r, d)
+    P2 = d * (d + 1) // 2
+    return pair(a[:, None], a[None, :], F) * P2 + pair(i[:, None], i[None, :], d)
 
 
 @dataclass(frozen=True)
