@@ -13,6 +13,7 @@ unpenalised) with Sigma >= diag(a fraction of each action dimension's variance).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from itmcd_cli.model.task import Dynamics, Policy
@@ -67,15 +68,34 @@ def _design(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
     return np.hstack(cols)
 
 
+@numba.njit(cache=True)
+def _packed_grams(Z, w, ia, ib):
+    """``M[k, p] = sum_t w[t, k] Z[t, ia[p]] Z[t, ib[p]]``: (K, P), one pass over the steps for every node."""
+    N = Z.shape[0]
+    K = w.shape[1]
+    P = ia.shape[0]
+    M = np.zeros((K, P))
+    zz = np.empty(P)
+    for t in range(N):
+        for p in range(P):
+            zz[p] = Z[t, ia[p]] * Z[t, ib[p]]
+        for k in range(K):
+            wk = w[t, k]
+            if wk != 0.0:
+                for p in range(P):
+                    M[k, p] += wk * zz[p]
+    return M
+
+
 def _grams(Z: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``M[k] = Z^T diag(w[:, k]) Z``: the weighted Gram matrix of ``Z (N, q)`` per column of ``w (N, K)``,
     (K, q, q)."""
-    K = w.shape[1]
-    M = np.empty((K, Z.shape[1], Z.shape[1]))
-    buf = np.empty_like(Z)
-    for k in range(K):
-        np.multiply(Z, w[:, k:k + 1], out=buf)
-        np.matmul(buf.T, Z, out=M[k])
+    q = Z.shape[1]
+    ia, ib = np.triu_indices(q)
+    Mp = _packed_grams(np.ascontiguousarray(Z, float), np.ascontiguousarray(w, float), ia, ib)
+    M = np.empty((w.shape[1], q, q))
+    M[:, ia, ib] = Mp
+    M[:, ib, ia] = Mp
     return M
 
 
