@@ -39,25 +39,26 @@ def fit_logistic_nodes(
     """Independent weighted logistic regressions on one design, all nodes together.
 
     Column k maximises ``sum_t pos[t,k] log s(w_k.x_t) + neg[t,k] log(1 - s(w_k.x_t)) - l2/2 |w_k[1:]|^2``
-    by Newton's method with a backtracking line search (concave, d small), until a step gains, or the
-    Newton step promises, less than 1e-12 (1 + |value|), or no step along the Newton direction gains. The nodes still moving share each
-    iteration's matrix products: their Hessians are one GEMM against the packed x x^T.
+    = ``w_k . X^T pos[:, k] - sum_t tot[t,k] softplus(w_k.x_t) - l2/2 |w_k[1:]|^2`` (tot = pos + neg) by
+    Newton's method with a backtracking line search (concave, d small), until a step gains, or the Newton
+    step promises, less than 1e-12 (1 + |value|), or no step along the Newton direction gains. The nodes
+    still moving share each iteration's passes over the steps; their Hessians are one GEMM against the
+    packed x x^T.
 
     X : (N, d) features (column 0 the bias); pos, neg : (N, K) weights (negative ones count as 0);
     W0 : (K, d) start (default: zero slopes, the bias at the labels' log-odds). Returns W : (K, d).
     """
     X = np.ascontiguousarray(X, float)
     N, d = X.shape
-    # node-major (K, N) copies and work arrays, allocated once (fresh temporaries cost more than the arithmetic)
-    posT = np.ascontiguousarray(np.clip(np.asarray(pos, float), 0.0, None).T)
-    negT = np.ascontiguousarray(np.clip(np.asarray(neg, float), 0.0, None).T)
-    totT = posT + negT
-    K = posT.shape[0]
+    pos = np.clip(np.asarray(pos, float), 0.0, None)
+    totT = np.ascontiguousarray((pos + np.clip(np.asarray(neg, float), 0.0, None)).T)  # node-major (K, N)
+    K = totT.shape[0]
+    Xpos = pos.T @ X  # (K, d)
     pen = np.full(d, float(l2))
     pen[0] = 0.0
     if W0 is None:
         W = np.zeros((K, d))
-        wp, wt = posT.sum(axis=1), totT.sum(axis=1)
+        wp, wt = pos.sum(axis=0), totT.sum(axis=1)
         p = np.clip(np.divide(wp, wt, out=np.full(K, 0.5), where=wt > 0), 1e-6, 1 - 1e-6)
         W[:, 0] = np.where(wt > 0, np.log(p / (1 - p)), 0.0)
     else:
@@ -66,27 +67,20 @@ def fit_logistic_nodes(
     ia, ib = np.triu_indices(d)
     XX = X[:, ia] * X[:, ib]  # (N, d(d+1)/2)
     ridge = pen + 1e-10 * (1.0 + totT.sum(axis=1))[:, None]  # (K, d)
-    Zb, Lb, Sb = np.empty((K, N)), np.empty((K, N)), np.empty((K, N))
-    nonneg = np.empty((K, N), bool)
+    Zb, Eb, Rb, Tb = (np.empty((K, N)) for _ in range(4))  # work arrays, allocated once
 
-    def weights(cols: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return (posT, negT, totT) if len(cols) == K else (posT[cols], negT[cols], totT[cols])
+    def tot(cols: np.ndarray) -> np.ndarray:
+        return totT if len(cols) == K else np.take(totT, cols, axis=0, out=Tb[: len(cols)])
 
     def values(Wk: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """The objective of each node ``cols`` at its weights ``Wk (len(cols), d)``."""
-        Z, L = Zb[: len(cols)], Lb[: len(cols)]
-        P, Q, T = weights(cols)
+        Z, E = Zb[: len(cols)], Eb[: len(cols)]
         np.matmul(Wk, XT, out=Z)
-        np.abs(Z, out=L)  # log s(z) = min(z, 0) - log1p(exp(-|z|)), log s(-z) = min(-z, 0) - the same
-        np.negative(L, out=L)
-        np.exp(L, out=L)
-        np.log1p(L, out=L)
-        v = -np.einsum("ij,ij->i", T, L)
-        np.minimum(Z, 0.0, out=L)
-        v += np.einsum("ij,ij->i", P, L)
-        np.maximum(Z, 0.0, out=L)
-        v -= np.einsum("ij,ij->i", Q, L)
-        return v - 0.5 * (pen * Wk * Wk).sum(axis=1)
+        _neg_abs(Z, E)
+        np.exp(E, out=E)
+        np.log1p(E, out=E)
+        return (np.einsum("ij,ij->i", Wk, Xpos[cols]) - _softplus_sums(Z, E, tot(cols))
+                - 0.5 * (pen * Wk * Wk).sum(axis=1))
 
     f = values(W, np.arange(K))
     active = np.arange(K)
@@ -94,24 +88,13 @@ def fit_logistic_nodes(
         if not active.size:
             break
         Wa = W[active]
-        P, _, T = weights(active)
-        Z, L, S, nn = Zb[: len(active)], Lb[: len(active)], Sb[: len(active)], nonneg[: len(active)]
+        Z, E, R = Zb[: len(active)], Eb[: len(active)], Rb[: len(active)]
         np.matmul(Wa, XT, out=Z)
-        np.abs(Z, out=L)  # sigmoid(z) = [1 if z >= 0 else e] / (1 + e), e = exp(-|z|)
-        np.negative(L, out=L)
-        np.exp(L, out=L)
-        np.copyto(S, L)
-        np.greater_equal(Z, 0.0, out=nn)
-        np.copyto(S, 1.0, where=nn)
-        np.add(L, 1.0, out=L)
-        np.divide(S, L, out=S)
-        np.multiply(T, S, out=L)
-        np.subtract(P, L, out=L)
-        grad = L @ X - pen * Wa
-        np.subtract(1.0, S, out=L)
-        np.multiply(L, S, out=L)
-        np.multiply(L, T, out=L)
-        Hp = L @ XX
+        _neg_abs(Z, E)
+        np.exp(E, out=E)
+        _logistic_weights(Z, E, tot(active), R)  # R = tot s, E = tot s (1 - s)
+        grad = Xpos[active] - R @ X - pen * Wa
+        Hp = E @ XX
         H = np.empty((len(active), d, d))
         H[:, ia, ib] = Hp
         H[:, ib, ia] = Hp
@@ -138,6 +121,41 @@ def fit_logistic_nodes(
         f[active[up]] = fc[up]
         active = active[up & (gain > 1e-12 * (1.0 + np.abs(fc)))]
     return W
+
+
+@numba.njit(cache=True)
+def _neg_abs(Z, out):
+    """``out = -|Z|``."""
+    K, N = Z.shape
+    for k in range(K):
+        for t in range(N):
+            out[k, t] = -abs(Z[k, t])
+
+
+@numba.njit(cache=True)
+def _softplus_sums(Z, L1, T):
+    """``sum_t T[k,t] softplus(Z[k,t])`` per row, with ``L1 = log1p(exp(-|Z|))``: softplus = max(z, 0) + L1."""
+    K, N = Z.shape
+    out = np.zeros(K)
+    for k in range(K):
+        s = 0.0
+        for t in range(N):
+            s += T[k, t] * (max(Z[k, t], 0.0) + L1[k, t])
+        out[k] = s
+    return out
+
+
+@numba.njit(cache=True)
+def _logistic_weights(Z, E, T, R):
+    """With ``E = exp(-|Z|)`` on entry, s = sigmoid(Z): ``R = T s`` and, in place, ``E = T s (1 - s)``."""
+    K, N = Z.shape
+    for k in range(K):
+        for t in range(N):
+            e = E[k, t]
+            inv = 1.0 / (1.0 + e)
+            s = inv if Z[k, t] >= 0.0 else e * inv
+            R[k, t] = T[k, t] * s
+            E[k, t] = T[k, t] * e * inv * inv  # s (1 - s) = e / (1 + e)^2 either way
 
 
 def logistic_objective(X: np.ndarray, pos: np.ndarray, neg: np.ndarray, w: np.ndarray, l2: float) -> float:
