@@ -378,7 +378,9 @@ def fit_initiation(
     """Maximise :func:`initiation_objective` jointly over the free rows of ``Wt0`` (warm start).
 
     Damped Newton (Levenberg-Marquardt): the step solves (-H + lam I) delta = g with the analytic Hessian H;
-    a step that does not raise J is refused and lam grows, a good one shrinks it. Stops when
+    a step that does not raise J is refused and lam grows, a good one shrinks it. After a step whose gain
+    the quadratic model predicted well (ratio > 0.9) the next step reuses H once (an H costs more than an
+    evaluation of J and g); a refused step with a reused H is retried with the current point's. Stops when
     max |g| <= gtol x (1 + the objective's total weight), i.e. at a stationary point, or after ``max_iter``
     steps (``converged`` False then).
     """
@@ -388,23 +390,28 @@ def fit_initiation(
     work = _InitiationWork(Phi, enter, rows, W, l2, free)
     fi = work.fi
     F, d = work.F, work.d
+    eye = np.eye(F * d)
     tol = gtol * (1.0 + work.total)
     Wt = np.array(Wt0, np.float64)
     J, g = work.evaluate(Wt)
     lam, nu = None, 2.0
     it = 0
     gmax = float(np.abs(g[free]).max())
+    negH, stale, at_wt = None, False, True  # stale: negH is from the previous point; at_wt: work holds Wt
     while gmax > tol and it < max_iter:
         it += 1
-        negH = -work.hessian()  # at Wt: the last point evaluated is always the one accepted
-        if not np.all(np.isfinite(negH)):
-            break
+        if not stale:
+            if not at_wt:
+                work.evaluate(Wt)
+            negH = -work.hessian()
+            if not np.all(np.isfinite(negH)):
+                break
         gv = g[fi].ravel()
         if lam is None:
             lam = 1e-6 * float(np.abs(np.diag(negH)).max())
         while True:
             try:
-                L = np.linalg.cholesky(negH + lam * np.eye(F * d))
+                L = np.linalg.cholesky(negH + lam * eye)
             except np.linalg.LinAlgError:  # -H + lam I not positive definite: more damping
                 lam, nu = max(lam * nu, 1e-12), 2.0 * nu
                 continue
@@ -412,16 +419,25 @@ def fit_initiation(
             cand = Wt.copy()
             cand[fi] += step.reshape(F, d)
             Jc, gc = work.evaluate(cand)
+            at_wt = False
             pred = float(gv @ step - 0.5 * step @ (negH @ step))
             if np.isfinite(Jc) and Jc >= J:
                 rho = (Jc - J) / pred if pred > 0 else 1.0
                 lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)  # Nielsen's update
                 nu = 2.0
                 break
+            if stale:  # refused with last point's Hessian: retry from Wt with its own
+                break
             lam, nu = lam * nu, 2.0 * nu
             if pred <= 1e-15 * (1.0 + abs(J)):  # no ascent even for a tiny step: as far as precision goes
                 return InitiationFit(Wt, gmax <= tol, it, gmax)
+        if not (np.isfinite(Jc) and Jc >= J):
+            stale = False
+            continue
+        # the quadratic model predicted the gain well: the next step keeps this Hessian (once)
+        stale = not stale and rho > 0.9
         Wt, J, g = cand, Jc, gc
+        at_wt = True
         gmax = float(np.abs(g[free]).max())
     return InitiationFit(Wt, gmax <= tol, it, gmax)
 
