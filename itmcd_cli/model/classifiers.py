@@ -1,7 +1,8 @@
 """Logistic initiation and termination classifiers over phi(s) (bias first), fitted with weights.
 
-All fits maximise a weighted log-likelihood minus an L2 penalty ``l2/2 |w[1:]|^2``: one classifier by
-Newton's method with a line search (concave, d is small); the joint initiation objective by a damped
+All fits maximise a weighted log-likelihood minus an L2 penalty ``l2/2 |w[1:]|^2``: each classifier by
+Newton's method with a line search (concave, d is small; the termination classifiers of all nodes in one
+batched Newton, :func:`fit_logistic_nodes`); the joint initiation objective by a damped
 (Levenberg-Marquardt) Newton method with the analytic Hessian over the free nodes' weights, run until
 the gradient is negligible. The initiation objective also has a tiny penalty ``INIT_BIAS_L2/2 b^2`` on
 each initiation bias: without it the objective is flat where a node has no entry mass (its bias drifts
