@@ -162,24 +162,50 @@ def regressor_scale(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
     return np.where(sc > 0, sc, 1.0)
 
 
-def log_normal(R: np.ndarray, Sigma: np.ndarray) -> np.ndarray:
-    """log N(r_t; 0, Sigma) of residuals ``R (N, q)``: (N,)."""
-    L = np.linalg.cholesky(Sigma)
-    Z = np.linalg.solve(L, R.T)
-    return -0.5 * (np.sum(Z * Z, axis=0) + R.shape[1] * LOG_2PI) - np.sum(np.log(np.diag(L)))
+ROW_BLOCK = 8192  # rows per product in log_normals: bounds the whitened (rows, K q) block's memory
+
+
+def log_normals(D: np.ndarray, maps: np.ndarray, Sigmas: np.ndarray) -> np.ndarray:
+    """log N(R_i d_t; 0, Sigma_i) for every row ``d_t`` of ``D (N, p)`` and every i: (N, K).
+
+    ``maps (K, q, p)``: the linear maps R_i giving each density's residual from a row; ``Sigmas (K, q, q)``.
+    All densities in one product: with L_i the Cholesky factor of Sigma_i, the whitened residual
+    z_ti = (L_i^-1 R_i) d_t is a block of row t of D @ M, M (p, K q) stacking the (L_i^-1 R_i)^T, and
+    log N = -|z_ti|^2 / 2 - log det L_i - q/2 log 2 pi. Raises LinAlgError when a Sigma_i is not positive
+    definite.
+    """
+    N, K, q = D.shape[0], maps.shape[0], maps.shape[1]
+    if K == 0 or q == 0:
+        return np.zeros((N, K))
+    L = np.linalg.cholesky(Sigmas)
+    M = (np.linalg.inv(L) @ maps).transpose(2, 0, 1).reshape(D.shape[1], K * q)
+    const = -0.5 * q * LOG_2PI - np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
+    out = np.empty((N, K))
+    for a in range(0, N, ROW_BLOCK):
+        Z = (D[a:a + ROW_BLOCK] @ M).reshape(-1, K, q)
+        out[a:a + ROW_BLOCK] = const - 0.5 * np.einsum("tkr,tkr->tk", Z, Z)
+    return out
 
 
 def log_emission(dyns: list[Dynamics], S: np.ndarray, A: np.ndarray, S1: np.ndarray) -> np.ndarray:
-    """log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i) for every step and node: (N, kappa)."""
-    out = np.empty((S.shape[0], len(dyns)))
-    for i, dyn in enumerate(dyns):
-        out[:, i] = log_normal(S1 - dyn.mean(S, A), dyn.Sigma)
-    return out
+    """log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i) for every step and node: (N, kappa).
+
+    The residual is formed from the increment, s_{t+1} - s_t - (A_i - I) s_t - B_i a_t - c_i (rows
+    [s_{t+1} - s_t, s_t, a_t, 1] of :func:`log_normals`): states far from 0 with a tight Sigma lose
+    no digits to the cancellation of s_{t+1} against A_i s_t.
+    """
+    N, n = S.shape
+    D = np.hstack([S1 - S, S, A, np.ones((N, 1))])
+    eye = np.eye(n)
+    maps = np.stack([np.hstack([eye, eye - d.A, -d.B, -(d.c if d.c is not None else np.zeros(n))[:, None]])
+                     for d in dyns]) if dyns else np.zeros((0, n, D.shape[1]))
+    return log_normals(D, maps, np.array([d.Sigma for d in dyns]).reshape(len(dyns), n, n))
 
 
 def log_policy(pols: list[Policy], S: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """log N(a_t; K_i s_t + k_i, Sigma_i) for every step and node: (N, kappa)."""
-    out = np.empty((S.shape[0], len(pols)))
-    for i, pol in enumerate(pols):
-        out[:, i] = log_normal(A - S @ pol.K.T - pol.k, pol.Sigma)
-    return out
+    """log N(a_t; K_i s_t + k_i, Sigma_i) for every step and node: (N, kappa) (rows [a_t, s_t, 1] of
+    :func:`log_normals`)."""
+    N, m = A.shape
+    D = np.hstack([A, S, np.ones((N, 1))])
+    maps = np.stack([np.hstack([np.eye(m), -p.K, -p.k[:, None]]) for p in pols]) if pols else np.zeros((0, m, D.shape[1]))
+    return log_normals(D, maps, np.array([p.Sigma for p in pols]).reshape(len(pols), m, m))
