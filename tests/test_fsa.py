@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from itmcd_cli.model.fsa import START, allowed_fsa, children, collapse, eta, graph, merge, parents
+from itmcd_cli.model.fsa import START, allowed_fsa, children, collapse, etas, graph, merge, parents
 
 
 def test_collapse_paper_example():
@@ -58,18 +59,25 @@ def test_parents_children_eta_with_start():
     assert children(g, 1) == []
     assert children(g, START) == [0, 3]
     # eta_i = |parents| + 1(has children)
-    assert eta(g, 0) == 1 + 1
-    assert eta(g, 1) == 1 + 0
-    assert eta(g, 2) == 2 + 0
-    assert eta(g, 3) == 1 + 1
+    assert etas([0, 1, 2, 3], [(0, 1), (0, 2), (3, 2), (1, 1)], [0, 3]) == {0: 1 + 1, 1: 1 + 0, 2: 2 + 0, 3: 1 + 1}
 
 
 def test_eta_loop_counts_back_edge_parent():
     g = graph([0, 1, 2], [(0, 1), (1, 2), (2, 0)], [0])
     assert set(parents(g, 0)) == {2, START} and len(parents(g, 0)) == 2
-    assert eta(g, 0) == 2 + 1
-    assert eta(g, 1) == 1 + 1
-    assert eta(g, 2) == 1 + 1
+    assert etas([0, 1, 2], [(0, 1), (1, 2), (2, 0)], [0]) == {0: 2 + 1, 1: 1 + 1, 2: 1 + 1}
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_etas_count_the_graphs_parents_and_children(seed):
+    """etas (no graph) = |parents(g, i)| + 1(children(g, i)) on random FSAs with self edges, repeated edges
+    and repeated start nodes."""
+    rng = np.random.default_rng(seed)
+    ids = sorted(rng.choice(50, size=int(rng.integers(1, 8)), replace=False).tolist())
+    edges = [tuple(int(x) for x in rng.choice(ids, 2)) for _ in range(int(rng.integers(0, 15)))]
+    start = [int(x) for x in rng.choice(ids, int(rng.integers(1, 4)))]
+    g = graph(ids, edges, start)
+    assert etas(ids, edges, start) == {i: len(parents(g, i)) + int(len(children(g, i)) >= 1) for i in ids}
 
 
 def test_allowed_fsa_mask():

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.files import dump_yaml, output_dir, provenance
-from itmcd_cli.model.fsa import START, children, eta, graph, parents
+from itmcd_cli.model.fsa import START, children, etas, graph, parents
 from itmcd_cli.model.task import Model
 
 FORMATS = ("yaml", "dot", "svg", "png")
@@ -22,10 +22,11 @@ def structure(model: Model) -> dict:
     from itmcd_cli.model.task import n_params
 
     g = graph([nd.id for nd in model.nodes], model.edges, model.start)
+    eta = etas([nd.id for nd in model.nodes], model.edges, model.start)
     name = {nd.id: nd.name for nd in model.nodes}
     nodes = [{"id": nd.id, "name": nd.name,
               "parents": [p if p == START else name[p] for p in parents(g, nd.id)],
-              "children": [name[c] for c in children(g, nd.id)], "eta": eta(g, nd.id)}
+              "children": [name[c] for c in children(g, nd.id)], "eta": eta[nd.id]}
              for nd in sorted(model.nodes, key=lambda x: x.id)]
     return {
         "format": "itmcd.fsa/1",

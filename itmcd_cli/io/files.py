@@ -10,20 +10,24 @@ import contextlib
 import hashlib
 import json
 import math
+import operator
 import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from functools import cache
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import jsonschema
 import yaml
 
 from itmcd_cli import __version__
 from itmcd_cli.errors import ItmcdError, nearest
+
+if TYPE_CHECKING:
+    import jsonschema
 
 # ---------------------------------------------------------------- YAML
 
@@ -73,9 +77,96 @@ def load_yaml(path: Path) -> object:
 
 
 @cache
+def schema_of(name: str) -> dict:
+    """``schemas/<name>.schema.json`` as a dict."""
+    return json.loads((resources.files("itmcd_cli.schemas") / f"{name}.schema.json").read_text())
+
+
+@cache
 def _validator(name: str) -> jsonschema.protocols.Validator:
-    schema = json.loads((resources.files("itmcd_cli.schemas") / f"{name}.schema.json").read_text())
-    return jsonschema.Draft202012Validator(schema)
+    import jsonschema  # only for a document the fast check does not pass (its import costs ~50 ms)
+
+    return jsonschema.Draft202012Validator(schema_of(name))
+
+
+# the keywords the fast check knows; a schema using any other is left to jsonschema
+_KNOWN = {"$schema", "$id", "title", "description", "type", "const", "enum", "properties", "required",
+          "additionalProperties", "items", "minItems", "maxItems", "uniqueItems", "minLength", "pattern", "minimum",
+          "maximum", "exclusiveMinimum"}
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+_TYPES = {"object": lambda x: isinstance(x, dict), "array": lambda x: isinstance(x, list),
+          "string": lambda x: isinstance(x, str), "boolean": lambda x: isinstance(x, bool),
+          "null": lambda x: x is None, "number": _is_number,
+          "integer": lambda x: _is_number(x) and (isinstance(x, int) or x.is_integer())}
+Check = Callable[[object], bool]
+
+
+def conforms(doc: object, schema: str) -> bool:
+    """True only if ``doc`` satisfies ``schemas/<schema>.schema.json`` (JSON Schema 2020-12): a fast check
+    without jsonschema for schemas using only the keywords of ``_KNOWN``. False means "not shown here": the
+    document is invalid, or it holds something this check does not decide (non-string keys, constants or
+    unique items); :func:`validate` then asks jsonschema, which also words the error.
+    A test checks that it never passes a document jsonschema rejects."""
+    check = _compiled(schema)
+    return check is not None and check(doc)
+
+
+@cache
+def _compiled(schema: str) -> Check | None:
+    return _compile(schema_of(schema))
+
+
+def _compile(s: object) -> Check | None:
+    """A predicate for the subschema ``s`` (True only where it holds), None when ``s`` uses something else."""
+    if isinstance(s, bool):
+        return lambda x: s
+    if not isinstance(s, dict) or not s.keys() <= _KNOWN:
+        return None
+    checks: list[Check] = []
+    if "type" in s:
+        names = s["type"] if isinstance(s["type"], list) else [s["type"]]
+        if not all(isinstance(u, str) and u in _TYPES for u in names):
+            return None
+        types = [_TYPES[u] for u in names]
+        checks.append(types[0] if len(types) == 1 else lambda x: any(f(x) for f in types))
+    if "const" in s or "enum" in s:
+        allowed = s["enum"] if "enum" in s else [s["const"]]
+        if not (isinstance(allowed, list) and all(isinstance(a, str) for a in allowed)):
+            return None
+        checks.append(lambda x: isinstance(x, str) and x in allowed)
+    props = {k: _compile(v) for k, v in s.get("properties", {}).items()}
+    extra = _compile(s.get("additionalProperties", True))
+    required = s.get("required", [])
+    if None in props.values() or extra is None or not isinstance(required, list):
+        return None
+    if props or required or "additionalProperties" in s:
+        checks.append(lambda x: not isinstance(x, dict) or (
+            all(isinstance(k, str) for k in x) and all(k in x for k in required)
+            and all(props.get(k, extra)(v) for k, v in x.items())))
+    items = _compile(s.get("items", True))
+    if items is None:
+        return None
+    lo, hi, unique = s.get("minItems", 0), s.get("maxItems", float("inf")), s.get("uniqueItems", False)
+    if "items" in s or lo or "maxItems" in s or unique:
+        checks.append(lambda x: not isinstance(x, list) or (
+            lo <= len(x) <= hi and all(items(v) for v in x)
+            and (not unique or (all(isinstance(v, str) for v in x) and len(set(x)) == len(x)))))
+    min_len, pattern = s.get("minLength", 0), re.compile(s["pattern"]) if "pattern" in s else None
+    if min_len or pattern is not None:
+        checks.append(lambda x: not isinstance(x, str) or (
+            len(x) >= min_len and (pattern is None or pattern.search(x) is not None)))
+    bounds = [(op, s[k]) for k, op in (("minimum", operator.ge), ("maximum", operator.le),
+                                        ("exclusiveMinimum", operator.gt)) if k in s]
+    if not all(_is_number(b) for _, b in bounds):
+        return None
+    if bounds:
+        checks.append(lambda x: not _is_number(x) or all(op(x, b) for op, b in bounds))
+    return (lambda x: True) if not checks else checks[0] if len(checks) == 1 else lambda x: all(c(x) for c in checks)
 
 
 def json_path(parts) -> str:
@@ -91,11 +182,11 @@ def validate(doc: object, schema: str, where: str) -> dict:
     if not isinstance(doc, dict):
         raise ItmcdError(f"expected a mapping with format: itmcd.{schema}/1", where=where, field="$")
     fmt = doc.get("format")
-    expected = _validator(schema).schema["properties"]["format"]["const"]
+    expected = schema_of(schema)["properties"]["format"]["const"]
     if fmt != expected:
         raise ItmcdError(f"unknown format tag {fmt!r}, expected {expected!r}", where=where, field="$.format")
     # an unknown key first (a typo explains the "required" error beside it), then by position
-    errors = sorted(
+    errors = [] if conforms(doc, schema) else sorted(
         _validator(schema).iter_errors(doc),
         key=lambda e: (e.validator != "additionalProperties", [str(p) for p in e.absolute_path]),
     )

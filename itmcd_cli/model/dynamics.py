@@ -194,18 +194,17 @@ def log_emission(dyns: list[Dynamics], S: np.ndarray, A: np.ndarray, S1: np.ndar
     [s_{t+1} - s_t, s_t, a_t, 1] of :func:`log_normals`): states far from 0 with a tight Sigma lose
     no digits to the cancellation of s_{t+1} against A_i s_t.
     """
-    N, n = S.shape
+    (N, n), K = S.shape, len(dyns)
     D = np.hstack([S1 - S, S, A, np.ones((N, 1))])
     eye = np.eye(n)
-    maps = np.stack([np.hstack([eye, eye - d.A, -d.B, -(d.c if d.c is not None else np.zeros(n))[:, None]])
-                     for d in dyns]) if dyns else np.zeros((0, n, D.shape[1]))
-    return log_normals(D, maps, np.array([d.Sigma for d in dyns]).reshape(len(dyns), n, n))
+    maps = [np.hstack([eye, eye - d.A, -d.B, -(d.c if d.c is not None else np.zeros(n))[:, None]]) for d in dyns]
+    return log_normals(D, np.array(maps).reshape(K, n, D.shape[1]), np.array([d.Sigma for d in dyns]).reshape(K, n, n))
 
 
 def log_policy(pols: list[Policy], S: np.ndarray, A: np.ndarray) -> np.ndarray:
     """log N(a_t; K_i s_t + k_i, Sigma_i) for every step and node: (N, kappa) (rows [a_t, s_t, 1] of
     :func:`log_normals`)."""
-    N, m = A.shape
+    (N, m), K = A.shape, len(pols)
     D = np.hstack([A, S, np.ones((N, 1))])
-    maps = np.stack([np.hstack([np.eye(m), -p.K, -p.k[:, None]]) for p in pols]) if pols else np.zeros((0, m, D.shape[1]))
-    return log_normals(D, maps, np.array([p.Sigma for p in pols]).reshape(len(pols), m, m))
+    maps = [np.hstack([np.eye(m), -p.K, -p.k[:, None]]) for p in pols]
+    return log_normals(D, np.array(maps).reshape(K, m, D.shape[1]), np.array([p.Sigma for p in pols]).reshape(K, m, m))

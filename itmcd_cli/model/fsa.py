@@ -1,20 +1,26 @@
 """The FSA graph: nodes (primitive ids), directed edges, and a virtual START whose children start.
 
-Pure functions over ids; :func:`graph` gives the networkx view.
+Pure functions over ids; :func:`graph` gives the networkx view (networkx is imported there: scoring a
+model needs only :func:`etas`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
+
+if TYPE_CHECKING:
+    import networkx as nx
 
 START = "START"
 
 
 def graph(node_ids: Iterable[int], edges: Iterable[tuple[int, int]], start: Iterable[int]) -> nx.DiGraph:
     """A DiGraph over the node ids plus ``START`` with an edge to every start node."""
+    import networkx as nx
+
     g = nx.DiGraph()
     g.add_node(START)
     g.add_nodes_from(int(i) for i in node_ids)
@@ -33,9 +39,21 @@ def children(g: nx.DiGraph, i) -> list[int]:
     return sorted(j for j in g.successors(i) if j != i)
 
 
-def eta(g: nx.DiGraph, i: int) -> int:
-    """eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START counted as a parent of start nodes."""
-    return len(parents(g, i)) + int(len(children(g, i)) >= 1)
+def etas(node_ids: Iterable[int], edges: Iterable[tuple[int, int]], start: Iterable[int]) -> dict[int, int]:
+    """eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13) of each node, START counted as a parent of the
+    start nodes; parents and children as :func:`parents` and :func:`children` give them (self edges and
+    repeats left out)."""
+    ids = [int(i) for i in node_ids]
+    pars: dict[int, set] = {i: set() for i in ids}
+    has_child = dict.fromkeys(ids, False)
+    for a, b in edges:
+        a, b = int(a), int(b)
+        if a != b:
+            pars.setdefault(b, set()).add(a)
+            has_child[a] = True
+    for s in start:
+        pars.setdefault(int(s), set()).add(START)
+    return {i: len(pars[i]) + int(has_child[i]) for i in ids}
 
 
 def allowed_fsa(node_ids: Sequence[int], edges, start) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.model.fsa import eta, graph
+from itmcd_cli.model.fsa import etas
 
 LIKELIHOODS = ("dynamics", "joint")  # the emission: dynamics only (the paper), or dynamics + policy
 
@@ -176,10 +176,10 @@ def node_params(model: Model) -> dict[int, int]:
 
     eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START a parent of the start nodes.
     """
-    g = graph([nd.id for nd in model.nodes], model.edges, model.start)
+    eta = etas([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
     pol = model.m * (model.n + 1) + model.m * (model.m + 1) // 2 if likelihood_of(model.hyper) == "joint" else 0
-    return {nd.id: eta(g, nd.id) * 2 * d + nd.dynamics.n_params + pol for nd in model.nodes}
+    return {nd.id: eta[nd.id] * 2 * d + nd.dynamics.n_params + pol for nd in model.nodes}
 
 
 def n_params(model: Model) -> int:
