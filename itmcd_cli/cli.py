@@ -153,8 +153,9 @@ def warn(lines) -> None:
 
 
 def echo_json(obj: object) -> None:
-    """JSON on one line (long paths make an indented dump slow and long)."""
-    typer.echo(json.dumps(obj, allow_nan=True))
+    """JSON on one line (long paths make an indented dump slow and long), written as it is: typer.echo would
+    scan it for ANSI codes to strip (~15 ms for a 200,000-step path)."""
+    sys.stdout.write(json.dumps(obj, allow_nan=True) + "\n")
 
 
 # ---------------------------------------------------------------- commands, in pipeline order

@@ -63,6 +63,23 @@ def test_score_json_on_shipped_data():
         assert d["loglik"] >= d["viterbi_loglik"] - 1e-9 * abs(d["viterbi_loglik"])
 
 
+def test_score_imports_only_what_it_uses():
+    """A whole `itmcd score` process imports neither the graph library (k counts eta from the edge list) nor
+    jsonschema (valid files pass the fast check), nor any other stage's libraries."""
+    code = ("import sys, runpy\n"
+            f"sys.argv = ['itmcd', 'score', '--model', {str(MODEL)!r}, '--demos', {str(DEMOS)!r}, '--json']\n"
+            "try:\n    runpy.run_module('itmcd_cli', run_name='__main__')\nexcept SystemExit as e:\n"
+            "    assert not e.code, e.code\n"
+            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})), file=sys.stderr)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["k"] == 63
+    loaded = set(proc.stderr.split())
+    assert {"itmcd_cli", "numba", "yaml"} <= loaded  # the check sees the modules
+    assert not loaded & {"networkx", "jsonschema", "sklearn", "matplotlib", "mcap", "rosbags", "h5py", "mujoco",
+                         "joblib", "dask", "distributed", "google"}
+
+
 def test_score_text_on_shipped_data():
     proc = run("score", "--model", MODEL, "--demos", DEMOS)
     assert proc.returncode == 0, proc.stderr
