@@ -4,13 +4,18 @@ T = 200,000 steps, kappa = 10 (the random model of ``bench_em``, written as a mo
 The hmmlearn process loads the same demo (npz) and model (YAML), builds the Gaussian log-emissions of the
 10 nodes with numpy, and runs hmmlearn's compiled forward pass and Viterbi with a fixed transition matrix;
 ``itmcd score --json`` does the same with the STARHMM's state-dependent transitions. Medians of 5 runs
-after one warm-up (which also fills the numba cache).
+after one warm-up, which fills the numba cache and Python's bytecode cache (PYTHONDONTWRITEBYTECODE is
+dropped for these runs: an installed package has its bytecode, as hmmlearn's does; without it every run
+compiles itmcd's modules from source, ~30 ms). Wall time is the target; CPU time (user + sys of the process)
+is recorded beside it because it moves less with the machine's load (the hmmlearn process's BLAS is
+multi-threaded, so a loaded machine slows it more than itmcd, which uses one BLAS thread).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -68,14 +73,18 @@ def make_files(root: Path, T: int = 200_000, kappa: int = 10) -> tuple[Path, Pat
     return root / "model.yaml", root / "demos"
 
 
-def wall(cmd: list[str], runs: int = 5) -> float:
-    subprocess.run(cmd, check=True, capture_output=True)  # warm-up: numba cache, file cache
-    times = []
+def timed(cmd: list[str], runs: int = 5) -> tuple[float, float]:
+    """Median wall and CPU seconds of ``runs`` runs of ``cmd`` after one warm-up (numba, bytecode, file caches)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    walls, cpus = [], []
     for _ in range(runs):
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, env=env)
+        t1, r1 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
+        walls.append(t1 - t0)
+        cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return statistics.median(walls), statistics.median(cpus)
 
 
 def run() -> dict:
@@ -84,10 +93,13 @@ def run() -> dict:
         script = Path(tmp) / "hmmlearn_score.py"
         script.write_text(HMMLEARN)
         env_py = sys.executable
-        it = wall([env_py, "-m", "itmcd_cli", "score", "--model", str(model), "--demos", str(demos), "--json"])
-        hm = wall([env_py, str(script), str(model), str(demos / "bench.npz")])
+        it, it_cpu = timed([env_py, "-m", "itmcd_cli", "score", "--model", str(model), "--demos", str(demos),
+                            "--json"])
+        hm, hm_cpu = timed([env_py, str(script), str(model), str(demos / "bench.npz")])
     return {"score_process": {"T": 200_000, "K": 10, "itmcd_s": round(it, 3), "hmmlearn_s": round(hm, 3),
-                              "ratio": round(it / hm, 3), "load_avg_1min": round(os.getloadavg()[0], 2)}}
+                              "ratio": round(it / hm, 3), "itmcd_cpu_s": round(it_cpu, 3),
+                              "hmmlearn_cpu_s": round(hm_cpu, 3), "cpu_ratio": round(it_cpu / hm_cpu, 3),
+                              "load_avg_1min": round(os.getloadavg()[0], 2)}}
 
 
 if __name__ == "__main__":
