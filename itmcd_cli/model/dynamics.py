@@ -191,8 +191,9 @@ def log_emission(dyns: list[Dynamics], S: np.ndarray, A: np.ndarray, S1: np.ndar
     """log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i) for every step and node: (N, kappa).
 
     The residual is formed from the increment, s_{t+1} - s_t - (A_i - I) s_t - B_i a_t - c_i (rows
-    [s_{t+1} - s_t, s_t, a_t, 1] of :func:`log_normals`): states far from 0 with a tight Sigma lose
-    no digits to the cancellation of s_{t+1} against A_i s_t.
+    [s_{t+1} - s_t, s_t, a_t, 1] of :func:`log_normals`): with A_i near I, as fitted, states far from 0
+    with a tight Sigma lose far fewer digits than to s_{t+1} - A_i s_t (tests/test_emission.py: 30-40x
+    closer to extended precision than per-node triangular solves of s_{t+1} - A_i s_t).
     """
     (N, n), K = S.shape, len(dyns)
     D = np.hstack([S1 - S, S, A, np.ones((N, 1))])
