@@ -5,9 +5,19 @@ Data: a 3-node chain right -> up -> left on a 2-D point (the primitives of
 of the chain and four corrective demos of the chain followed by a fourth primitive (`down`), so K = 2
 (11 candidates) has something to find: 8 demos of about 300 steps.
 
-- ``jobs1_s`` / ``jobs2_s``: ``corrections.correct(..., jobs=1 | 2)`` in this process, both warm: jobs = 1
-  after a K = 0 warm-up call, jobs = 2 after a first jobs = 2 call that starts the loky workers and loads
-  numba's cache in them (``jobs2_cold_s``);
+- ``jobs1_s`` / ``jobs2_s``: ``corrections.correct(..., jobs=1 | 2)`` in this process after a K = 0 warm-up
+  (imports, numba cache): the workers of jobs = 2 are forked from it, so they start warm; best of
+  ``REPEAT`` alternating runs, each with its CPU seconds (``*_cpu_s``; for jobs = 2 this process plus its
+  workers) and the 1-minute load average before it;
+- ``speedup`` = jobs1_s / jobs2_s, ``efficiency`` = speedup / 2 (the target: >= 0.9 on a quiet machine);
+  on a shared machine other processes' load lowers both, so also ``cpu_efficiency`` = jobs1_cpu_s /
+  jobs2_cpu_s (1.0 = the parallel run does no work the serial one does not: forking, pickling, loading
+  caches twice all lower it; other processes barely move it) and ``jobs2_core_share`` = jobs2_cpu_s /
+  (2 jobs2_s), the share of the two cores' wall time the parallel run used (lowered by idle workers and
+  by other processes);
+- ``cli_jobs1_s`` / ``cli_jobs2_s``: the whole ``itmcd correct`` in a fresh process on the same data written
+  to files (cold: imports, numba cache loaded by the workers, reading, writing), best of ``REPEAT``,
+  with ``cli_speedup``, ``cli_cpu_efficiency`` (CPU seconds of the process and its workers);
 - ``em_iteration_s``: one ``starhmm.e_step`` + ``starhmm.m_step`` on the 8 demos, every node free
   (best of several); ``forward_backward_s``: ``kernels.forward_backward`` on the same demos with the
   phase inputs precomputed (best of several); both with one BLAS thread, as candidates run
@@ -20,9 +30,14 @@ from __future__ import annotations
 
 import json
 import os
+import resource
+import subprocess
+import sys
+import tempfile
 import time
 import warnings
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -34,6 +49,7 @@ from itmcd_cli.model.sample import example_chain, sample_demo
 from itmcd_cli.model.task import Node, Policy
 
 STEPS = 300
+REPEAT = 3
 
 
 def lin(feats, wx: float, wy: float, c: float) -> np.ndarray:
@@ -73,6 +89,56 @@ def best_of(fn, repeat: int) -> float:
     return min(times)
 
 
+def children_cpu() -> float:
+    """CPU seconds of this process's finished (waited-for) children and their descendants."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(fn) -> tuple[float, float, float, object]:
+    """(wall s, CPU s of this process and of the children it waited for, 1-minute load before, result)."""
+    load = os.getloadavg()[0]
+    c0, k0, t0 = time.process_time(), children_cpu(), time.perf_counter()
+    out = fn()
+    wall = time.perf_counter() - t0
+    return wall, time.process_time() - c0 + children_cpu() - k0, load, out
+
+
+def best(runs: list) -> tuple[float, float, float]:
+    """The run with the least wall time (the least disturbed on a shared machine): (wall, CPU, load)."""
+    return min(r[:3] for r in runs)
+
+
+def cli_runs(chain3, prior, corr, K: int) -> dict:
+    """``itmcd correct --jobs 1 | 2`` in fresh processes on files (alternating, best of REPEAT)."""
+    from itmcd_cli.io.demoset import write_demoset
+    from itmcd_cli.io.files import output_dir
+    from itmcd_cli.io.model_file import write_model
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        write_model(root / "model.yaml", chain3)
+        for name, ds in (("prior", prior), ("corr", corr)):
+            with output_dir(root / name) as d:
+                write_demoset(d, ds)
+
+        def cli(jobs: int, rep: int):
+            out = root / f"c{jobs}-{rep}"
+            args = [sys.executable, "-m", "itmcd_cli", "correct", "--model", root / "model.yaml", "--prior",
+                    root / "prior", "--corrective", root / "corr", "--max-new", str(K), "--seed", "0", "--quiet",
+                    "--jobs", str(jobs), "--out", out]
+            return lambda: subprocess.run([str(a) for a in args], check=True, capture_output=True)
+
+        runs: dict = {1: [], 2: []}
+        for rep in range(REPEAT):
+            for jobs in (1, 2):
+                runs[jobs].append(timed(cli(jobs, rep)))
+    (w1, c1, _), (w2, c2, load) = best(runs[1]), best(runs[2])
+    return {"cli_jobs1_s": round(w1, 3), "cli_jobs2_s": round(w2, 3), "cli_speedup": round(w1 / w2, 3),
+            "cli_jobs1_cpu_s": round(c1, 3), "cli_jobs2_cpu_s": round(c2, 3),
+            "cli_cpu_efficiency": round(c1 / c2, 3), "cli_load_avg_1min": round(load, 2)}
+
+
 def run() -> dict:
     warnings.simplefilter("ignore")
     chain3, chain4 = models()
@@ -83,18 +149,14 @@ def run() -> dict:
     K = 2
 
     corrections.correct(chain3, prior, corr, 0, seed=0, jobs=1)  # warm-up: numba cache, imports
-    t0 = time.perf_counter()
-    r1 = corrections.correct(chain3, prior, corr, K, seed=0, jobs=1)
-    jobs1 = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    corrections.correct(chain3, prior, corr, K, seed=0, jobs=2)
-    jobs2_cold = time.perf_counter() - t0
-    load = os.getloadavg()[0]
-    t0 = time.perf_counter()
-    r2 = corrections.correct(chain3, prior, corr, K, seed=0, jobs=2)
-    jobs2 = time.perf_counter() - t0
-    busy = sum(e["runtime_s"] for _, e in r2)  # time the workers spent inside candidates
+    runs: dict = {1: [], 2: []}
+    for _ in range(REPEAT):  # alternating, so that a change of the machine's load hits both
+        for jobs in (1, 2):
+            runs[jobs].append(timed(lambda jobs=jobs: corrections.correct(chain3, prior, corr, K, seed=0, jobs=jobs)))
+    (jobs1, cpu1, load1), (jobs2, cpu2, load2) = best(runs[1]), best(runs[2])
+    r1, r2 = runs[1][0][3][0], runs[2][0][3][0]
     assert [e["em"]["loglik_trace"] for _, e in r1] == [e["em"]["loglik_trace"] for _, e in r2]
+    cli = cli_runs(chain3, prior, corr, K)
 
     # one EM iteration vs one forward-backward, every node free, on the 8 demos
     hyper = starhmm.hyper_of(chain3)
@@ -123,11 +185,12 @@ def run() -> dict:
     return {"correct": {
         "nodes": chain3.kappa, "demos": len(all_demos), "steps": int(round(np.mean([d.steps for d in all_demos]))),
         "K": K, "candidates": len(r1),
-        "jobs1_s": round(jobs1, 3), "jobs2_s": round(jobs2, 3), "jobs2_cold_s": round(jobs2_cold, 3),
-        "speedup": round(jobs1 / jobs2, 3),
-        # on a shared machine the speed-up alone means little: the 1-minute load average before the run,
-        # and the share of the two workers' wall time spent inside candidates (1.0 = no idle, no overhead)
-        "load_avg_1min": round(load, 2), "efficiency": round(busy / (2 * jobs2), 3),
+        "jobs1_s": round(jobs1, 3), "jobs2_s": round(jobs2, 3),
+        "speedup": round(jobs1 / jobs2, 3), "efficiency": round(jobs1 / (2 * jobs2), 3),
+        "jobs1_cpu_s": round(cpu1, 3), "jobs2_cpu_s": round(cpu2, 3), "cpu_efficiency": round(cpu1 / cpu2, 3),
+        "jobs2_core_share": round(cpu2 / (2 * jobs2), 3),
+        "load_avg_1min": round(load2, 2), "load_avg_1min_jobs1": round(load1, 2), "repeat": REPEAT,
+        **cli,
         "em_iteration_s": round(em_s, 5), "forward_backward_s": round(fb_s, 5), "em_over_fb": round(em_s / fb_s, 2),
         "e_step_s": round(e_s, 5), "m_step_s": round(em_s - e_s, 5),
         "em_iteration_default_threads_s": round(em_threads_s, 5),

@@ -343,9 +343,8 @@ def correct(model: PathLike, *, prior: PathLike, corrective: PathLike, out: Path
 
     partial = Partial(Path(out), key)
     done = partial.load() if resume else partial.start()
-    results = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress,
-                                  done=done, on_result=partial.save)
-    heldout = corrections.heldout_anomaly_share(m, p, seed) if max_new else None
+    results, heldout = corrections.correct(m, p, c, max_new, seed=seed, jobs=jobs, dask=dask, progress=progress,
+                                           done=done, on_result=partial.save)
     prov = provenance([mpath, Path(prior), Path(corrective)], command=_cmd(command, "correct"), seed=seed,
                       hyper=m.hyper)
     with output_dir(Path(out), force=force) as tmp:

@@ -7,6 +7,8 @@ Scenario data are sampled from the known chain of :func:`itmcd_cli.model.sample.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -66,7 +68,7 @@ def small_model(ids, edges, start, n: int = 2, m: int = 1) -> Model:
 def run_correct(base: Model, prior: DemoSet, corr: DemoSet, K: int):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = corrections.correct(base, prior, corr, K, seed=0, jobs=1)
+        res, _ = corrections.correct(base, prior, corr, K, seed=0, jobs=1)
     models = [base.with_(name=corrections.NO_UPDATE)] + [m for m, _ in res]
     table = selection.score_table(models, corr, "corrective")
     return res, models, table
@@ -373,6 +375,27 @@ def test_jobs_and_dask_give_identical_results(files):
             root / "sel-jobs1" / "selected" / "model.yaml")
 
 
+def test_jobs_workers_do_not_hang_after_the_parent_used_openmp(files, tmp_path):
+    """The --jobs workers are forked: a worker's OpenMP (sklearn's KMeans in the GMM fits) would wait forever
+    for the parent's OpenMP threads if the parent had used several before ``correct`` and the worker did
+    not keep to one thread."""
+    script = f"""
+import numpy as np
+from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
+
+from itmcd_cli import api
+
+with threadpool_limits(2):
+    KMeans(3, n_init=1, random_state=0).fit(np.random.default_rng(0).normal(size=(5000, 3)))
+api.correct({str(files["model"])!r}, prior={str(files["prior"])!r}, corrective={str(files["corr"])!r},
+            out={str(tmp_path / "c")!r}, max_new=1, jobs=2, seed=7)
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "c" / "manifest.yaml").exists()
+
+
 def test_written_fixed_nodes_round_trip_bit_identical(files):
     # the same property through the files: model.yaml of a candidate without node_mod vs the base model's
     from itmcd_cli.io.model_file import read_model
@@ -506,8 +529,8 @@ def test_heldout_threshold_flags_about_the_quantile_of_new_steps_of_the_same_tas
 
 def test_base_gmm_is_fitted_once_per_call(monkeypatch):
     """A model without a GMM (user-defined init): ``correct`` fits the base GMM on the prior demos once,
-    from the main seed, and every candidate with new nodes starts from it (its components lead the
-    candidate's joined GMM)."""
+    from the main seed (the held-out anomaly share it also returns included), and every candidate with new
+    nodes starts from it (its components lead the candidate's joined GMM)."""
     rng = np.random.default_rng(3)
     base = TWO.with_(gmm=None)
     prior = sample_set(TWO, 3, UP, "p", rng)
@@ -517,8 +540,9 @@ def test_base_gmm_is_fitted_once_per_call(monkeypatch):
     monkeypatch.setattr(corrections.mixture, "fit_gmm_bic", lambda *a, **k: calls.append(1) or real(*a, **k))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = corrections.correct(base, prior, corr, 1, seed=5, jobs=1)
+        res, share = corrections.correct(base, prior, corr, 1, seed=5, jobs=1)
     assert len(calls) == 1
+    assert share == corrections.heldout_anomaly_share(base, prior, 5)
     fitted, _, _ = corrections.base_gmm(base, prior.demos, 5)
     C = len(fitted.weights)
     with_new = [m for m, e in res if e["n_new"]]

@@ -12,7 +12,6 @@ A candidate is (node_mod, edge_add, n_new) minus the all-off one: 4K + 3 candida
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -72,28 +71,39 @@ def base_gmm(model: Model, prior_demos, seed: int) -> tuple:
     fitted on its prior demos (BIC over 1..8) and True; and the log-density below which a corrective point
     is anomalous: with the hyper-parameter ``anomaly_heldout`` calibrated on held-out prior steps
     (:func:`itmcd_cli.model.mixture.heldout_threshold`), else the prior points' own quantile (the paper's
-    rule), minus ``anomaly_margin``. Computed once per ``correct`` call, from children of the main ``seed``."""
+    rule), minus ``anomaly_margin``. Computed once per ``correct`` call, from children of the main ``seed``,
+    with one BLAS/OpenMP thread (the same arithmetic in any process; several threads on a busy machine made
+    it 10-20x slower)."""
+    from threadpoolctl import threadpool_limits
+
     hyper = starhmm.hyper_of(model)
-    if model.gmm is not None:
-        gmm, fitted = model.gmm, False
-    else:
-        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30,)))
-        gmm, fitted = mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
-    if hyper["anomaly_heldout"]:
-        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30, 2)))
-        thr = mixture.heldout_threshold(gmm, list(prior_demos), rng, margin=hyper["anomaly_margin"])
-    else:
-        thr = mixture.anomaly_threshold(gmm, mixture.points(prior_demos), margin=hyper["anomaly_margin"])
+    with threadpool_limits(1):
+        if model.gmm is not None:
+            gmm, fitted = model.gmm, False
+        else:
+            rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30,)))
+            gmm, fitted = mixture.fit_gmm_bic(mixture.points(prior_demos), range(1, 9), rng), True
+        if hyper["anomaly_heldout"]:
+            rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30, 2)))
+            thr = mixture.heldout_threshold(gmm, list(prior_demos), rng, margin=hyper["anomaly_margin"])
+        else:
+            thr = mixture.anomaly_threshold(gmm, mixture.points(prior_demos), margin=hyper["anomaly_margin"])
     return gmm, fitted, thr
 
 
-def heldout_anomaly_share(model: Model, prior, seed: int) -> float | None:
+def heldout_anomaly_share(model: Model, prior, seed: int, gmm=None) -> float | None:
     """The share of held-out prior steps (leave one prior demo out) that the new-node anomaly rule flags
-    with the model's mixture (or the one ``correct`` fits): a high share means the mixture over-fits, and
-    new nodes would start from ordinary steps. See :func:`itmcd_cli.model.mixture.heldout_flag_share`."""
-    gmm, _, _ = base_gmm(model, prior.demos, seed)
+    with the model's mixture (or the one ``correct`` fits; ``gmm``: :func:`base_gmm`'s, fitted here when
+    None): a high share means the mixture over-fits, and new nodes would start from ordinary steps. See
+    :func:`itmcd_cli.model.mixture.heldout_flag_share`. One BLAS/OpenMP thread, as :func:`base_gmm`."""
+    from threadpoolctl import threadpool_limits
+
+    if gmm is None:
+        gmm = base_gmm(model, prior.demos, seed)[0]
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1 << 30, 1)))
-    return mixture.heldout_flag_share(gmm, list(prior.demos), rng, margin=starhmm.hyper_of(model)["anomaly_margin"])
+    with threadpool_limits(1):
+        return mixture.heldout_flag_share(gmm, list(prior.demos), rng,
+                                          margin=starhmm.hyper_of(model)["anomaly_margin"])
 
 
 def init_new_nodes(
@@ -350,15 +360,14 @@ def check_inputs(model: Model, prior, corrective) -> None:
 def correct(
     model: Model, prior, corrective, max_new: int, *, seed: int = 0, jobs: int = 1, dask: str | None = None,
     progress=None, done: dict[str, tuple[Model, dict]] | None = None, on_result=None,
-) -> list[tuple[Model, dict]]:
-    """Fit every candidate (in parallel with joblib, or on a Dask cluster); results in candidate order.
+) -> tuple[list[tuple[Model, dict]], float | None]:
+    """Fit every candidate (in ``jobs`` worker processes, or on a Dask cluster): the results in candidate
+    order, and :func:`heldout_anomaly_share` (None when ``max_new`` = 0).
 
-    Results are identical for any ``jobs`` and with Dask for the same ``seed``. ``done`` (name -> result)
-    holds candidates finished earlier (``correct --resume``): they are not fitted again; ``on_result(model,
-    entry)`` is called in this process as each other candidate finishes.
+    Results are identical for any ``jobs`` and with Dask for the same ``seed``; the base GMM is fitted once.
+    ``done`` (name -> result) holds candidates finished earlier (``correct --resume``): they are not fitted
+    again; ``on_result(model, entry)`` is called in this process as each other candidate finishes.
     """
-    import joblib
-
     check_inputs(model, prior, corrective)
     cands = candidates(max_new)
     seeds = candidate_seeds(seed, cands)
@@ -373,33 +382,94 @@ def correct(
         if progress:
             progress.done(res[1]["name"], res[1])
 
-    if not todo:
-        return results
+    if todo and jobs > 1 and dask is None:
+        share = _fit_in_pool(model, prior, corrective, max_new, seed, [(i, cands[i], seeds[i]) for i in todo],
+                             jobs, finished)
+        return results, share
     base = base_gmm(model, prior.demos, seed) if max_new else (model.gmm, False, None)
-    tasks = {i: joblib.delayed(run_candidate)(model, prior, corrective, cands[i], seeds[i], base) for i in todo}
-    if jobs == 1 and dask is None:
+    if dask is not None and todo:
+        import joblib
+
+        tasks = [joblib.delayed(run_candidate)(model, prior, corrective, cands[i], seeds[i], base) for i in todo]
+        for i, res in zip(todo, _run_dask(tasks, dask, jobs), strict=True):
+            finished(i, res)
+    else:
         for i in todo:
             cb = progress.iteration(cands[i].name) if progress else None
             finished(i, run_candidate(model, prior, corrective, cands[i], seeds[i], base, callback=cb))
-        return results
-    if dask is not None:
-        for i, res in zip(todo, _run_dask([tasks[i] for i in todo], dask, jobs), strict=True):
-            finished(i, res)
-        return results
-    # the largest candidates (most new nodes, most free parameters) first, so that the workers finish
-    # together; each result is taken as soon as it is done (kept for --resume) and put in candidate order
-    order = sorted(todo, key=lambda i: (-cands[i].n_new, not cands[i].node_mod, i))
-    index = {cands[i].name: i for i in todo}
-    gen = joblib.Parallel(n_jobs=jobs, return_as="generator_unordered")(tasks[i] for i in order)
-    with warnings.catch_warnings():
-        # on Ctrl-C joblib reports the tasks it cancelled: the interrupt itself is reported once, by the CLI
-        warnings.filterwarnings("ignore", message=r".*(cancelled|not used)", category=UserWarning)
-        try:
-            for res in gen:
-                finished(index[res[1]["name"]], res)
-        finally:
-            gen.close()
-    return results
+    return results, heldout_anomaly_share(model, prior, seed, base[0]) if max_new else None
+
+
+def _fit_in_pool(model: Model, prior, corrective, max_new: int, seed: int, todo: list[tuple[int, Candidate, int]],
+                 jobs: int, finished) -> float | None:
+    """``correct``'s fan-out over ``jobs`` worker processes; ``todo`` holds (index, candidate, seed).
+
+    The workers are forked from this process where the platform allows (they import nothing and share
+    its memory; elsewhere they are spawned and get the model and demos once each, not once per candidate).
+    Two candidates without new nodes start at once, while this process fits the base GMM they do not
+    need; then the base GMM's held-out share, and the other candidates largest first (most new nodes,
+    most free parameters) so that the workers finish together. Each result is passed to ``finished`` as
+    it arrives (kept for --resume). Returns :func:`heldout_anomaly_share` (None when ``max_new`` = 0).
+    """
+    import multiprocessing
+    import queue
+
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    todo = sorted(todo, key=lambda t: (-t[1].n_new, not t[1].node_mod, t[0]))
+    first = [t for t in todo if not t[1].n_new][:jobs]
+    later = [t for t in todo if t not in first]
+    arrived: queue.SimpleQueue = queue.SimpleQueue()  # (index or "heldout", result or exception)
+
+    def submit(key, fn, *args) -> None:
+        pool.apply_async(fn, args, callback=lambda r: arrived.put((key, r)),
+                         error_callback=lambda e: arrived.put((key, e)))
+
+    pool = ctx.Pool(min(jobs, len(todo)), initializer=_worker_start, initargs=(model, prior, corrective))
+    try:
+        for i, cand, s in first:
+            submit(i, _worker_fit, cand, s, (model.gmm, False, None))
+        base = base_gmm(model, prior.demos, seed) if max_new else (model.gmm, False, None)
+        if max_new:
+            submit("heldout", _worker_heldout, seed, base[0])
+        for i, cand, s in later:
+            submit(i, _worker_fit, cand, s, base)
+        share = None
+        for _ in range(len(todo) + bool(max_new)):
+            key, res = arrived.get()
+            if isinstance(res, BaseException):
+                raise res
+            if key == "heldout":
+                share = res
+            else:
+                finished(key, res)
+        pool.close()
+        pool.join()
+    finally:
+        pool.terminate()
+    return share
+
+
+_WORKER: dict = {}  # a --jobs worker's model and demos (_worker_start)
+
+
+def _worker_start(model: Model, prior, corrective) -> None:
+    import signal
+
+    from threadpoolctl import threadpool_limits
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    # one BLAS/OpenMP thread for the worker's life: the candidates' arithmetic, and a forked worker's
+    # OpenMP would wait forever for the parent's threads if the parent had used several
+    threadpool_limits(1)
+    _WORKER.update(model=model, prior=prior, corrective=corrective)
+
+
+def _worker_fit(cand: Candidate, seed: int, base: tuple) -> tuple[Model, dict]:
+    return run_candidate(_WORKER["model"], _WORKER["prior"], _WORKER["corrective"], cand, seed, base)
+
+
+def _worker_heldout(seed: int, gmm) -> float | None:
+    return heldout_anomaly_share(_WORKER["model"], _WORKER["prior"], seed, gmm)
 
 
 def _run_dask(tasks, address: str, jobs: int) -> list:
