@@ -404,8 +404,8 @@ def _fit_in_pool(model: Model, prior, corrective, max_new: int, seed: int, todo:
                  jobs: int, finished) -> float | None:
     """``correct``'s fan-out over ``jobs`` worker processes; ``todo`` holds (index, candidate, seed).
 
-    The workers are forked from this process where the platform allows (they import nothing and share
-    its memory; elsewhere they are spawned and get the model and demos once each, not once per candidate).
+    On Linux the workers are forked from this process: they import nothing, load no cache and share its
+    memory (elsewhere they are spawned, import the package and get the model and demos once each).
     Two candidates without new nodes start at once, while this process fits the base GMM they do not
     need; then the base GMM's held-out share, and the other candidates largest first (most new nodes,
     most free parameters) so that the workers finish together. Each result is passed to ``finished`` as
@@ -413,8 +413,9 @@ def _fit_in_pool(model: Model, prior, corrective, max_new: int, seed: int, todo:
     """
     import multiprocessing
     import queue
+    import sys
 
-    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    ctx = multiprocessing.get_context("fork" if sys.platform == "linux" else "spawn")
     todo = sorted(todo, key=lambda t: (-t[1].n_new, not t[1].node_mod, t[0]))
     first = [t for t in todo if not t[1].n_new][:jobs]
     later = [t for t in todo if t not in first]
