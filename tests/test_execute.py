@@ -4,6 +4,7 @@ report.json against its schema; `itmcd rollout` and `itmcd track` bad input (exi
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 import os
 import subprocess
 import sys
@@ -178,7 +179,9 @@ def test_action_limits_clip_to_the_training_range_and_threshold_binary_channels(
     lim = ActionLimits.of([np.array([[0.01, -0.02, 0.0], [0.03, 0.0, 1.0]]), np.array([[-0.01, 0.02, 1.0]])])
     assert lim.binary.tolist() == [False, False, True]
     assert np.allclose(lim.low, [-0.01, -0.02, 0.0]) and np.allclose(lim.high, [0.03, 0.02, 1.0])
-    assert np.allclose(lim.apply(np.array([0.5, -0.5, 0.8])), [0.03, -0.02, 1.0])
+    big = lim.apply(np.array([0.5, -0.5, 0.8]))   # slowed to the top speed in its direction, then clipped
+    assert big[2] == 1.0 and np.all(big <= lim.high) and np.all(big >= lim.low)
+    assert np.linalg.norm(big[:2] / lim.scale[:2]) <= lim.speed + 1e-9 and big[0] < 0.03   # not the per-channel clip
     assert np.allclose(lim.apply(np.array([0.0, 0.01, 0.49])), [0.0, 0.01, 0.0])
     assert np.allclose(lim.apply(np.array([0.0, 0.0, 1.3])), [0.0, 0.0, 1.0])
 
@@ -216,3 +219,31 @@ def test_rollout_report_records_the_action_limits(model_file, tmp_path):
     raw = api.rollout(model_file, scenario="red", n=1, seed=0, out=tmp_path / "raw", demos=demos, pictures=False,
                       raw_actions=True)
     assert raw.report["action_limits"] is None
+
+
+def test_action_change_is_limited_to_the_demonstrators():
+    """From rest, a far target's action grows by at most the largest consecutive change of the training
+    actions (a step-change in velocity is not something the demonstrator did); without ``previous`` it is not."""
+    from itmcd_cli.model.execute import ActionLimits
+
+    acts = [np.array([[0.0, 0.0, 0.0], [0.005, 0.0, 0.0], [0.01, 0.0, 1.0], [0.01, 0.0, 1.0]])]
+    lim = ActionLimits.of(acts)
+    a = lim.apply(np.array([0.01, 0.0, 1.0]), previous=np.zeros(3))
+    assert np.isclose(a[0], 0.005) and a[2] == 1.0
+    assert np.isclose(lim.apply(np.array([0.01, 0.0, 1.0]))[0], 0.01)
+
+
+def test_a_node_hands_over_only_once_it_has_converged():
+    """The grasp node's termination fires everywhere (the predictive proposes sort_red from step 1): acting on
+    the predictive's argmax would close the gripper at the start; the executor keeps reaching until grasp's
+    commanded step is within its dynamics' noise, i.e. at the block, and the episode succeeds."""
+    from itmcd_cli.model.execute import converged
+
+    m = hand_model()
+    early = [replace(nd, term=weights(20.0)) if nd.name == "grasp" else nd for nd in m.nodes]
+    m = m.with_(nodes=tuple(early))
+    s = BlockSortEnv().reset("red", 0)
+    assert not converged(m, 0, s, m.nodes[0].policy.K @ s + m.nodes[0].policy.k)
+    ep = execute(m, BlockSortEnv(), "red", [0])[0]
+    first_sort = int(np.argmax(ep.phase == 1))
+    assert ep.success and np.linalg.norm(ep.states[first_sort, :2] - ep.states[first_sort, 2:4]) < bs.GRASP_RADIUS

@@ -138,6 +138,52 @@ def fit_policy(
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig, floor))
 
 
+def fit_goal_policy(
+    S: np.ndarray, A: np.ndarray, R: np.ndarray, w: np.ndarray, w_gain: np.ndarray, dyn: Dynamics, *,
+    floor: np.ndarray, ridge: float, n_segments: int, col_scale: np.ndarray | None = None,
+) -> Policy | None:
+    """A policy a = K s + k that drives the state towards the end of the node's segments (docs/choices.md 61).
+
+    ``R (N, n)``: for each step, the state change still to come before its segment ends (s_end - s_t);
+    ``w (N,)`` the node's step weights, ``w_gain (N,)`` the steps the gains are fitted on (the segments'
+    decelerating part: from each segment's fastest step on); ``dyn`` the node's dynamics.
+
+    1. The remaining change is regressed on the state, R(s) = G s + g (ridge ``ridge × n_segments``: a
+       segment is one observation of where the node ends).
+    2. An action channel j moves the state when a typical action of it (its std) moves some state channel
+       by more than that channel's noise std under ``dyn``; its target channel i(j) is the one it moves
+       most in noise units. Such a channel is a proportional controller, a_j = gamma_j R_i(j)(s) / B_i(j)j,
+       gamma_j fitted through the origin on ``w_gain``: its closed loop stops where the target channel
+       reaches its predicted end.
+    3. The other channels (e.g. a gripper command) are the plain :func:`fit_policy` rows.
+
+    Sigma: the weighted residual covariance, floored. None when :func:`fit_policy` is None.
+    """
+    base = fit_policy(S, A, w, floor=floor, ridge=ridge, col_scale=col_scale)
+    if base is None:
+        return None
+    n = S.shape[1]
+    if col_scale is None:
+        col_scale = regressor_scale(S, S[:, :0], False)
+    X = np.hstack([S, np.ones((len(S), 1))])
+    coef, _ = _ridge_fit(X, R, w, ridge * max(n_segments, 1), np.r_[col_scale[:n], 1.0], n)
+    G, g = coef[:n].T, coef[n]
+    noise = np.sqrt(np.diag(dyn.Sigma))
+    moves = np.abs(dyn.B) / noise[:, None]                    # (n, m): state moved per unit action, in noise stds
+    K, k = base.K.copy(), base.k.copy()
+    for j in np.flatnonzero(moves.max(axis=0) * A[w > 0].std(axis=0) > 1.0):
+        i = int(np.argmax(moves[:, j]))
+        u = (S @ G[i] + g[i]) / dyn.B[i, j]                    # the action that would close the gap in one step
+        den = float(np.sum(w_gain * u * u))
+        if den <= 0:
+            continue
+        gamma = float(np.sum(w_gain * A[:, j] * u)) / den
+        K[j], k[j] = gamma * G[i] / dyn.B[i, j], gamma * g[i] / dyn.B[i, j]
+    Res = A - S @ K.T - k
+    Sig = (Res * w[:, None]).T @ Res / float(w.sum())
+    return Policy(K, k, floor_covariance(Sig, floor))
+
+
 def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:
     """lam/2 tr(Sigma^-1 C_std^T C_std), C_std = [(A - I)^T; B^T] scaled by the regressors' std."""
     if lam == 0:

@@ -4,9 +4,14 @@
 Per step t, at state s_t:
 
 1. the tracker's predictive distribution P(rho_t | s_0..s_t, a_0..a_{t-1}) (:mod:`itmcd_cli.model.tracking`)
-   picks the acting node, its argmax (the FSA's switch: a phase changes when the tracker says the current
-   node has terminated and another initiated);
-2. that node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
+   proposes a node, its argmax j (the FSA's switch: the current node's termination classifier fires at s_t and
+   j's initiation accepts it). The acting node c hands over to j only once c has *converged* at s_t: the
+   state change its action commands, B_c a_c, is within one noise std of standing still under c's dynamics
+   ((B_c a_c)^T Sigma_c^-1 (B_c a_c) <= 1, :func:`converged`). A primitive ends when its goal test fires
+   and its controller has stopped (docs/choices.md 61: the learned termination classifiers reach 0.5
+   several cm before the goal). The first node is the predictive's argmax at s_0; the acting node is also
+   left when the tracker rules it out (predictive probability 0);
+2. the acting node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
    :class:`ActionLimits` (when given): each channel clipped to the range of the training demos' actions, and
    each binary channel (one whose training values are only 0 and 1, e.g. a gripper command) thresholded
    at 0.5 -- a linear-Gaussian policy's mean of a 0/1 command is a frequency, not a command;
@@ -60,23 +65,49 @@ class Episode:
 @dataclass(frozen=True)
 class ActionLimits:
     """What an executed action may be, from the training demos: ``low (m,)``, ``high (m,)`` the range of each
-    action channel, ``binary (m,)`` the channels whose values are only 0 and 1."""
+    action channel, ``binary (m,)`` the channels whose values are only 0 and 1; ``speed``: the largest norm
+    of the other channels, each divided by its std ``scale (m,)``, on any training step (a controller far from
+    its goal is slowed to the demonstrator's top speed, in its direction, rather than clipped per channel);
+    ``change``: the largest such norm of the difference of two consecutive training actions (an action changes
+    no faster than the demonstrator's did: it accelerates as the demonstrator did)."""
 
     low: np.ndarray
     high: np.ndarray
     binary: np.ndarray
+    scale: np.ndarray | None = None
+    speed: float = np.inf
+    change: float = np.inf
 
     @staticmethod
     def of(actions) -> ActionLimits:
         """From the actions ``(T, m)`` of each training demo (an iterable of arrays)."""
-        A = np.vstack([np.asarray(a, float) for a in actions])
+        actions = [np.asarray(a, float) for a in actions]
+        A = np.vstack(actions)
         if A.shape[0] == 0:
             raise ValueError("no training actions to derive action limits from")
         binary = np.all((A == 0.0) | (A == 1.0), axis=0)
-        return ActionLimits(A.min(axis=0), A.max(axis=0), binary)
+        sd = A.std(axis=0)
+        scale = np.where(sd > 0, sd, 1.0)
+        speed = float(np.linalg.norm(np.where(binary, 0.0, A / scale), axis=1).max())
+        D = np.vstack([np.diff(a, axis=0) for a in actions])
+        change = float(np.linalg.norm(np.where(binary, 0.0, D / scale), axis=1).max()) if len(D) else np.inf
+        return ActionLimits(A.min(axis=0), A.max(axis=0), binary, scale, speed, change)
 
-    def apply(self, a: np.ndarray) -> np.ndarray:
-        out = np.clip(np.asarray(a, float), self.low, self.high)
+    def _norm(self, a: np.ndarray) -> float:
+        return float(np.linalg.norm(np.where(self.binary, 0.0, a / self.scale)))
+
+    def apply(self, a: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        """``a (m,)`` limited: speed, then (given the ``previous`` executed action) change, then range."""
+        a = np.asarray(a, float)
+        if self.scale is not None:
+            norm = self._norm(a)
+            if norm > self.speed:
+                a = np.where(self.binary, a, a * (self.speed / norm))
+            if previous is not None:
+                step = self._norm(a - previous)
+                if step > self.change:
+                    a = np.where(self.binary, a, previous + (a - previous) * (self.change / step))
+        out = np.clip(a, self.low, self.high)
         return np.where(self.binary, (out >= 0.5).astype(float), out)
 
     def to_dict(self, names) -> dict:
@@ -85,13 +116,26 @@ class ActionLimits:
 
 
 def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator | None,
-                  limits: ActionLimits | None = None) -> np.ndarray:
-    """Node ``i``'s action at ``s``: its policy's mean (``rng``: a draw), through ``limits`` when given."""
+                  limits: ActionLimits | None = None, previous: np.ndarray | None = None) -> np.ndarray:
+    """Node ``i``'s action at ``s``: its policy's mean (``rng``: a draw), through ``limits`` when given
+    (``previous``: the last executed action, for the change limit)."""
     pol = model.nodes[i].policy
     a = pol.K @ s + pol.k
     if rng is not None:
         a = rng.multivariate_normal(a, pol.Sigma)
-    return a if limits is None else limits.apply(a)
+    return a if limits is None else limits.apply(a, previous)
+
+
+def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: ActionLimits | None = None) -> bool:
+    """Whether node ``i``'s action ``a (m,)`` at ``s (n,)`` commands no state change beyond one noise std of
+    its dynamics: (B a)^T Sigma^-1 (B a) <= 1, the binary channels of ``limits`` (commands such as a gripper's,
+    not displacements) left out."""
+    dyn = model.nodes[i].dynamics
+    a = np.asarray(a, float)
+    if limits is not None:
+        a = np.where(limits.binary, 0.0, a)
+    move = dyn.B @ a
+    return bool(move @ np.linalg.solve(dyn.Sigma, move) <= 1.0)
 
 
 def lowest_best_emission(model: Model, demos) -> float:
@@ -114,13 +158,16 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
     s = np.asarray(env.reset(scenario, seed), float)
     states, actions, phases, filt, best = [s], [], [], [], []
     end, lost_at = "timeout", None
+    i = -1
     for _t in range(env.max_steps):
         pred = tracker.predict(s)
         if not np.isfinite(pred).all():
             end, lost_at = "lost", len(phases)
             break
-        i = int(np.argmax(pred))
-        a = policy_action(model, i, s, rng, limits)
+        j = int(np.argmax(pred))
+        if i < 0 or pred[i] == 0.0 or (j != i and converged(model, i, s, policy_action(model, i, s, None, limits), limits)):
+            i = j
+        a = policy_action(model, i, s, rng, limits, actions[-1] if actions else np.zeros(model.m))
         s1 = np.asarray(env.step(a), float)
         step = tracker.update(s, a, s1)
         phases.append(i)
