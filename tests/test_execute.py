@@ -247,3 +247,34 @@ def test_a_node_hands_over_only_once_it_has_converged():
     ep = execute(m, BlockSortEnv(), "red", [0])[0]
     first_sort = int(np.argmax(ep.phase == 1))
     assert ep.success and np.linalg.norm(ep.states[first_sort, :2] - ep.states[first_sort, 2:4]) < bs.GRASP_RADIUS
+
+
+def test_the_successor_is_the_child_whose_goal_its_controller_reaches():
+    """grasp -> sort_red | sort_blue with the same initiation: the colour is only in the sorts' termination
+    classifiers (the bin of the block's colour). The executor hands over to the sort whose goal test accepts
+    where its controller leads, so a red and a blue block both end in their bins; a choice by the
+    initiation alone (the predictive's argmax) would put both in the same bin."""
+    from itmcd_cli.model.execute import successor
+
+    g = go_to(None, 0.0, follow_block=True)
+    nodes = (
+        Node(0, "grasp", weights(-5.0), weights(12.0, d_block=-2000.0), dynamics(False), g),
+        Node(1, "sort_red", weights(-3.0), weights(-5.0, e_x=-60.0, r=40.0), dynamics(True),
+             go_to(bs.BIN_CENTRES["red"], 1.0)),        # red block, gripper at the left (red) bin
+        Node(2, "sort_blue", weights(-3.0), weights(-65.0, e_x=60.0, b=40.0), dynamics(True),
+             go_to(bs.BIN_CENTRES["blue"], 1.0)),       # blue block, gripper at the right (blue) bin
+        Node(3, "return", weights(5.0), weights(-20.0), dynamics(False), go_to(bs.START_CENTRE, 0.0)),
+    )
+    feats = Features(np.zeros(len(NAMES)), np.ones(len(NAMES)))
+    m = Model("two", NAMES, bs.ACTION_NAMES, feats, nodes, ((0, 1), (0, 2), (1, 3), (2, 3)), (0,), rate_hz=bs.RATE_HZ)
+    from itmcd_cli.model.tracking import Tracker
+
+    W = Tracker(m).filter.W
+    for colour, want in (("red", 1), ("blue", 2)):
+        env = BlockSortEnv()
+        s = env.reset(colour, 0)
+        at_block = s.copy()
+        at_block[:2] = s[2:4]
+        assert successor(m, W, 0, at_block) == want
+        eps = execute(m, BlockSortEnv(), colour, range(3))
+        assert [e.end for e in eps] == ["success"] * 3, colour

@@ -142,7 +142,7 @@ def fit_goal_policy(
     S: np.ndarray, A: np.ndarray, R: np.ndarray, w: np.ndarray, w_gain: np.ndarray, dyn: Dynamics, *,
     floor: np.ndarray, ridge: float, n_segments: int, col_scale: np.ndarray | None = None,
 ) -> Policy | None:
-    """A policy a = K s + k that drives the state towards the end of the node's segments (docs/choices.md 61).
+    """A policy a = K s + k that drives the state towards the end of the node's segments (docs/choices.md 19).
 
     ``R (N, n)``: for each step, the state change still to come before its segment ends (s_end - s_t);
     ``w (N,)`` the node's step weights, ``w_gain (N,)`` the steps the gains are fitted on (the segments'

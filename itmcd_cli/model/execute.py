@@ -3,16 +3,17 @@
 
 Per step t, at state s_t:
 
-1. the tracker's predictive distribution P(rho_t | s_0..s_t, a_0..a_{t-1}) (:mod:`itmcd_cli.model.tracking`)
-   proposes a node, its argmax j (the FSA's switch: the current node's termination classifier fires at s_t and
-   j's initiation accepts it). The acting node c hands over to j only once c has *converged* at s_t: the
-   state change its action commands, B_c a_c, is within one noise std of standing still under c's dynamics
-   ((B_c a_c)^T Sigma_c^-1 (B_c a_c) <= 1, :func:`converged`). A primitive ends when its goal test fires
-   and its controller has stopped (docs/choices.md 61: the learned termination classifiers reach 0.5
-   several cm before the goal). The first node is the predictive's argmax at s_0; the acting node is also
-   left when the tracker rules it out (predictive probability 0);
+1. the acting node: at s_0 the argmax of the tracker's predictive distribution P(rho_0 | s_0)
+   (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
+   state change its action commands, B a, is within one noise std of its dynamics), then hands over to
+   :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t) beta_j(s_j), its initiation here
+   times its termination where its own controller leads (:func:`predicted_end`, in the model). A primitive
+   ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
+   before the goal, so they choose the successor but do not time the switch). It is also left when the
+   tracker rules it out (predictive probability 0), for the predictive's argmax;
 2. the acting node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
-   :class:`ActionLimits` (when given): each channel clipped to the range of the training demos' actions, and
+   :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change, each channel clipped
+   to the range of the training demos' actions, and
    each binary channel (one whose training values are only 0 and 1, e.g. a gripper command) thresholded
    at 0.5 -- a linear-Gaussian policy's mean of a 0/1 command is a frequency, not a command;
 3. the environment returns s_{t+1}; the tracker takes the step (s_t, a_t, s_{t+1}) with the action as
@@ -138,6 +139,39 @@ def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: Action
     return bool(move @ np.linalg.solve(dyn.Sigma, move) <= 1.0)
 
 
+def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | None = None,
+                  horizon: int = 200) -> np.ndarray:
+    """Where node ``j``'s controller takes the state from ``s (n,)`` according to the model: its policy mean
+    (through ``limits``) and its dynamics' mean, stepped until :func:`converged` or ``horizon`` steps."""
+    dyn = model.nodes[j].dynamics
+    x, prev = np.asarray(s, float), np.zeros(model.m)
+    for _ in range(horizon):
+        a = policy_action(model, j, x, None, limits, prev)
+        if converged(model, j, x, a, limits):
+            break
+        x, prev = dyn.mean(x[None], a[None])[0], a
+    return x
+
+
+def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> int:
+    """The node that follows node ``i`` once it has converged at ``s``: among its children j in the FSA
+    (``W (K+1, K)``, the tracker's transition weights), the one maximising W_ij sigma_j(s) beta_j(s_j):
+    the model's chance of entering j here (initiation) times the chance that j's own goal test accepts
+    where j's controller leads (:func:`predicted_end`). ``i`` itself when it has no children."""
+    phi = model.features.phi
+    best, score = i, -np.inf
+    for j in np.flatnonzero(W[i] > 0):
+        if j == i:
+            continue
+        nd = model.nodes[j]
+        end = predicted_end(model, j, s, limits)
+        sc = np.log(W[i, j]) - np.logaddexp(0.0, -nd.init @ phi(s[None])[0]) \
+            - np.logaddexp(0.0, -nd.term @ phi(end[None])[0])
+        if sc > score:
+            best, score = int(j), sc
+    return best
+
+
 def lowest_best_emission(model: Model, demos) -> float:
     """min over the steps of ``demos`` of max_i log emission: the worst step the model explains in training."""
     tracker = Tracker(model)
@@ -164,9 +198,10 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         if not np.isfinite(pred).all():
             end, lost_at = "lost", len(phases)
             break
-        j = int(np.argmax(pred))
-        if i < 0 or pred[i] == 0.0 or (j != i and converged(model, i, s, policy_action(model, i, s, None, limits), limits)):
-            i = j
+        if i < 0 or pred[i] == 0.0:
+            i = int(np.argmax(pred))
+        elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
+            i = successor(model, tracker.filter.W, i, s, limits)
         a = policy_action(model, i, s, rng, limits, actions[-1] if actions else np.zeros(model.m))
         s1 = np.asarray(env.step(a), float)
         step = tracker.update(s, a, s1)
