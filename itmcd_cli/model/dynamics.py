@@ -138,24 +138,53 @@ def fit_policy(
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig, floor))
 
 
+GOAL_RIDGES = 10.0 ** np.arange(-3, 5)
+"""Ridges (standardised regressors) among which leave-one-segment-out picks the goal regression's."""
+
+
+def goal_regression(X: np.ndarray, y: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, float]:
+    """Ridge regression of ``y (N,)`` on ``X (N, c)`` (columns standardised by ``scale (c,)``, intercept free),
+    the ridge among :data:`GOAL_RIDGES` with the smallest leave-one-out error (one row per segment: where
+    it ended). Returns ``(coef (c,), intercept)``; fewer than 3 rows: the mean."""
+    N, c = X.shape
+    if N < 3 or c == 0:
+        return np.zeros(c), float(np.mean(y)) if N else 0.0
+    Z = np.hstack([X / scale, np.ones((N, 1))])
+    best, out = np.inf, (np.zeros(c), float(np.mean(y)))
+    for lam in GOAL_RIDGES:
+        P = np.diag(np.r_[np.full(c, lam), 0.0])
+        M = np.linalg.solve(Z.T @ Z + P, Z.T)                    # (c+1, N)
+        h = np.einsum("ij,ji->i", Z, M)
+        if np.any(h >= 1.0 - 1e-9):
+            continue
+        err = float(np.mean(((y - Z @ (M @ y)) / (1.0 - h)) ** 2))
+        if err < best:
+            coef = M @ y
+            best, out = err, (coef[:c] / scale, float(coef[c]))
+    return out
+
+
 def fit_goal_policy(
-    S: np.ndarray, A: np.ndarray, R: np.ndarray, w: np.ndarray, w_gain: np.ndarray, dyn: Dynamics, *,
-    floor: np.ndarray, ridge: float, n_segments: int, col_scale: np.ndarray | None = None,
+    S: np.ndarray, A: np.ndarray, w: np.ndarray, w_gain: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+    dyn: Dynamics, moves: np.ndarray, *, floor: np.ndarray, ridge: float, col_scale: np.ndarray | None = None,
 ) -> Policy | None:
     """A policy a = K s + k that drives the state towards the end of the node's segments (docs/choices.md 19).
 
-    ``R (N, n)``: for each step, the state change still to come before its segment ends (s_end - s_t);
     ``w (N,)`` the node's step weights, ``w_gain (N,)`` the steps the gains are fitted on (the segments'
-    decelerating part: from each segment's fastest step on); ``dyn`` the node's dynamics.
+    decelerating part: from each segment's fastest step on); ``starts, ends (N_seg, n)`` each segment's
+    first and last state; ``dyn`` the node's dynamics; ``moves (n, m)``: how far a unit of each action
+    moves each state channel, in that channel's noise stds, in every phase (the minimum over the model's
+    nodes: a gripper moves in every phase, a block only while held).
 
-    1. The remaining change is regressed on the state, R(s) = G s + g (ridge ``ridge × n_segments``: a
-       segment is one observation of where the node ends).
-    2. An action channel j moves the state when a typical action of it (its std) moves some state channel
-       by more than that channel's noise std under ``dyn``; its target channel i(j) is the one it moves
-       most in noise units. Such a channel is a proportional controller, a_j = gamma_j R_i(j)(s) / B_i(j)j,
+    1. An action channel j *acts* when a typical action of it (its std) moves some state channel by more
+       than one noise std (``moves``); its target channel i(j) is the one it moves most. The node's
+       *context* is the state channels none of its actions moves under ``dyn`` (a block on the table while
+       reaching for it; its colour).
+    2. Where a target channel ends is regressed on the context at the segment's start
+       (:func:`goal_regression`): the goal g_i(s).
+    3. An acting channel is a proportional controller, a_j = gamma_j (g_i(s) - s_i) / B_ij (i = i(j)),
        gamma_j fitted through the origin on ``w_gain``: its closed loop stops where the target channel
-       reaches its predicted end.
-    3. The other channels (e.g. a gripper command) are the plain :func:`fit_policy` rows.
+       reaches the goal. The other channels (e.g. a gripper command) are the plain :func:`fit_policy` rows.
 
     Sigma: the weighted residual covariance, floored. None when :func:`fit_policy` is None.
     """
@@ -165,20 +194,21 @@ def fit_goal_policy(
     n = S.shape[1]
     if col_scale is None:
         col_scale = regressor_scale(S, S[:, :0], False)
-    X = np.hstack([S, np.ones((len(S), 1))])
-    coef, _ = _ridge_fit(X, R, w, ridge * max(n_segments, 1), np.r_[col_scale[:n], 1.0], n)
-    G, g = coef[:n].T, coef[n]
-    noise = np.sqrt(np.diag(dyn.Sigma))
-    moves = np.abs(dyn.B) / noise[:, None]                    # (n, m): state moved per unit action, in noise stds
+    astd = A[w > 0].std(axis=0)
+    own = np.abs(dyn.B) / np.sqrt(np.diag(dyn.Sigma))[:, None] * astd
+    ctx = np.flatnonzero(own.max(axis=1) <= 1.0)
     K, k = base.K.copy(), base.k.copy()
-    for j in np.flatnonzero(moves.max(axis=0) * A[w > 0].std(axis=0) > 1.0):
+    for j in np.flatnonzero(moves.max(axis=0) * astd > 1.0):
         i = int(np.argmax(moves[:, j]))
-        u = (S @ G[i] + g[i]) / dyn.B[i, j]                    # the action that would close the gap in one step
+        Gi = np.zeros(n)
+        Gi[ctx], g0 = goal_regression(starts[:, ctx], ends[:, i], col_scale[ctx])
+        Gi[i] -= 1.0                                               # g_i(s) - s_i = Gi s + g0
+        u = (S @ Gi + g0) / dyn.B[i, j]                            # the action that closes the gap in one step
         den = float(np.sum(w_gain * u * u))
         if den <= 0:
             continue
         gamma = float(np.sum(w_gain * A[:, j] * u)) / den
-        K[j], k[j] = gamma * G[i] / dyn.B[i, j], gamma * g[i] / dyn.B[i, j]
+        K[j], k[j] = gamma * Gi / dyn.B[i, j], gamma * g0 / dyn.B[i, j]
     Res = A - S @ K.T - k
     Sig = (Res * w[:, None]).T @ Res / float(w.sum())
     return Policy(K, k, floor_covariance(Sig, floor))

@@ -7,7 +7,7 @@ Per step t, at state s_t:
    (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
    state change its action commands, B a, is within one noise std of its dynamics), then hands over to
    :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t) beta_j(s_j), its initiation here
-   times its termination where its own controller leads (:func:`predicted_end`, in the model). A primitive
+   times its termination where its own controller stops (:func:`predicted_end`, in the model). A primitive
    ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
    before the goal, so they choose the successor but do not time the switch). It is also left when the
    tracker rules it out (predictive probability 0), for the predictive's argmax;
@@ -20,8 +20,8 @@ Per step t, at state s_t:
    executed.
 
 The episode ends with ``success`` (the environment's test), ``timeout`` (its time limit), or ``lost``: no node
-explains the observed transition, i.e. the largest per-node log emission of the step,
-max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller derives it from
+explains the observed transitions of :data:`LOST_STEPS` consecutive steps, i.e. the largest per-node log
+emission of each, max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller derives it from
 the training demos: the lowest such value on any training step, minus a margin), or the step is impossible
 under every phase the FSA allows (the forward pass's probability 0).
 """
@@ -36,6 +36,10 @@ from itmcd_cli.model.task import Model
 from itmcd_cli.model.tracking import Tracker
 
 ENDS = ("success", "timeout", "lost")
+LOST_STEPS = 2
+"""Consecutive unexplained steps that make an episode ``lost``: one can be a discrete event the linear dynamics
+do not model (a released block snapping into its bin, docs/choices.md 19); two in a row is the model losing
+track."""
 
 
 @dataclass
@@ -139,18 +143,15 @@ def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: Action
     return bool(move @ np.linalg.solve(dyn.Sigma, move) <= 1.0)
 
 
-def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | None = None,
-                  horizon: int = 200) -> np.ndarray:
-    """Where node ``j``'s controller takes the state from ``s (n,)`` according to the model: its policy mean
-    (through ``limits``) and its dynamics' mean, stepped until :func:`converged` or ``horizon`` steps."""
-    dyn = model.nodes[j].dynamics
-    x, prev = np.asarray(s, float), np.zeros(model.m)
-    for _ in range(horizon):
-        a = policy_action(model, j, x, None, limits, prev)
-        if converged(model, j, x, a, limits):
-            break
-        x, prev = dyn.mean(x[None], a[None])[0], a
-    return x
+def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | None = None) -> np.ndarray:
+    """Where node ``j``'s controller stops, starting from ``s (n,)``, to first order in the model: the state
+    s + B u its actions can reach at which its policy commands no further action, K (s + B u) + k = 0 on
+    the action channels that are not binary commands (``limits``; without: all); least squares in u."""
+    pol, B = model.nodes[j].policy, model.nodes[j].dynamics.B
+    act = np.ones(model.m, bool) if limits is None else ~limits.binary
+    Ka, Ba = pol.K[act], B[:, act]
+    u = np.linalg.lstsq(Ka @ Ba, -(Ka @ s + pol.k[act]), rcond=None)[0]
+    return np.asarray(s, float) + Ba @ u
 
 
 def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> int:
@@ -211,8 +212,11 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         filt.append(step.phase)
         best.append(float(np.max(step.log_emit)))
         s = s1
-        if not np.isfinite(step.loglik) or best[-1] < lost_threshold:
+        if not np.isfinite(step.loglik):
             end, lost_at = "lost", len(phases) - 1
+            break
+        if len(best) >= LOST_STEPS and max(best[-LOST_STEPS:]) < lost_threshold:
+            end, lost_at = "lost", len(phases) - LOST_STEPS
             break
         if env.success:
             end = "success"

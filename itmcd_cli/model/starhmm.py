@@ -250,42 +250,43 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
                      paths: Sequence[np.ndarray], scales: Scales, ridge: float) -> dict[int, Node]:
     """``{q: nodes[q]}`` for each phase q in ``phases``, with its policy fitted on the steps the Viterbi
     ``paths`` (N,) assign to q, as the paper does after EM (dynamics likelihood: EM does not learn
-    policies): :func:`dynamics.fit_goal_policy`, a controller towards where q's segments end. Under the
+    policies): :func:`dynamics.fit_goal_policy`, a controller towards where q's segments end, each action
+    driving the state channel it moves most in every node (``nodes``: all of the model's). Under the
     joint likelihood EM learned the policies with everything else, and the nodes are returned unchanged;
     so is a node with too few steps."""
     if any(st.joint for st in steps):
         return {q: nodes[q] for q in phases}
     S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
     flat = np.concatenate(paths)
+    moves = np.min([np.abs(nd.dynamics.B) / np.sqrt(np.diag(nd.dynamics.Sigma))[:, None] for nd in nodes], axis=0)
     out = {}
     for q in phases:
-        R, decel, n_seg = _segment_targets(nodes[q], steps, paths, q)
-        pol = dynamics.fit_goal_policy(S, A, R, (flat == q).astype(float), decel, nodes[q].dynamics,
-                                       floor=scales.action_floor, ridge=ridge, n_segments=n_seg,
-                                       col_scale=scales.col_scale)
+        decel, starts, ends = _segment_targets(nodes[q], steps, paths, q)
+        pol = dynamics.fit_goal_policy(S, A, (flat == q).astype(float), decel, starts, ends, nodes[q].dynamics,
+                                       moves, floor=scales.action_floor, ridge=ridge, col_scale=scales.col_scale)
         out[q] = replace(nodes[q], policy=pol if pol is not None else nodes[q].policy)
     return out
 
 
 def _segment_targets(node: Node, steps: Sequence[Steps], paths: Sequence[np.ndarray], q: int
-                     ) -> tuple[np.ndarray, np.ndarray, int]:
-    """For every step (all demos stacked, (N_total,)): ``R (N_total, n)`` the state change to the end of its
-    phase-q segment (s_end - s_t; 0 off q), ``decel (N_total,)`` 1 on each segment's steps from its fastest
-    on (speed: the state change its action commands, |B a| in the node's noise metric), the segment count."""
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The phase-q segments of the Viterbi ``paths``: ``decel (N_total,)`` (all demos' steps stacked) 1 on each
+    segment's steps from its fastest on (speed: the state change its action commands, |B a| in the node's
+    noise metric), and each segment's first and last state, ``starts, ends (N_seg, n)`` (the last: s_{b+1})."""
     Si = np.linalg.inv(node.dynamics.Sigma)
-    R, decel, n_seg = [], [], 0
+    decel, starts, ends = [], [], []
     for st, p in zip(steps, paths, strict=True):
-        r, f = np.zeros_like(st.S), np.zeros(st.N)
+        f = np.zeros(st.N)
         move = st.A @ node.dynamics.B.T
         speed = np.einsum("ti,ij,tj->t", move, Si, move)
         on = np.flatnonzero(np.asarray(p) == q)
         for seg in np.split(on, np.flatnonzero(np.diff(on) > 1) + 1) if on.size else []:
-            r[seg] = st.S1[seg[-1]] - st.S[seg]
             f[seg[int(np.argmax(speed[seg])):]] = 1.0
-            n_seg += 1
-        R.append(r)
+            starts.append(st.S[seg[0]])
+            ends.append(st.S1[seg[-1]])
         decel.append(f)
-    return np.vstack(R), np.concatenate(decel), n_seg
+    n = steps[0].S.shape[1]
+    return np.concatenate(decel), np.array(starts).reshape(-1, n), np.array(ends).reshape(-1, n)
 
 
 def _joint(steps: Sequence[Steps], hyper: dict) -> bool:
