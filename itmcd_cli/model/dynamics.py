@@ -138,30 +138,36 @@ def fit_policy(
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig, floor))
 
 
-GOAL_RIDGES = 10.0 ** np.arange(-3, 5)
-"""Ridges (standardised regressors) among which leave-one-segment-out picks the goal regression's."""
+def _loo(Z: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
+    """Least squares of ``y (N,)`` on ``Z (N, p)``: (mean squared leave-one-out error, coefficients (p,))."""
+    M = np.linalg.pinv(Z)
+    h = np.einsum("ij,ji->i", Z, M)
+    if np.any(h >= 1.0 - 1e-9):
+        return np.inf, M @ y
+    coef = M @ y
+    return float(np.mean(((y - Z @ coef) / (1.0 - h)) ** 2)), coef
 
 
-def goal_regression(X: np.ndarray, y: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, float]:
-    """Ridge regression of ``y (N,)`` on ``X (N, c)`` (columns standardised by ``scale (c,)``, intercept free),
-    the ridge among :data:`GOAL_RIDGES` with the smallest leave-one-out error (one row per segment: where
-    it ended). Returns ``(coef (c,), intercept)``; fewer than 3 rows: the mean."""
+def goal_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
+    """Where a segment ends, ``y (N,)`` (one row per segment), as an affine function of the context ``X (N, c)``
+    at its start: forward selection from the constant, adding the column that most lowers the
+    leave-one-segment-out error while it does (a handful of segments cannot fit many columns at once).
+    Returns ``(coef (c,), intercept)``."""
     N, c = X.shape
-    if N < 3 or c == 0:
-        return np.zeros(c), float(np.mean(y)) if N else 0.0
-    Z = np.hstack([X / scale, np.ones((N, 1))])
-    best, out = np.inf, (np.zeros(c), float(np.mean(y)))
-    for lam in GOAL_RIDGES:
-        P = np.diag(np.r_[np.full(c, lam), 0.0])
-        M = np.linalg.solve(Z.T @ Z + P, Z.T)                    # (c+1, N)
-        h = np.einsum("ij,ji->i", Z, M)
-        if np.any(h >= 1.0 - 1e-9):
-            continue
-        err = float(np.mean(((y - Z @ (M @ y)) / (1.0 - h)) ** 2))
-        if err < best:
-            coef = M @ y
-            best, out = err, (coef[:c] / scale, float(coef[c]))
-    return out
+    chosen: list[int] = []
+    best, coef = _loo(np.ones((N, 1)), y)
+    while len(chosen) + 2 < N:
+        trials = [(_loo(np.hstack([X[:, chosen + [j]], np.ones((N, 1))]), y), j) for j in range(c) if j not in chosen]
+        if not trials:
+            break
+        (err, cf), j = min(trials, key=lambda t: t[0][0])
+        if not err < best:
+            break
+        best, coef = err, cf
+        chosen.append(j)
+    out = np.zeros(c)
+    out[chosen] = coef[:-1]
+    return out, float(coef[-1])
 
 
 def fit_goal_policy(
@@ -181,7 +187,7 @@ def fit_goal_policy(
        *context* is the state channels none of its actions moves under ``dyn`` (a block on the table while
        reaching for it; its colour).
     2. Where a target channel ends is regressed on the context at the segment's start
-       (:func:`goal_regression`): the goal g_i(s).
+       (:func:`goal_regression`, forward selection by leave-one-segment-out): the goal g_i(s).
     3. An acting channel is a proportional controller, a_j = gamma_j (g_i(s) - s_i) / B_ij (i = i(j)),
        gamma_j fitted through the origin on ``w_gain``: its closed loop stops where the target channel
        reaches the goal. The other channels (e.g. a gripper command) are the plain :func:`fit_policy` rows.
@@ -201,7 +207,7 @@ def fit_goal_policy(
     for j in np.flatnonzero(moves.max(axis=0) * astd > 1.0):
         i = int(np.argmax(moves[:, j]))
         Gi = np.zeros(n)
-        Gi[ctx], g0 = goal_regression(starts[:, ctx], ends[:, i], col_scale[ctx])
+        Gi[ctx], g0 = goal_regression(starts[:, ctx], ends[:, i])
         Gi[i] -= 1.0                                               # g_i(s) - s_i = Gi s + g0
         u = (S @ Gi + g0) / dyn.B[i, j]                            # the action that closes the gap in one step
         den = float(np.sum(w_gain * u * u))
