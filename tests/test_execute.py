@@ -278,3 +278,59 @@ def test_the_successor_is_the_child_whose_goal_its_controller_reaches():
         assert successor(m, W, 0, at_block) == want
         eps = execute(m, BlockSortEnv(), colour, range(3))
         assert [e.end for e in eps] == ["success"] * 3, colour
+
+
+def test_goal_regression_selects_the_context_channel_that_predicts_the_end():
+    """4 segments, 5 context channels: where the gripper ends is the block's x (plus landing noise); forward
+    selection by leave-one-segment-out finds it, and a goal that does not depend on the context stays a
+    constant (a full least-squares fit would interpolate the 4 points with any 3 columns)."""
+    from itmcd_cli.model.dynamics import goal_regression
+
+    rng = np.random.default_rng(0)
+    X, new = rng.uniform(0, 1, (4, 5)), rng.uniform(0, 1, (50, 5))
+    coef, c0 = goal_regression(X, X[:, 2] + rng.normal(0, 0.002, 4))
+    assert np.max(np.abs(new @ coef + c0 - new[:, 2])) < 0.03
+    coef, c0 = goal_regression(X, 0.6 + rng.normal(0, 0.002, 4))
+    assert np.max(np.abs(new @ coef + c0 - 0.6)) < 0.03
+    full = np.linalg.lstsq(np.c_[X, np.ones(4)], 0.6 + rng.normal(0, 0.002, 4), rcond=None)[0]
+    assert np.max(np.abs(np.c_[new, np.ones(50)] @ full - 0.6)) > 0.03   # what selection avoids
+
+
+def test_segment_policy_drives_the_gripper_to_the_block():
+    """The goal-directed fit (starhmm.segment_policies under the dynamics likelihood) on simulated grasp segments:
+    its closed loop from new starts ends within the grasp radius of the block; the plain least-squares policy
+    of the same segments does not (so this test can fail)."""
+    from itmcd_cli.model import dynamics as dy
+    from itmcd_cli.model import starhmm
+
+    demos = bs.generate("red", 12, seed=3)
+    steps, paths = [], []
+    for d in demos:
+        st = starhmm.Steps(d.states[:-1], d.actions[:-1], d.states[1:], np.zeros((len(d.states) - 1, 1)))
+        steps.append(st)
+        paths.append(np.array([0 if lab == "grasp" else 1 for lab in d.labels[:-1]]))
+    S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
+    S1, P = np.vstack([st.S1 for st in steps]), np.concatenate(paths)
+    scales = starhmm.Scales.of(steps, starhmm.DEFAULT_HYPER)
+    nodes = []
+    for q in (0, 1):
+        w = (P == q).astype(float)
+        dyn = dy.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=0.01, offset=False, col_scale=scales.col_scale)
+        nodes.append(Node(q, f"n{q}", np.zeros(12), np.zeros(12), dyn, None))
+    goal = starhmm.segment_policies(nodes, [0], steps, paths, scales, 0.01)[0].policy
+    plain = scales.policy(S, A, (P == 0).astype(float), 0.01)
+
+    def final_distance(pol):
+        out = []
+        for sd in range(100, 110):
+            env = BlockSortEnv()
+            s = env.reset("red", sd)
+            for _ in range(150):
+                a = pol.K @ s + pol.k
+                a[:2] = np.clip(a[:2], -0.03, 0.03)
+                s = env.step(np.r_[a[:2], 0.0])
+            out.append(s[IX["d_block"]])
+        return np.array(out)
+
+    assert np.all(final_distance(goal) < bs.GRASP_RADIUS)
+    assert np.median(final_distance(plain)) > bs.GRASP_RADIUS
