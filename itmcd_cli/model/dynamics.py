@@ -190,7 +190,9 @@ def fit_goal_policy(
        (:func:`goal_regression`, forward selection by leave-one-segment-out): the goal g_i(s).
     3. An acting channel is a proportional controller, a_j = gamma_j (g_i(s) - s_i) / B_ij (i = i(j)),
        gamma_j fitted through the origin on ``w_gain``: its closed loop stops where the target channel
-       reaches the goal. The other channels (e.g. a gripper command) are the plain :func:`fit_policy` rows.
+       reaches the goal. A binary (0/1) channel, a command such as a gripper's, is the node's mean command
+       (the executor thresholds it: the command the node holds; it changes with the phase, as a linear
+       function of the state extrapolates it anywhere); other channels are the plain :func:`fit_policy` rows.
 
     Sigma: the weighted residual covariance, floored. None when :func:`fit_policy` is None.
     """
@@ -204,6 +206,9 @@ def fit_goal_policy(
     own = np.abs(dyn.B) / np.sqrt(np.diag(dyn.Sigma))[:, None] * astd
     ctx = np.flatnonzero(own.max(axis=1) <= 1.0)
     K, k = base.K.copy(), base.k.copy()
+    on = w > 0
+    binary = np.all((A[on] == 0.0) | (A[on] == 1.0), axis=0)
+    K[binary], k[binary] = 0.0, (w[on] @ A[on][:, binary]) / float(w[on].sum())
     for j in np.flatnonzero(moves.max(axis=0) * astd > 1.0):
         i = int(np.argmax(moves[:, j]))
         Gi = np.zeros(n)
