@@ -4,10 +4,10 @@ report.json against its schema; `itmcd rollout` and `itmcd track` bad input (exi
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import jsonschema

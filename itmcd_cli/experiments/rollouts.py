@@ -2,8 +2,9 @@
 
 The models are built exactly as ``make reproduce-selection`` builds them (:mod:`itmcd_cli.experiments.reproduce`:
 the simulator, ``ingest``, user-defined ``init``, ``correct``, ``select``, one seed, the default preset), then each
-is executed with :func:`itmcd_cli.api.rollout` (the tracker's predicted phase acts with its node's policy mean,
-actions clipped to the training range and the gripper command thresholded at 0.5) on
+is executed with :func:`itmcd_cli.api.rollout` (:mod:`itmcd_cli.model.execute`: a node acts with its policy mean
+until its controller converges, then hands over to its best FSA child; actions limited as the demos' and the
+gripper command thresholded at 0.5) on
 
 - (a) the scenario the correction addressed, and
 - (b) the scenarios the initial model was built for,
@@ -141,8 +142,11 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
             m["results"] = {sc: results[(m["path"], sc)] for sc in c["corrected"] + c["original"]}
     doc = {"format": "itmcd.rollouts/1", "seed": seed, "episodes": episodes, "pool": pool, "max_new": max_new,
            "preset": "default (recommended)", "criterion": conf.criterion, "penalty": conf.penalty,
-           "executor": "tracker's predicted phase (MAP), policy mean, actions clipped to the training range, "
-                       "binary channels thresholded at 0.5; lost: 50 nats below the worst training step",
+           "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until its "
+                       "controller has converged, then hands over to the FSA child maximising W sigma_init "
+                       "beta_term(its end); actions slowed to the demos' top speed and change, clipped to their "
+                       "range, binary channels thresholded at 0.5; lost: 2 steps in a row 50 nats below the worst "
+                       "training step",
            "seconds": {"build": round(t_build, 1), "total": round(time.perf_counter() - t0, 1)}, "cases": cases}
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{label}.json").write_text(json.dumps(doc, indent=2) + "\n")

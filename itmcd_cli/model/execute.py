@@ -21,9 +21,9 @@ Per step t, at state s_t:
 
 The episode ends with ``success`` (the environment's test), ``timeout`` (its time limit), or ``lost``: no node
 explains the observed transitions of :data:`LOST_STEPS` consecutive steps, i.e. the largest per-node log
-emission of each, max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller derives it from
-the training demos: the lowest such value on any training step, minus a margin), or the step is impossible
-under every phase the FSA allows (the forward pass's probability 0).
+emission of each, max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller
+derives it from the training demos: the lowest such value on any training step, minus a margin), or the step
+is impossible under every phase the FSA allows (the forward pass's probability 0).
 """
 
 from __future__ import annotations
