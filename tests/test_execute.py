@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import jsonschema
@@ -178,7 +179,9 @@ def test_action_limits_clip_to_the_training_range_and_threshold_binary_channels(
     lim = ActionLimits.of([np.array([[0.01, -0.02, 0.0], [0.03, 0.0, 1.0]]), np.array([[-0.01, 0.02, 1.0]])])
     assert lim.binary.tolist() == [False, False, True]
     assert np.allclose(lim.low, [-0.01, -0.02, 0.0]) and np.allclose(lim.high, [0.03, 0.02, 1.0])
-    assert np.allclose(lim.apply(np.array([0.5, -0.5, 0.8])), [0.03, -0.02, 1.0])
+    big = lim.apply(np.array([0.5, -0.5, 0.8]))   # slowed to the top speed in its direction, then clipped
+    assert big[2] == 1.0 and np.all(big <= lim.high) and np.all(big >= lim.low)
+    assert np.linalg.norm(big[:2] / lim.scale[:2]) <= lim.speed + 1e-9 and big[0] < 0.03   # not the per-channel clip
     assert np.allclose(lim.apply(np.array([0.0, 0.01, 0.49])), [0.0, 0.01, 0.0])
     assert np.allclose(lim.apply(np.array([0.0, 0.0, 1.3])), [0.0, 0.0, 1.0])
 
@@ -216,3 +219,118 @@ def test_rollout_report_records_the_action_limits(model_file, tmp_path):
     raw = api.rollout(model_file, scenario="red", n=1, seed=0, out=tmp_path / "raw", demos=demos, pictures=False,
                       raw_actions=True)
     assert raw.report["action_limits"] is None
+
+
+def test_action_change_is_limited_to_the_demonstrators():
+    """From rest, a far target's action grows by at most the largest consecutive change of the training
+    actions (a step-change in velocity is not something the demonstrator did); without ``previous`` it is not."""
+    from itmcd_cli.model.execute import ActionLimits
+
+    acts = [np.array([[0.0, 0.0, 0.0], [0.005, 0.0, 0.0], [0.01, 0.0, 1.0], [0.01, 0.0, 1.0]])]
+    lim = ActionLimits.of(acts)
+    a = lim.apply(np.array([0.01, 0.0, 1.0]), previous=np.zeros(3))
+    assert np.isclose(a[0], 0.005) and a[2] == 1.0
+    assert np.isclose(lim.apply(np.array([0.01, 0.0, 1.0]))[0], 0.01)
+
+
+def test_a_node_hands_over_only_once_it_has_converged():
+    """The grasp node's termination fires everywhere (the predictive proposes sort_red from step 1): acting on
+    the predictive's argmax would close the gripper at the start; the executor keeps reaching until grasp's
+    commanded step is within its dynamics' noise, i.e. at the block, and the episode succeeds."""
+    from itmcd_cli.model.execute import converged
+
+    m = hand_model()
+    early = [replace(nd, term=weights(20.0)) if nd.name == "grasp" else nd for nd in m.nodes]
+    m = m.with_(nodes=tuple(early))
+    s = BlockSortEnv().reset("red", 0)
+    assert not converged(m, 0, s, m.nodes[0].policy.K @ s + m.nodes[0].policy.k)
+    ep = execute(m, BlockSortEnv(), "red", [0])[0]
+    first_sort = int(np.argmax(ep.phase == 1))
+    assert ep.success and np.linalg.norm(ep.states[first_sort, :2] - ep.states[first_sort, 2:4]) < bs.GRASP_RADIUS
+
+
+def test_the_successor_is_the_child_whose_goal_its_controller_reaches():
+    """grasp -> sort_red | sort_blue with the same initiation: the colour is only in the sorts' termination
+    classifiers (the bin of the block's colour). The executor hands over to the sort whose goal test accepts
+    where its controller leads, so a red and a blue block both end in their bins; a choice by the
+    initiation alone (the predictive's argmax) would put both in the same bin."""
+    from itmcd_cli.model.execute import successor
+
+    g = go_to(None, 0.0, follow_block=True)
+    nodes = (
+        Node(0, "grasp", weights(-5.0), weights(12.0, d_block=-2000.0), dynamics(False), g),
+        Node(1, "sort_red", weights(-3.0), weights(-5.0, e_x=-60.0, r=40.0), dynamics(True),
+             go_to(bs.BIN_CENTRES["red"], 1.0)),        # red block, gripper at the left (red) bin
+        Node(2, "sort_blue", weights(-3.0), weights(-65.0, e_x=60.0, b=40.0), dynamics(True),
+             go_to(bs.BIN_CENTRES["blue"], 1.0)),       # blue block, gripper at the right (blue) bin
+        Node(3, "return", weights(5.0), weights(-20.0), dynamics(False), go_to(bs.START_CENTRE, 0.0)),
+    )
+    feats = Features(np.zeros(len(NAMES)), np.ones(len(NAMES)))
+    m = Model("two", NAMES, bs.ACTION_NAMES, feats, nodes, ((0, 1), (0, 2), (1, 3), (2, 3)), (0,), rate_hz=bs.RATE_HZ)
+    from itmcd_cli.model.tracking import Tracker
+
+    W = Tracker(m).filter.W
+    for colour, want in (("red", 1), ("blue", 2)):
+        env = BlockSortEnv()
+        s = env.reset(colour, 0)
+        at_block = s.copy()
+        at_block[:2] = s[2:4]
+        assert successor(m, W, 0, at_block) == want
+        eps = execute(m, BlockSortEnv(), colour, range(3))
+        assert [e.end for e in eps] == ["success"] * 3, colour
+
+
+def test_goal_regression_selects_the_context_channel_that_predicts_the_end():
+    """4 segments, 5 context channels: where the gripper ends is the block's x (plus landing noise); forward
+    selection by leave-one-segment-out finds it, and a goal that does not depend on the context stays a
+    constant (a full least-squares fit would interpolate the 4 points with any 3 columns)."""
+    from itmcd_cli.model.dynamics import goal_regression
+
+    rng = np.random.default_rng(0)
+    X, new = rng.uniform(0, 1, (4, 5)), rng.uniform(0, 1, (50, 5))
+    coef, c0 = goal_regression(X, X[:, 2] + rng.normal(0, 0.002, 4))
+    assert np.max(np.abs(new @ coef + c0 - new[:, 2])) < 0.03
+    coef, c0 = goal_regression(X, 0.6 + rng.normal(0, 0.002, 4))
+    assert np.max(np.abs(new @ coef + c0 - 0.6)) < 0.03
+    full = np.linalg.lstsq(np.c_[X, np.ones(4)], 0.6 + rng.normal(0, 0.002, 4), rcond=None)[0]
+    assert np.max(np.abs(np.c_[new, np.ones(50)] @ full - 0.6)) > 0.03   # what selection avoids
+
+
+def test_segment_policy_drives_the_gripper_to_the_block():
+    """The goal-directed fit (starhmm.segment_policies under the dynamics likelihood) on simulated grasp segments:
+    its closed loop from new starts ends within the grasp radius of the block; the plain least-squares policy
+    of the same segments does not (so this test can fail)."""
+    from itmcd_cli.model import dynamics as dy
+    from itmcd_cli.model import starhmm
+
+    demos = bs.generate("red", 12, seed=3)
+    steps, paths = [], []
+    for d in demos:
+        st = starhmm.Steps(d.states[:-1], d.actions[:-1], d.states[1:], np.zeros((len(d.states) - 1, 1)))
+        steps.append(st)
+        paths.append(np.array([0 if lab == "grasp" else 1 for lab in d.labels[:-1]]))
+    S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
+    S1, P = np.vstack([st.S1 for st in steps]), np.concatenate(paths)
+    scales = starhmm.Scales.of(steps, starhmm.DEFAULT_HYPER)
+    nodes = []
+    for q in (0, 1):
+        w = (P == q).astype(float)
+        dyn = dy.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=0.01, offset=False, col_scale=scales.col_scale)
+        nodes.append(Node(q, f"n{q}", np.zeros(12), np.zeros(12), dyn, None))
+    goal = starhmm.segment_policies(nodes, [0], steps, paths, scales, 0.01)[0].policy
+    plain = scales.policy(S, A, (P == 0).astype(float), 0.01)
+
+    def final_distance(pol):
+        out = []
+        for sd in range(100, 110):
+            env = BlockSortEnv()
+            s = env.reset("red", sd)
+            for _ in range(150):
+                a = pol.K @ s + pol.k
+                a[:2] = np.clip(a[:2], -0.03, 0.03)
+                s = env.step(np.r_[a[:2], 0.0])
+            out.append(s[IX["d_block"]])
+        return np.array(out)
+
+    assert np.all(final_distance(goal) < bs.GRASP_RADIUS)
+    assert np.median(final_distance(plain)) > bs.GRASP_RADIUS

@@ -212,6 +212,93 @@ def _policy_from_gram(M: np.ndarray, n: int, m: int, cs: np.ndarray, weight: flo
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig * np.outer(cs[n:], cs[n:]), floor))
 
 
+def _loo(Z: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
+    """Least squares of ``y (N,)`` on ``Z (N, p)``: (mean squared leave-one-out error, coefficients (p,))."""
+    M = np.linalg.pinv(Z)
+    h = np.einsum("ij,ji->i", Z, M)
+    if np.any(h >= 1.0 - 1e-9):
+        return np.inf, M @ y
+    coef = M @ y
+    return float(np.mean(((y - Z @ coef) / (1.0 - h)) ** 2)), coef
+
+
+def goal_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
+    """Where a segment ends, ``y (N,)`` (one row per segment), as an affine function of the context ``X (N, c)``
+    at its start: forward selection from the constant, adding the column that most lowers the
+    leave-one-segment-out error while it does (a handful of segments cannot fit many columns at once).
+    Returns ``(coef (c,), intercept)``."""
+    N, c = X.shape
+    chosen: list[int] = []
+    best, coef = _loo(np.ones((N, 1)), y)
+    while len(chosen) + 2 < N:
+        trials = [(_loo(np.hstack([X[:, chosen + [j]], np.ones((N, 1))]), y), j) for j in range(c) if j not in chosen]
+        if not trials:
+            break
+        (err, cf), j = min(trials, key=lambda t: t[0][0])
+        if not err < best:
+            break
+        best, coef = err, cf
+        chosen.append(j)
+    out = np.zeros(c)
+    out[chosen] = coef[:-1]
+    return out, float(coef[-1])
+
+
+def fit_goal_policy(
+    S: np.ndarray, A: np.ndarray, w: np.ndarray, w_gain: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+    dyn: Dynamics, moves: np.ndarray, *, floor: np.ndarray, ridge: float, col_scale: np.ndarray | None = None,
+) -> Policy | None:
+    """A policy a = K s + k that drives the state towards the end of the node's segments (docs/choices.md 19).
+
+    ``w (N,)`` the node's step weights, ``w_gain (N,)`` the steps the gains are fitted on (the segments'
+    decelerating part: from each segment's fastest step on); ``starts, ends (N_seg, n)`` each segment's
+    first and last state; ``dyn`` the node's dynamics; ``moves (n, m)``: how far a unit of each action
+    moves each state channel, in that channel's noise stds, in every phase (the minimum over the model's
+    nodes: a gripper moves in every phase, a block only while held).
+
+    1. An action channel j *acts* when a typical action of it (its std) moves some state channel by more
+       than one noise std (``moves``); its target channel i(j) is the one it moves most. The node's
+       *context* is the state channels none of its actions moves under ``dyn`` (a block on the table while
+       reaching for it; its colour).
+    2. Where a target channel ends is regressed on the context at the segment's start
+       (:func:`goal_regression`, forward selection by leave-one-segment-out): the goal g_i(s).
+    3. An acting channel is a proportional controller, a_j = gamma_j (g_i(s) - s_i) / B_ij (i = i(j)),
+       gamma_j fitted through the origin on ``w_gain``: its closed loop stops where the target channel
+       reaches the goal. A binary (0/1) channel, a command such as a gripper's, is the node's mean command
+       (the executor thresholds it: the command the node holds; it changes with the phase, as a linear
+       function of the state extrapolates it anywhere); other channels are the plain :func:`fit_policy` rows.
+
+    Sigma: the weighted residual covariance, floored. None when :func:`fit_policy` is None.
+    """
+    base = fit_policy(S, A, w, floor=floor, ridge=ridge, col_scale=col_scale)
+    if base is None:
+        return None
+    n = S.shape[1]
+    if col_scale is None:
+        col_scale = regressor_scale(S, S[:, :0], False)
+    astd = A[w > 0].std(axis=0)
+    own = np.abs(dyn.B) / np.sqrt(np.diag(dyn.Sigma))[:, None] * astd
+    ctx = np.flatnonzero(own.max(axis=1) <= 1.0)
+    K, k = base.K.copy(), base.k.copy()
+    on = w > 0
+    binary = np.all((A[on] == 0.0) | (A[on] == 1.0), axis=0)
+    K[binary], k[binary] = 0.0, (w[on] @ A[on][:, binary]) / float(w[on].sum())
+    for j in np.flatnonzero(moves.max(axis=0) * astd > 1.0):
+        i = int(np.argmax(moves[:, j]))
+        Gi = np.zeros(n)
+        Gi[ctx], g0 = goal_regression(starts[:, ctx], ends[:, i])
+        Gi[i] -= 1.0                                               # g_i(s) - s_i = Gi s + g0
+        u = (S @ Gi + g0) / dyn.B[i, j]                            # the action that closes the gap in one step
+        den = float(np.sum(w_gain * u * u))
+        if den <= 0:
+            continue
+        gamma = float(np.sum(w_gain * A[:, j] * u)) / den
+        K[j], k[j] = gamma * Gi / dyn.B[i, j], gamma * g0 / dyn.B[i, j]
+    Res = A - S @ K.T - k
+    Sig = (Res * w[:, None]).T @ Res / float(w.sum())
+    return Policy(K, k, floor_covariance(Sig, floor))
+
+
 def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:
     """lam/2 tr(Sigma^-1 C_std^T C_std), C_std = [(A - I)^T; B^T] scaled by the regressors' std."""
     if lam == 0:

@@ -3,21 +3,27 @@
 
 Per step t, at state s_t:
 
-1. the tracker's predictive distribution P(rho_t | s_0..s_t, a_0..a_{t-1}) (:mod:`itmcd_cli.model.tracking`)
-   picks the acting node, its argmax (the FSA's switch: a phase changes when the tracker says the current
-   node has terminated and another initiated);
-2. that node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
-   :class:`ActionLimits` (when given): each channel clipped to the range of the training demos' actions, and
+1. the acting node: at s_0 the argmax of the tracker's predictive distribution P(rho_0 | s_0)
+   (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
+   state change its action commands, B a, is within one noise std of its dynamics), then hands over to
+   :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t) beta_j(s_j), its initiation here
+   times its termination where its own controller stops (:func:`predicted_end`, in the model). A primitive
+   ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
+   before the goal, so they choose the successor but do not time the switch). It is also left when the
+   tracker rules it out (predictive probability 0), for the predictive's argmax;
+2. the acting node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
+   :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change, each channel clipped
+   to the range of the training demos' actions, and
    each binary channel (one whose training values are only 0 and 1, e.g. a gripper command) thresholded
    at 0.5 -- a linear-Gaussian policy's mean of a 0/1 command is a frequency, not a command;
 3. the environment returns s_{t+1}; the tracker takes the step (s_t, a_t, s_{t+1}) with the action as
    executed.
 
 The episode ends with ``success`` (the environment's test), ``timeout`` (its time limit), or ``lost``: no node
-explains the observed transition, i.e. the largest per-node log emission of the step,
-max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller derives it from
-the training demos: the lowest such value on any training step, minus a margin), or the step is impossible
-under every phase the FSA allows (the forward pass's probability 0).
+explains the observed transitions of :data:`LOST_STEPS` consecutive steps, i.e. the largest per-node log
+emission of each, max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller
+derives it from the training demos: the lowest such value on any training step, minus a margin), or the step
+is impossible under every phase the FSA allows (the forward pass's probability 0).
 """
 
 from __future__ import annotations
@@ -30,6 +36,10 @@ from itmcd_cli.model.task import Model
 from itmcd_cli.model.tracking import Tracker
 
 ENDS = ("success", "timeout", "lost")
+LOST_STEPS = 2
+"""Consecutive unexplained steps that make an episode ``lost``: one can be a discrete event the linear dynamics
+do not model (a released block snapping into its bin, docs/choices.md 19); two in a row is the model losing
+track."""
 
 
 @dataclass
@@ -60,23 +70,49 @@ class Episode:
 @dataclass(frozen=True)
 class ActionLimits:
     """What an executed action may be, from the training demos: ``low (m,)``, ``high (m,)`` the range of each
-    action channel, ``binary (m,)`` the channels whose values are only 0 and 1."""
+    action channel, ``binary (m,)`` the channels whose values are only 0 and 1; ``speed``: the largest norm
+    of the other channels, each divided by its std ``scale (m,)``, on any training step (a controller far from
+    its goal is slowed to the demonstrator's top speed, in its direction, rather than clipped per channel);
+    ``change``: the largest such norm of the difference of two consecutive training actions (an action changes
+    no faster than the demonstrator's did: it accelerates as the demonstrator did)."""
 
     low: np.ndarray
     high: np.ndarray
     binary: np.ndarray
+    scale: np.ndarray | None = None
+    speed: float = np.inf
+    change: float = np.inf
 
     @staticmethod
     def of(actions) -> ActionLimits:
         """From the actions ``(T, m)`` of each training demo (an iterable of arrays)."""
-        A = np.vstack([np.asarray(a, float) for a in actions])
+        actions = [np.asarray(a, float) for a in actions]
+        A = np.vstack(actions)
         if A.shape[0] == 0:
             raise ValueError("no training actions to derive action limits from")
         binary = np.all((A == 0.0) | (A == 1.0), axis=0)
-        return ActionLimits(A.min(axis=0), A.max(axis=0), binary)
+        sd = A.std(axis=0)
+        scale = np.where(sd > 0, sd, 1.0)
+        speed = float(np.linalg.norm(np.where(binary, 0.0, A / scale), axis=1).max())
+        D = np.vstack([np.diff(a, axis=0) for a in actions])
+        change = float(np.linalg.norm(np.where(binary, 0.0, D / scale), axis=1).max()) if len(D) else np.inf
+        return ActionLimits(A.min(axis=0), A.max(axis=0), binary, scale, speed, change)
 
-    def apply(self, a: np.ndarray) -> np.ndarray:
-        out = np.clip(np.asarray(a, float), self.low, self.high)
+    def _norm(self, a: np.ndarray) -> float:
+        return float(np.linalg.norm(np.where(self.binary, 0.0, a / self.scale)))
+
+    def apply(self, a: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        """``a (m,)`` limited: speed, then (given the ``previous`` executed action) change, then range."""
+        a = np.asarray(a, float)
+        if self.scale is not None:
+            norm = self._norm(a)
+            if norm > self.speed:
+                a = np.where(self.binary, a, a * (self.speed / norm))
+            if previous is not None:
+                step = self._norm(a - previous)
+                if step > self.change:
+                    a = np.where(self.binary, a, previous + (a - previous) * (self.change / step))
+        out = np.clip(a, self.low, self.high)
         return np.where(self.binary, (out >= 0.5).astype(float), out)
 
     def to_dict(self, names) -> dict:
@@ -85,13 +121,56 @@ class ActionLimits:
 
 
 def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator | None,
-                  limits: ActionLimits | None = None) -> np.ndarray:
-    """Node ``i``'s action at ``s``: its policy's mean (``rng``: a draw), through ``limits`` when given."""
+                  limits: ActionLimits | None = None, previous: np.ndarray | None = None) -> np.ndarray:
+    """Node ``i``'s action at ``s``: its policy's mean (``rng``: a draw), through ``limits`` when given
+    (``previous``: the last executed action, for the change limit)."""
     pol = model.nodes[i].policy
     a = pol.K @ s + pol.k
     if rng is not None:
         a = rng.multivariate_normal(a, pol.Sigma)
-    return a if limits is None else limits.apply(a)
+    return a if limits is None else limits.apply(a, previous)
+
+
+def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: ActionLimits | None = None) -> bool:
+    """Whether node ``i``'s action ``a (m,)`` at ``s (n,)`` commands no state change beyond one noise std of
+    its dynamics: (B a)^T Sigma^-1 (B a) <= 1, the binary channels of ``limits`` (commands such as a gripper's,
+    not displacements) left out."""
+    dyn = model.nodes[i].dynamics
+    a = np.asarray(a, float)
+    if limits is not None:
+        a = np.where(limits.binary, 0.0, a)
+    move = dyn.B @ a
+    return bool(move @ np.linalg.solve(dyn.Sigma, move) <= 1.0)
+
+
+def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | None = None) -> np.ndarray:
+    """Where node ``j``'s controller stops, starting from ``s (n,)``, to first order in the model: the state
+    s + B u its actions can reach at which its policy commands no further action, K (s + B u) + k = 0 on
+    the action channels that are not binary commands (``limits``; without: all); least squares in u."""
+    pol, B = model.nodes[j].policy, model.nodes[j].dynamics.B
+    act = np.ones(model.m, bool) if limits is None else ~limits.binary
+    Ka, Ba = pol.K[act], B[:, act]
+    u = np.linalg.lstsq(Ka @ Ba, -(Ka @ s + pol.k[act]), rcond=None)[0]
+    return np.asarray(s, float) + Ba @ u
+
+
+def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> int:
+    """The node that follows node ``i`` once it has converged at ``s``: among its children j in the FSA
+    (``W (K+1, K)``, the tracker's transition weights), the one maximising W_ij sigma_j(s) beta_j(s_j):
+    the model's chance of entering j here (initiation) times the chance that j's own goal test accepts
+    where j's controller leads (:func:`predicted_end`). ``i`` itself when it has no children."""
+    phi = model.features.phi
+    best, score = i, -np.inf
+    for j in np.flatnonzero(W[i] > 0):
+        if j == i:
+            continue
+        nd = model.nodes[j]
+        end = predicted_end(model, j, s, limits)
+        sc = np.log(W[i, j]) - np.logaddexp(0.0, -nd.init @ phi(s[None])[0]) \
+            - np.logaddexp(0.0, -nd.term @ phi(end[None])[0])
+        if sc > score:
+            best, score = int(j), sc
+    return best
 
 
 def lowest_best_emission(model: Model, demos) -> float:
@@ -114,13 +193,17 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
     s = np.asarray(env.reset(scenario, seed), float)
     states, actions, phases, filt, best = [s], [], [], [], []
     end, lost_at = "timeout", None
+    i = -1
     for _t in range(env.max_steps):
         pred = tracker.predict(s)
         if not np.isfinite(pred).all():
             end, lost_at = "lost", len(phases)
             break
-        i = int(np.argmax(pred))
-        a = policy_action(model, i, s, rng, limits)
+        if i < 0 or pred[i] == 0.0:
+            i = int(np.argmax(pred))
+        elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
+            i = successor(model, tracker.filter.W, i, s, limits)
+        a = policy_action(model, i, s, rng, limits, actions[-1] if actions else np.zeros(model.m))
         s1 = np.asarray(env.step(a), float)
         step = tracker.update(s, a, s1)
         phases.append(i)
@@ -129,8 +212,11 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         filt.append(step.phase)
         best.append(float(np.max(step.log_emit)))
         s = s1
-        if not np.isfinite(step.loglik) or best[-1] < lost_threshold:
+        if not np.isfinite(step.loglik):
             end, lost_at = "lost", len(phases) - 1
+            break
+        if len(best) >= LOST_STEPS and max(best[-LOST_STEPS:]) < lost_threshold:
+            end, lost_at = "lost", len(phases) - LOST_STEPS
             break
         if env.success:
             end = "success"
