@@ -74,8 +74,13 @@ def make_files(root: Path, T: int = 200_000, kappa: int = 10) -> tuple[Path, Pat
 
 
 def timed(cmd: list[str], runs: int = 5) -> tuple[float, float]:
-    """Median wall and CPU seconds of ``runs`` runs of ``cmd`` after one warm-up (numba, bytecode, file caches)."""
+    """Median wall and CPU seconds of ``runs`` runs of ``cmd`` after one warm-up (numba, bytecode, file caches).
+
+    Both processes get one BLAS/OpenMP thread (itmcd's CLI limits its numeric work to one anyway): with the
+    default two, the reference's idle BLAS threads spin and, on a shared machine, made the hmmlearn process
+    ~3x slower (2.4 s against 0.8 s), which flattered the ratio."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     subprocess.run(cmd, check=True, capture_output=True, env=env)
     walls, cpus = [], []
     for _ in range(runs):

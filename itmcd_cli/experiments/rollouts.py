@@ -9,7 +9,8 @@ gripper command thresholded at 0.5) on
 - (a) the scenario the correction addressed, and
 - (b) the scenarios the initial model was built for,
 
-with the same episode seeds ``0 .. N-1`` for every model (paired). Per experiment the table has the initial model,
+with the same episode seeds ``E .. E+N-1`` for every model (paired; ``--episode-seed E``, 0 by default). Per
+experiment the table has the initial model,
 the selected one and the models the selection rejected: node addition, every one of R, RG, RGB; node modification
 and edge addition, ``no-update`` (the initial model) and the best-scoring candidate of each outcome class other
 than the selected one's (e.g. ``L/R``: a node added; ``RB``: the edge grasp -> sort_blue added).
@@ -85,19 +86,19 @@ def build(r: reproduce.Runner, parts, jobs: int) -> list[dict]:
     return cases
 
 
-def _run_one(job: tuple[str, str, int, str]) -> dict:
-    model, scenario, n, out = job
-    res = api.rollout(model, scenario=scenario, n=n, seed=0, out=out, pictures=False, force=True)
+def _run_one(job: tuple[str, str, int, int, str]) -> dict:
+    model, scenario, n, first, out = job
+    res = api.rollout(model, scenario=scenario, n=n, seed=first, out=out, pictures=False, force=True)
     rep = res.report
     return {"success_rate": rep["success_rate"], "ends": rep["ends"],
             "mean_steps": round(sum(e["steps"] for e in rep["episodes"]) / len(rep["episodes"]), 1),
             "report": str(Path(out) / "report.json")}
 
 
-def execute(cases: list[dict], work: Path, episodes: int, jobs: int) -> dict:
-    """Every (model, scenario) of ``cases`` once: ``{(model path, scenario): result}``."""
+def execute(cases: list[dict], work: Path, episodes: int, jobs: int, first: int = 0) -> dict:
+    """Every (model, scenario) of ``cases`` once, episode seeds ``first ..``: ``{(model path, scenario): result}``."""
     todo = sorted({(m["path"], sc) for c in cases for m in c["models"] for sc in c["corrected"] + c["original"]})
-    jobs_list = [(p, sc, episodes, str(work / "rollouts" / f"{i:03d}_{sc}")) for i, (p, sc) in enumerate(todo)]
+    jobs_list = [(p, sc, episodes, first, str(work / "rollouts" / f"{i:03d}_{sc}")) for i, (p, sc) in enumerate(todo)]
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as ex:
             results = list(ex.map(_run_one, jobs_list))
@@ -108,8 +109,9 @@ def execute(cases: list[dict], work: Path, episodes: int, jobs: int) -> dict:
 
 def table(doc: dict) -> str:
     """Markdown: per experiment and case, a row per model and a column per scenario (success %)."""
-    n = doc["episodes"]
-    lines = [f"Success rate over {n} seeded episodes per cell (episode seeds 0-{n - 1}, the same for every model); "
+    n, e0 = doc["episodes"], doc.get("episode_seed", 0)
+    lines = [f"Success rate over {n} seeded episodes per cell (episode seeds {e0}-{e0 + n - 1}, the same for every "
+             "model); "
              "**(a)** the scenario the correction addressed, (b) the scenarios the initial model was built for.", ""]
     for c in doc["cases"]:
         scen = c["corrected"] + c["original"]
@@ -129,18 +131,20 @@ def table(doc: dict) -> str:
 
 
 def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs: int = 2, parts=EXPERIMENTS,
-        pool: int = reproduce.POOL, max_new: int = reproduce.MAX_NEW, label: str = "rollouts") -> dict:
+        pool: int = reproduce.POOL, max_new: int = reproduce.MAX_NEW, label: str = "rollouts",
+        episode_seed: int = 0) -> dict:
     t0 = time.perf_counter()
     conf = api.get_preset(None)
     r = reproduce.Runner(seed, work / "select", work, dict(conf.hyper), conf.criterion, False, conf.penalty, pool,
                          max_new)
     cases = build(r, parts, jobs)
     t_build = time.perf_counter() - t0
-    results = execute(cases, work, episodes, jobs)
+    results = execute(cases, work, episodes, jobs, episode_seed)
     for c in cases:
         for m in c["models"]:
             m["results"] = {sc: results[(m["path"], sc)] for sc in c["corrected"] + c["original"]}
-    doc = {"format": "itmcd.rollouts/1", "seed": seed, "episodes": episodes, "pool": pool, "max_new": max_new,
+    doc = {"format": "itmcd.rollouts/1", "seed": seed, "episodes": episodes, "episode_seed": episode_seed,
+           "pool": pool, "max_new": max_new,
            "preset": "default (recommended)", "criterion": conf.criterion, "penalty": conf.penalty,
            "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until its "
                        "controller has converged, then hands over to the FSA child maximising W sigma_init "
@@ -160,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=Path("out/rollouts"), help="models, demos and episodes")
     ap.add_argument("--seed", type=int, default=0, help="the models' seed (as reproduce --seed)")
     ap.add_argument("--episodes", type=int, default=EPISODES, help="episodes per model and scenario")
+    ap.add_argument("--episode-seed", type=int, default=0, help="the first episode's seed")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--parts", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS)
     ap.add_argument("--pool", type=int, default=reproduce.POOL, help="demos per scenario in a training pool")
@@ -167,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--label", default="rollouts", help="output stem: OUT/LABEL.json, OUT/LABEL.md")
     a = ap.parse_args(argv)
     doc = run(a.out, a.work, seed=a.seed, episodes=a.episodes, jobs=a.jobs, parts=a.parts, pool=a.pool,
-              max_new=a.max_new, label=a.label)
+              max_new=a.max_new, label=a.label, episode_seed=a.episode_seed)
     print(table(doc))
     print(f"wrote {a.out / (a.label + '.json')}, {a.out / (a.label + '.md')} in {doc['seconds']['total']} s")
     return 0
