@@ -14,7 +14,7 @@ OUT   ?= out
 BS    := data/blocksort
 MAP   := $(BS)/pool/mapping.yaml
 
-.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover reproduce-fresh reproduce-sametask reproduce-rollouts
+.PHONY: setup test lint demo bench data clean reproduce-selection reproduce-seeds reproduce-sensitivity reproduce-pouring reproduce-pouring-faithful reproduce-pouring-ablation reproduce-pouring-fresh reproduce-pouring-method-seed pouring-heldout reproduce-real reproduce-real-handover reproduce-fresh reproduce-sametask reproduce-rollouts reproduce-rollouts-fresh
 
 setup: $(STAMP)
 
@@ -69,6 +69,12 @@ reproduce-selection: $(PLOTS)
 # results/rollouts.json, results/rollouts.md (models and episodes in $(OUT)/rollouts; < 10 min on 2 cores).
 reproduce-rollouts: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(SEED) --out results --work $(OUT)/rollouts --jobs 2
+
+# The same on models and episodes not used while building the executor (model seed 1, episode seeds 1000-1019),
+# run once after it was committed: results/rollouts-fresh.json, results/rollouts-fresh.md.
+reproduce-rollouts-fresh: $(PLOTS)
+	$(PY) -m itmcd_cli.experiments.rollouts --seed 1 --episode-seed 1000 --label rollouts-fresh --out results \
+	    --work $(OUT)/rollouts-fresh --jobs 2
 
 # Seeds 0-4: results/seeds.md with every decision and margin.
 reproduce-seeds: $(PLOTS)
