@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from reference_fits import assert_initiation_reaches_reference
 from scipy.special import expit
 
 from itmcd_cli.model import classifiers, starhmm
@@ -257,23 +258,8 @@ def test_initiation_hessian_equals_finite_differences(seed):
 def test_newton_initiation_reaches_a_tightly_converged_reference(seed):
     """From the same start, the Newton fit and scipy's BFGS run to a tight tolerance end at the same
     optimum (to 1e-6 in the objective)."""
-    from scipy.optimize import minimize
-
     Wt, Phi, enter, rows, W = init_problem(seed)
-    free = np.array([True, True, seed % 3 != 0])
-    l2 = 0.3
-
-    def neg(x):
-        M = Wt.copy()
-        M[free] = x.reshape(-1, Wt.shape[1])
-        J, g = classifiers.initiation_objective(M, Phi, enter, rows, W, l2, free)
-        return -J, -g[free].ravel()
-
-    ref = minimize(neg, Wt[free].ravel(), jac=True, method="BFGS", options={"gtol": 1e-10, "maxiter": 10_000})
-    fit = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=l2, free=free)
-    J = classifiers.initiation_objective(fit.Wt, Phi, enter, rows, W, l2, free)[0]
-    assert fit.converged and fit.iterations < 50
-    assert abs(J - (-ref.fun)) <= 1e-6
+    assert_initiation_reaches_reference(Wt, Phi, enter, rows, W, l2=0.3, free=np.array([True, True, seed % 3 != 0]))
 
 
 def test_initiation_fit_reports_non_convergence():

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference_fits import assert_initiation_reaches_reference
 from scipy.optimize import minimize
 from scipy.special import log_expit
 
@@ -120,19 +121,7 @@ def test_newton_initiation_on_dense_problems_reaches_the_reference_optimum(seed)
     Wt, Phi, enter, rows, W = dense_init_problem(seed)
     free = np.ones(len(Wt), bool)
     free[seed % len(Wt)] = seed % 2 == 0
-    l2 = 0.5
-
-    def neg(x):
-        M = Wt.copy()
-        M[free] = x.reshape(-1, Wt.shape[1])
-        J, g = classifiers.initiation_objective(M, Phi, enter, rows, W, l2, free)
-        return -J, -g[free].ravel()
-
-    ref = minimize(neg, Wt[free].ravel(), jac=True, method="BFGS", options={"gtol": 1e-10, "maxiter": 20_000})
-    fit = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=l2, free=free)
-    J = classifiers.initiation_objective(fit.Wt, Phi, enter, rows, W, l2, free)[0]
-    assert fit.converged and fit.iterations < 50
-    assert abs(J - (-ref.fun)) <= 1e-6
+    fit = assert_initiation_reaches_reference(Wt, Phi, enter, rows, W, l2=0.5, free=free, maxiter=20_000)
     np.testing.assert_array_equal(fit.Wt[~free], Wt[~free])
 
 

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from itmcd_cli.model.kernels import neg_abs
+
 INIT_BIAS_L2 = 1e-4  # penalty on each initiation bias (nats per unit^2): makes the objective well-posed
 
 
@@ -77,7 +79,7 @@ def fit_logistic_nodes(
         """The objective of each node ``cols`` at its weights ``Wk (len(cols), d)``."""
         Z, E = Zb[: len(cols)], Eb[: len(cols)]
         np.matmul(Wk, XT, out=Z)
-        _neg_abs(Z, E)
+        neg_abs(Z, E)
         np.exp(E, out=E)
         np.log1p(E, out=E)
         return (np.einsum("ij,ij->i", Wk, Xpos[cols]) - _softplus_sums(Z, E, tot(cols))
@@ -91,7 +93,7 @@ def fit_logistic_nodes(
         Wa = W[active]
         Z, E, R = Zb[: len(active)], Eb[: len(active)], Rb[: len(active)]
         np.matmul(Wa, XT, out=Z)
-        _neg_abs(Z, E)
+        neg_abs(Z, E)
         np.exp(E, out=E)
         _logistic_weights(Z, E, tot(active), R)  # R = tot s, E = tot s (1 - s)
         grad = Xpos[active] - R @ X - pen * Wa
@@ -122,15 +124,6 @@ def fit_logistic_nodes(
         f[active[up]] = fc[up]
         active = active[up & (gain > 1e-12 * (1.0 + np.abs(fc)))]
     return W
-
-
-@numba.njit(cache=True)
-def _neg_abs(Z, out):
-    """``out = -|Z|``."""
-    K, N = Z.shape
-    for k in range(K):
-        for t in range(N):
-            out[k, t] = -abs(Z[k, t])
 
 
 @numba.njit(cache=True)
@@ -261,8 +254,7 @@ class _InitiationWork:
         Wt = np.ascontiguousarray(Wt, np.float64)
         Z, E = self.Z, self.E
         np.matmul(Wt, self.PhiT, out=Z)
-        np.abs(Z, out=E)
-        np.negative(E, out=E)
+        neg_abs(Z, E)
         np.exp(E, out=E)
         np.log1p(E, out=self.L1)
         shift = _sigmoid_parts(Z, E, self.L1, self.ls, self.sg, self.om, self.st)

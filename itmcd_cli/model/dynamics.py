@@ -274,13 +274,10 @@ def fit_goal_policy(
     if base is None:
         return None
     n = S.shape[1]
-    if col_scale is None:
-        col_scale = regressor_scale(S, S[:, :0], False)
-    astd = A[w > 0].std(axis=0)
-    own = np.abs(dyn.B) / np.sqrt(np.diag(dyn.Sigma))[:, None] * astd
-    ctx = np.flatnonzero(own.max(axis=1) <= 1.0)
-    K, k = base.K.copy(), base.k.copy()
     on = w > 0
+    astd = A[on].std(axis=0)
+    ctx = np.flatnonzero((action_effect(dyn) * astd).max(axis=1) <= 1.0)
+    K, k = base.K.copy(), base.k.copy()
     binary = np.all((A[on] == 0.0) | (A[on] == 1.0), axis=0)
     K[binary], k[binary] = 0.0, (w[on] @ A[on][:, binary]) / float(w[on].sum())
     for j in np.flatnonzero(moves.max(axis=0) * astd > 1.0):
@@ -297,6 +294,12 @@ def fit_goal_policy(
     Res = A - S @ K.T - k
     Sig = (Res * w[:, None]).T @ Res / float(w.sum())
     return Policy(K, k, floor_covariance(Sig, floor))
+
+
+def action_effect(dyn: Dynamics) -> np.ndarray:
+    """How far a unit of each action moves each state channel under ``dyn``, in that channel's noise stds:
+    ``|B_ij| / sqrt(Sigma_ii)``, (n, m)."""
+    return np.abs(dyn.B) / np.sqrt(np.diag(dyn.Sigma))[:, None]
 
 
 def ridge_penalty(dyn: Dynamics, col_scale: np.ndarray, lam: float) -> float:

@@ -236,10 +236,11 @@ def _prep_step(init_logit, term_logit, t, W, logW, sig, logsig, lq, l1b):
 
 
 @numba.njit(cache=True)
-def _neg_abs(x, out):
-    """``out = -|x|`` (contiguous arrays, flat: 2-D indexing kept this loop from vectorising)."""
-    xf = x.ravel()
-    of = out.ravel()
+def neg_abs(x, out):
+    """``out = -|x|`` for contiguous arrays of any shape (a flat loop: 2-D indexing kept it from vectorising);
+    the argument of the vectorised exp that every sigmoid here is built from."""
+    xf = x.reshape(-1)  # views (reshape of a non-contiguous array does not compile: no silent copy)
+    of = out.reshape(-1)
     for i in range(xf.size):
         of[i] = -abs(xf[i])
 
@@ -354,8 +355,8 @@ def _blocks(il: np.ndarray, tl: np.ndarray, W: np.ndarray, logW: np.ndarray, out
             bx, by, blx, bly, bz, bm = (a[:m] for a in (ex, ey, lx, ly, z, mii))
             views = (o[lo:hi] if o is not None else c[:m] for o, c in zip(out, scratch, strict=True))
             ls, q, o1b, osig, omax, odg = views
-            _neg_abs(x, bx)
-            _neg_abs(y, by)
+            neg_abs(x, bx)
+            neg_abs(y, by)
             np.exp(bx, out=bx)
             np.exp(by, out=by)
             np.log1p(bx, out=blx)

@@ -260,7 +260,7 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
         return {q: nodes[q] for q in phases}
     S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
     flat = np.concatenate(paths)
-    moves = np.min([np.abs(nd.dynamics.B) / np.sqrt(np.diag(nd.dynamics.Sigma))[:, None] for nd in nodes], axis=0)
+    moves = np.min([dynamics.action_effect(nd.dynamics) for nd in nodes], axis=0)
     out = {}
     for q in phases:
         decel, starts, ends = _segment_targets(nodes[q], steps, paths, q)
