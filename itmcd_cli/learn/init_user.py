@@ -5,8 +5,11 @@
   segments), so nested models built from one pool share identical primitives for common steps.
 - Termination classifier: positive-unlabeled (Elkan & Noto 2008) with the step's goal states (the state
   each of its segments ends in) as positives and every state of the pool as unlabeled.
-- Initiation classifier: positives are the goal states of the step's parents; for a start node also the
-  states within ``START_RADIUS`` (standardised units) of the first state of each of its segments.
+- Initiation classifier: positives are the goal states of the step's parents (the paper); with the
+  hyper-parameter ``initiation_followed`` (recommended) only the parents' goals this step followed in a demo
+  (so a sort_red after grasp learns from red-block grasps, not every grasp; a step no demo enters from a
+  parent falls back to every parent goal); for a start node also the states within ``START_RADIUS``
+  (standardised units) of the first state of each of its segments.
 - Dynamics and policy: fitted on the step's segments.
 - Then EM fine-tunes every node on the demos whose labels the spec covers entirely (unless no_refine).
 """
@@ -97,9 +100,12 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
     segs = [(di, k, a, b) for di, st in enumerate(per_demo) for (k, a, b) in _segments(st)]
     goal = {k: [] for k in range(K)}
     first = {k: [] for k in range(K)}
-    for di, k, a, b in segs:
+    followed = {k: [] for k in range(K)}  # (parent, its goal) for each segment of k that follows one
+    for j, (di, k, a, b) in enumerate(segs):
         goal[k].append(feats.phi(ds.demos[di].states[b + 1][None])[0])
         first[k].append(feats.phi(ds.demos[di].states[a][None])[0])
+        if j and segs[j - 1][0] == di and segs[j - 1][3] + 1 == a:  # entered straight from that segment
+            followed[k].append((segs[j - 1][1], goal[segs[j - 1][1]][-1]))
     parents = {k: [names.index(a) for a, b in task["edges"] if b == names[k]] for k in range(K)}
     start = [names.index(s) for s in task["start"]]
     S = np.vstack([p.S for p in pool])
@@ -115,7 +121,8 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
             raise ItmcdError(f"step {names[k]!r} has only {int(w.sum())} time steps; too few to fit its dynamics",
                              where=where)
         term = classifiers.fit_pu(np.array(goal[k]), Phi_all, l2=hyper["l2"], rng=rng)
-        pos = [g for p in parents[k] for g in goal[p]]
+        pos = [g for p, g in followed[k] if p in parents[k]] if hyper["initiation_followed"] else []
+        pos = pos or [g for p in parents[k] for g in goal[p]]
         if k in start:
             F = np.array(first[k])
             near = np.min(np.linalg.norm(Phi_all[:, None, 1:] - F[None, :, 1:], axis=2), axis=1) <= START_RADIUS

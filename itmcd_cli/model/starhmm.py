@@ -39,6 +39,7 @@ DEFAULT_HYPER = {
     "anomaly_heldout": False,  # that quantile of held-out prior steps (leave one demo out), not in-sample
     "likelihood": "dynamics",  # "dynamics": the paper's emission; "joint": + each node's policy density
     "drop_variants": False,  # correct: a new node starting and ending where an existing one does is not new
+    "initiation_followed": False,  # user init: initiation positives are the parents' goals this node followed
 }
 
 

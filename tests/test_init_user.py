@@ -1,0 +1,77 @@
+"""User-defined init: which goal states each node's initiation classifier learns from."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from itmcd_cli import api
+from itmcd_cli.io.demoset import read_demoset
+from itmcd_cli.learn import init_user as iu
+from itmcd_cli.model import classifiers
+
+TASKS = Path(__file__).resolve().parents[1] / "data" / "blocksort" / "tasks"
+
+
+@pytest.fixture(scope="module")
+def red_green(tmp_path_factory):
+    """Two red and two green block-sorting demos, ingested."""
+    root = tmp_path_factory.mktemp("initu")
+    recs = [api.simulate("blocksort", c, n=2, seed=7 + i, out=root / c) for i, c in enumerate(("red", "green"))]
+    api.ingest(sorted(p for r in recs for p in r.glob("*.mcap")), mapping=recs[0] / "mapping.yaml",
+               out=root / "demos")
+    return read_demoset(root / "demos")
+
+
+def _grasp_ends(ds) -> dict[str, list[np.ndarray]]:
+    """The state each demo's grasp segment ends in (its goal), keyed by the sort that followed it."""
+    names = list(ds.label_names)
+    out: dict[str, list[np.ndarray]] = {}
+    for d in ds.demos:
+        lab = [names[i] for i in d.labels]
+        b = max(t for t, x in enumerate(lab[:-1]) if x == "grasp")
+        out.setdefault(lab[b + 1], []).append(d.states[b + 1])
+    return out
+
+
+def _positives(monkeypatch, ds, followed: bool) -> list[np.ndarray]:
+    """Positive sets of every ``fit_pu`` call of one user init of RG, in call order (term, init per node)."""
+    seen = []
+    fit_pu = classifiers.fit_pu
+
+    def spy(pos, unl, **kw):
+        seen.append(np.asarray(pos))
+        return fit_pu(pos, unl, **kw)
+
+    monkeypatch.setattr(classifiers, "fit_pu", spy)
+    spec = iu.read_task(TASKS / "RG.yaml")
+    model, _, _ = iu.init_user(ds, spec, "RG", rng=np.random.default_rng(0), refine=False,
+                               hyper={"initiation_followed": followed})
+    return seen, model
+
+
+@pytest.mark.parametrize("followed", [True, False])
+def test_initiation_positives_are_the_parent_goals_this_node_followed(monkeypatch, red_green, followed):
+    seen, model = _positives(monkeypatch, red_green, followed)
+    phi = model.features.phi
+    ends = _grasp_ends(red_green)
+    every = np.vstack([phi(np.array(v)) for v in ends.values()])
+    names = [nd.name for nd in model.nodes]
+    for sort in ("sort_red", "sort_green"):
+        init_pos = seen[2 * names.index(sort) + 1]  # fit_pu: termination first, then initiation
+        want = phi(np.array(ends[sort])) if followed else every
+        assert sorted(map(tuple, init_pos.round(12))) == sorted(map(tuple, want.round(12)))
+
+
+def test_followed_positives_choose_the_sort_of_the_block_colour(monkeypatch, red_green):
+    """At each grasp goal, grasp's normalised initiation over its children prefers the sort the demo did."""
+    _, model = _positives(monkeypatch, red_green, True)
+    idx = {nd.name: i for i, nd in enumerate(model.nodes)}
+    W = np.array([nd.init for nd in model.nodes])
+    for sort, states in _grasp_ends(red_green).items():
+        other = "sort_green" if sort == "sort_red" else "sort_red"
+        z = model.features.phi(np.array(states)) @ W.T
+        sig = 1 / (1 + np.exp(-z))
+        assert np.all(sig[:, idx[sort]] > sig[:, idx[other]]), (sort, sig[:, [idx[sort], idx[other]]])
