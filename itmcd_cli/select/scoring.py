@@ -26,6 +26,32 @@ def refit_params(model: Model, demos_sha256: str | None) -> float:
     return float(sum(share * per_node[i] for i, share in model.refit["share"].items() if i in per_node))
 
 
+def refit_cost(model: Model, demos_sha256: str | None) -> float:
+    """The Laplace (Occam) price of re-estimating existing nodes on the evaluated demos, in score units
+    (2 x nats): sum_i k_i ln((1 + W_i) / (1 + W_i - C_i)), W_i node i's EM weight (steps), C_i = share_i W_i
+    the part from the corrective demos.
+
+    A parameter whose posterior precision grows from that of 1 + W_i - C_i steps (the earlier data and a
+    unit-information prior) to 1 + W_i pays the log of the ratio -- BIC's ln(#steps) when it is learned
+    from the corrective demos alone, little when they only add to what the node already knew. (A model
+    file without the weights, from before they were recorded, prices -ln(1 - share_i).)
+    """
+    if not model.refit or model.refit["demos"].get("sha256") != demos_sha256:
+        return 0.0
+    per_node = node_params(model)
+    weight = model.refit.get("weight", {})
+    out = 0.0
+    for i, share in model.refit["share"].items():
+        if i not in per_node:
+            continue
+        if i in weight:
+            W = weight[i]
+            out += per_node[i] * math.log((1.0 + W) / (1.0 + W - share * W))
+        else:
+            out += per_node[i] * -math.log1p(-min(share, 1.0 - 1e-12))
+    return float(out)
+
+
 def new_params(model: Model, demos_sha256: str | None) -> int:
     """Parameters of the nodes ``correct`` added (``model.refit["new"]``), learned on the evaluated demos."""
     if not model.refit or model.refit["demos"].get("sha256") != demos_sha256:
@@ -44,12 +70,13 @@ def bic(loglik: float, k: int, n_steps: int) -> float:
     return math.inf if not np.isfinite(loglik) else k * math.log(n_steps) - 2 * loglik
 
 
-def mixed(loglik: float, k_known: float, k_learned: float, n_steps: int) -> float:
-    """2 k_known + k_learned ln(#steps) - 2 ln L: AIC's cost for the parameters a model brought, BIC's for
-    those it learned from the evaluated demos; +inf when L = 0."""
+def mixed(loglik: float, k_known: float, k_learned: float, n_steps: int, refit: float = 0.0) -> float:
+    """2 k_known + k_learned ln(#steps) + refit - 2 ln L: AIC's cost for the parameters a model brought, BIC's
+    for those it learned from the evaluated demos, and ``refit`` (:func:`refit_cost`) for those it
+    re-estimated on them; +inf when L = 0."""
     if not np.isfinite(loglik):
         return math.inf
-    return 2 * k_known + k_learned * math.log(n_steps) - 2 * loglik
+    return 2 * k_known + k_learned * math.log(n_steps) + refit - 2 * loglik
 
 
 @dataclass(frozen=True)
