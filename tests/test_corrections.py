@@ -285,9 +285,6 @@ def test_refit_share_is_the_corrective_fraction_of_each_nodes_weight(explained):
     shares = mod.refit["share"]
     assert set(shares) == {RIGHT, UP, LEFT}
     assert all(0.1 < s < 0.8 for s in shares.values()), shares
-    # the weights are each node's posterior mass: over all nodes, every step of every demo once
-    steps = sum(d.steps - 1 for d in [*prior.demos, *corr.demos])
-    assert sum(mod.refit["weight"].values()) == pytest.approx(steps, rel=1e-9)
     assert next(m for m in models if m.name == "edge").refit == {}
 
 

@@ -34,8 +34,7 @@ def rich_model():
                        init=nodes[1].init + rng.normal(size=3) * 1e-7)
     m = m.with_(nodes=tuple(nodes), trained_on=({"path": "demos", "sha256": "ab" * 32},),
                 provenance={"tool": "itmcd", "seed": 7},
-                refit={"demos": {"path": "corr", "sha256": "cd" * 32}, "share": {0: 0.25, 1: 1 / 3},
-                       "weight": {0: 120.5, 1: 33.25}, "new": [2]})
+                refit={"demos": {"path": "corr", "sha256": "cd" * 32}, "share": {0: 0.25, 1: 1 / 3}, "new": [2]})
     # the GMM goes in through the file format (its dataclass may carry more fields than these three)
     doc = model_to_dict(m)
     doc["gmm"] = {"weights": [0.3, 0.7], "means": rng.normal(size=(C, p)).tolist(), "covariances": covs.tolist()}

@@ -39,7 +39,10 @@ def test_table_names_every_result_and_miss():
 
 
 def test_rounds_use_disjoint_data():
-    a, b = fresh.ROUNDS[1], fresh.ROUNDS[2]
-    for key in ("fig6_seeds", "pouring_data_seeds", "sametask_seeds"):
-        assert not set(a[key]) & set(b[key]), key
+    for i, a in fresh.ROUNDS.items():
+        for j, b in fresh.ROUNDS.items():
+            for key in ("fig6_seeds", "pouring_data_seeds", "sametask_seeds"):
+                assert i == j or not set(a[key]) & set(b[key]), (i, j, key)
+    for key in ("fig6_seeds", "pouring_data_seeds", "sametask_seeds"):  # and none is development data
+        assert min(fresh.FRESH[key]) >= {"fig6_seeds": 10, "pouring_data_seeds": 4, "sametask_seeds": 100}[key]
     assert fresh.FRESH == fresh.ROUNDS[max(fresh.ROUNDS)] and fresh.FRESH is not fresh.ROUNDS[max(fresh.ROUNDS)]

@@ -143,16 +143,21 @@ def test_select_reproduces_hand_computed_scores(hand, criterion):
 
 
 def test_mixed_criterion_prices_learned_parameters_at_log_steps():
-    # k = 100 of which 30 in new nodes, 10 more refitted on these demos (refit cost 17.5); 50 + 70 steps
+    # k = 100 of which 30 in new nodes; two nodes of 20 refitted with shares 0.25 and 1 (k_refit 25); 50 + 70 steps
+    shares = ((20, 0.25), (20, 1.0))
     t = selection.Table(["m"], ["a", "b"], {"m": 100}, {"m": {"a": -5.0, "b": 2.0}}, {"a": 50, "b": 70},
-                        {"m": 10.0}, {"m": 30}, {"m": 17.5})
-    assert t.score("m", "mixed") == pytest.approx(2 * 70 + 30 * math.log(120) + 17.5 + 6.0, rel=1e-12)
-    assert t.score("m", "mixed", "a") == pytest.approx(2 * 70 + 30 * math.log(50) + 17.5 + 10.0, rel=1e-12)
-    # a table from a scores.csv written before the refit cost: the refitted share at ln(#steps)
-    old = selection.Table(t.models, t.demos, t.k, t.loglik, t.steps, t.k_refit, t.k_new)
-    assert old.score("m", "mixed") == pytest.approx(2 * 70 + 40 * math.log(120) + 6.0, rel=1e-12)
-    assert t.score("m", "aic") == pytest.approx(2 * 110 + 6.0, rel=1e-12)
-    assert t.score("m", "bic") == pytest.approx(110 * math.log(120) + 6.0, rel=1e-12)
+                        {"m": 25.0}, {"m": 30}, {"m": shares})
+    refit = 20 * math.log(4 / 3)  # precision grown by 1 / (1 - 0.25); the node learned here alone: ln(#steps)
+    assert t.score("m", "mixed") == pytest.approx(2 * 70 + 30 * math.log(120) + refit + 20 * math.log(120) + 6.0,
+                                                  rel=1e-12)
+    assert t.score("m", "mixed", "a") == pytest.approx(2 * 70 + 30 * math.log(50) + refit + 20 * math.log(50) + 10.0,
+                                                       rel=1e-12)
+    assert scoring.refit_price(((10, 0.999999),), 50) == pytest.approx(10 * math.log(50), rel=1e-12)  # the cap
+    # a table from a scores.csv written before the shares: the refitted share at ln(#steps)
+    old = dataclasses.replace(t, refit_shares=None)
+    assert old.score("m", "mixed") == pytest.approx(2 * 70 + 55 * math.log(120) + 6.0, rel=1e-12)
+    assert t.score("m", "aic") == pytest.approx(2 * 125 + 6.0, rel=1e-12)
+    assert t.score("m", "bic") == pytest.approx(125 * math.log(120) + 6.0, rel=1e-12)
     # under the paper's penalty only the new nodes count as learned
     paper = selection.Table(t.models, t.demos, t.k, t.loglik, t.steps, None, t.k_new)
     assert paper.score("m", "mixed") == pytest.approx(2 * 70 + 30 * math.log(120) + 6.0, rel=1e-12)
@@ -160,18 +165,13 @@ def test_mixed_criterion_prices_learned_parameters_at_log_steps():
     assert inf.score("m", "mixed") == math.inf
 
 
-def test_refit_cost_is_the_laplace_price_of_each_refitted_node():
-    """sum_i k_i ln((1 + W_i) / (1 + W_i - C_i)), by hand; BIC's ln(1 + C) for a node the corrective demos
-    alone trained; nothing when the demos scored are not the corrective ones."""
+def test_refit_shares_are_the_refitted_nodes_parameters_and_shares():
     m = example_chain()
     k = node_params(m)
     ids = [nd.id for nd in m.nodes][:2]
-    m = m.with_(refit={"demos": {"path": "c", "sha256": "ab"}, "share": {ids[0]: 0.25, ids[1]: 1.0},
-                       "weight": {ids[0]: 400.0, ids[1]: 30.0}})
-    want = k[ids[0]] * math.log(401 / 301) + k[ids[1]] * math.log(31)
-    assert scoring.refit_cost(m, "ab") == pytest.approx(want, rel=1e-12)
-    assert scoring.refit_cost(m, "cd") == 0.0
-    # the share counts as k_i share_i under AIC and BIC (refit_params), unchanged
+    m = m.with_(refit={"demos": {"path": "c", "sha256": "ab"}, "share": {ids[1]: 1.0, ids[0]: 0.25}})
+    assert scoring.refit_shares(m, "ab") == ((k[ids[0]], 0.25), (k[ids[1]], 1.0))
+    assert scoring.refit_shares(m, "cd") == ()  # not the corrective demos: nothing refitted on them
     assert scoring.refit_params(m, "ab") == pytest.approx(0.25 * k[ids[0]] + k[ids[1]], rel=1e-12)
 
 
@@ -179,8 +179,8 @@ def test_scores_csv_reads_back_into_the_same_table(tmp_path):
     t = selection.Table(["no-update", "add1"], ["a", "b"], {"no-update": 40, "add1": 71},
                         {"no-update": {"a": -5.25, "b": -math.inf}, "add1": {"a": 1 / 3, "b": 2.0}},
                         {"a": 50, "b": 70}, {"no-update": 0.0, "add1": 12.5}, {"no-update": 0, "add1": 31},
-                        {"no-update": 0.0, "add1": 7 / 3})
-    for table in (t, dataclasses.replace(t, refit_cost=None)):  # and a table without the refit cost
+                        {"no-update": (), "add1": ((40, 1 / 3), (31, 0.0))})
+    for table in (t, dataclasses.replace(t, refit_shares=None)):  # and a table without the shares
         (tmp_path / "scores.csv").write_text(selection.scores_csv(table, "mixed"))
         back = selection.read_scores_csv(tmp_path / "scores.csv")
         assert back == table

@@ -14,7 +14,7 @@ runners the development experiments use, on data never used while choosing the m
 ``ROUNDS`` and ``TARGETS`` are the registration: each round was committed before it was run, once (commits
 named in docs/results.md); ``FRESH`` is the latest round. Intermediate files go to ``--work``.
 
-Run: ``python -m itmcd_cli.experiments.fresh --round 2 --out results --work out/fresh2``.
+Run: ``python -m itmcd_cli.experiments.fresh --round 3 --out results --work out/fresh3``.
 """
 
 from __future__ import annotations
@@ -28,11 +28,14 @@ from itmcd_cli import api
 from itmcd_cli.experiments import pouring, real, sametask, seeds
 
 # round 1 (registered in 6d8bf7c, run once: results/fresh.json); round 2 (new data, registered after the
-# covariance-floor fix that followed round 1: results/fresh2.json)
+# covariance-floor fix that followed round 1: results/fresh2.json); round 3 (new data, registered after the
+# Laplace refit price and the followed-goal initiation positives: results/fresh3.json)
 ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6],
               "sametask_seeds": list(range(100, 110)), "real_parts": list(real.DEFAULT_PARTS)},
           2: {"fig6_seeds": list(range(20, 30)), "pouring_data_seeds": [7, 8, 9],
-              "sametask_seeds": list(range(110, 120)), "real_parts": list(real.DEFAULT_PARTS)}}
+              "sametask_seeds": list(range(110, 120)), "real_parts": list(real.DEFAULT_PARTS)},
+          3: {"fig6_seeds": list(range(30, 40)), "pouring_data_seeds": [10, 11, 12],
+              "sametask_seeds": list(range(120, 130)), "real_parts": list(real.DEFAULT_PARTS)}}
 FRESH = dict(ROUNDS[max(ROUNDS)])
 TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
            "sametask_new_subtask_share": 0.9}

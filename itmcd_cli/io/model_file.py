@@ -52,9 +52,7 @@ def model_to_dict(model: Model) -> dict:
     doc["hyper"] = dict(model.hyper)
     if model.refit:
         doc["refit"] = {"demos": dict(model.refit["demos"]),
-                        "share": [{"id": int(k), "share": float(v),
-                                   **({"weight": float(model.refit["weight"][k])} if k in model.refit.get("weight", {})
-                                      else {})} for k, v in model.refit["share"].items()]}
+                        "share": [{"id": int(k), "share": float(v)} for k, v in model.refit["share"].items()]}
         if model.refit.get("new"):
             doc["refit"]["new"] = [int(i) for i in model.refit["new"]]
     doc["provenance"] = dict(model.provenance)
@@ -161,7 +159,6 @@ def _refit(doc: dict, ids: set[int], where: str) -> dict:
     if "refit" not in doc:
         return {}
     share = {int(e["id"]): float(e["share"]) for e in doc["refit"]["share"]}
-    weight = {int(e["id"]): float(e["weight"]) for e in doc["refit"]["share"] if "weight" in e}
     for j, e in enumerate(doc["refit"]["share"]):
         if e["id"] not in ids:
             raise ItmcdError(f"unknown node id {e['id']}", where=where, field=f"$.refit.share[{j}].id")
@@ -170,8 +167,7 @@ def _refit(doc: dict, ids: set[int], where: str) -> dict:
         if i not in ids or i in share:
             what = "unknown node id" if i not in ids else "a refitted existing node listed as new:"
             raise ItmcdError(f"{what} {i}", where=where, field=f"$.refit.new[{j}]")
-    return {"demos": dict(doc["refit"]["demos"]), "share": share, **({"weight": weight} if weight else {}),
-            **({"new": new} if new else {})}
+    return {"demos": dict(doc["refit"]["demos"]), "share": share, **({"new": new} if new else {})}
 
 
 def read_model(path: Path) -> Model:

@@ -325,20 +325,18 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
 
 
 def _learned_record(model: Model, updated: Model, cand: Candidate, res, n_prior: int, corrective) -> dict:
-    """What the candidate learned from the corrective demos: per existing node refitted by EM, its weight
-    sum_t gamma_t(i) (steps) and the share of it from the corrective demos; the ids of the new nodes the
-    FSA kept."""
+    """What the candidate learned from the corrective demos: per existing node refitted by EM, the share of
+    its weight sum_t gamma_t(i) from the corrective demos; the ids of the new nodes the FSA kept."""
     old = {nd.id for nd in model.nodes}
     new = [nd.id for nd in updated.nodes if nd.id not in old]
     if not cand.node_mod and not new:
         return {}
-    share, total = {}, {}
+    share = {}
     if cand.node_mod:
         weight = np.array([p.gamma[:, : model.kappa].sum(axis=0) for p in res.posteriors])
         tot, corr = weight.sum(axis=0), weight[n_prior:].sum(axis=0)
         share = {nd.id: float(corr[i] / tot[i]) if tot[i] > 0 else 0.0 for i, nd in enumerate(model.nodes)}
-        total = {nd.id: float(tot[i]) for i, nd in enumerate(model.nodes)}
-    return {"demos": corrective.ref(), "share": share, "weight": total, **({"new": new} if new else {})}
+    return {"demos": corrective.ref(), "share": share, **({"new": new} if new else {})}
 
 
 def candidate_seeds(seed: int, cands: list[Candidate]) -> list[int]:

@@ -122,8 +122,7 @@ class Model:
     rate_hz: float | None = None  # sampling rate of the demos it was trained on (None: a file from before)
     hyper: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
-    # {"demos": {path, sha256}, "share": {node id: float}, "weight": {node id: steps}, "new": [node id]}: what
-    # ``correct`` learned from them
+    # {"demos": {path, sha256}, "share": {node id: float}, "new": [node id]}: what ``correct`` learned from them
     refit: dict = field(default_factory=dict)
 
     @property

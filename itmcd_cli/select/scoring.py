@@ -26,30 +26,25 @@ def refit_params(model: Model, demos_sha256: str | None) -> float:
     return float(sum(share * per_node[i] for i, share in model.refit["share"].items() if i in per_node))
 
 
-def refit_cost(model: Model, demos_sha256: str | None) -> float:
-    """The Laplace (Occam) price of re-estimating existing nodes on the evaluated demos, in score units
-    (2 x nats): sum_i k_i ln((1 + W_i) / (1 + W_i - C_i)), W_i node i's EM weight (steps), C_i = share_i W_i
-    the part from the corrective demos.
-
-    A parameter whose posterior precision grows from that of 1 + W_i - C_i steps (the earlier data and a
-    unit-information prior) to 1 + W_i pays the log of the ratio -- BIC's ln(#steps) when it is learned
-    from the corrective demos alone, little when they only add to what the node already knew. (A model
-    file without the weights, from before they were recorded, prices -ln(1 - share_i).)
-    """
+def refit_shares(model: Model, demos_sha256: str | None) -> tuple[tuple[int, float], ...]:
+    """(k_i, share_i) of each existing node ``correct`` refitted partly on the evaluated demos (``share_i``:
+    the fraction of its EM weight from them, ``model.refit``); empty when they are not the demos scored."""
     if not model.refit or model.refit["demos"].get("sha256") != demos_sha256:
-        return 0.0
+        return ()
     per_node = node_params(model)
-    weight = model.refit.get("weight", {})
-    out = 0.0
-    for i, share in model.refit["share"].items():
-        if i not in per_node:
-            continue
-        if i in weight:
-            W = weight[i]
-            out += per_node[i] * math.log((1.0 + W) / (1.0 + W - share * W))
-        else:
-            out += per_node[i] * -math.log1p(-min(share, 1.0 - 1e-12))
-    return float(out)
+    return tuple((per_node[i], float(s)) for i, s in sorted(model.refit["share"].items()) if i in per_node)
+
+
+def refit_price(shares, n_steps: int) -> float:
+    """What ``mixed`` charges for refitted parameters, in score units (2 x nats): sum_i k_i min(-ln(1 -
+    share_i), ln(#steps)) over ``shares`` ((k_i, share_i), :func:`refit_shares`).
+
+    A parameter whose data grow from W (1 - share) to W steps gains precision by the factor 1 / (1 - share),
+    and its Laplace (Occam) cost is the log of that growth; a node refitted on the scored demos alone
+    costs what a new node's parameter does (BIC's ln(#steps)), never more.
+    """
+    cap = math.log(n_steps)
+    return float(sum(k * min(-math.log1p(-s) if s < 1.0 else cap, cap) for k, s in shares))
 
 
 def new_params(model: Model, demos_sha256: str | None) -> int:
@@ -72,7 +67,7 @@ def bic(loglik: float, k: int, n_steps: int) -> float:
 
 def mixed(loglik: float, k_known: float, k_learned: float, n_steps: int, refit: float = 0.0) -> float:
     """2 k_known + k_learned ln(#steps) + refit - 2 ln L: AIC's cost for the parameters a model brought, BIC's
-    for those it learned from the evaluated demos, and ``refit`` (:func:`refit_cost`) for those it
+    for those it learned from the evaluated demos, and ``refit`` (:func:`refit_price`) for those it
     re-estimated on them; +inf when L = 0."""
     if not np.isfinite(loglik):
         return math.inf

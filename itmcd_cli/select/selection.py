@@ -4,7 +4,7 @@ For each model, L is the product over the evaluated demos of the Viterbi path pr
 AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L; mixed = 2 k_known + k_new ln(#steps) + refit cost - 2 ln L,
 where k_new counts the parameters of the nodes a correction added, learned from the evaluated demos, and,
 under the "refit" penalty, the refit cost is the Laplace price of re-estimating existing nodes on them,
-scoring.refit_cost); the lowest wins, ties going to the smaller k, then to ``no-update``.
+scoring.refit_price); the lowest wins, ties going to the smaller k, then to ``no-update``.
 A model that cannot explain a demo (ln L = -inf) scores +inf, printed ``inf``.
 """
 
@@ -38,7 +38,7 @@ class Table:
     steps: dict[str, int]
     k_refit: dict[str, float] | None = None  # parameters refitted on the evaluated demos (penalty "refit")
     k_new: dict[str, int] | None = None  # parameters of the nodes a correction added (part of k)
-    refit_cost: dict[str, float] | None = None  # mixed's price of the refitted parameters (penalty "refit")
+    refit_shares: dict[str, tuple] | None = None  # (k_i, share_i) of the refitted nodes (mixed, penalty "refit")
 
     def k_eff(self, model: str) -> float:
         """The k a score uses: eq. 12's k, plus the refitted parameters under the "refit" penalty."""
@@ -49,13 +49,13 @@ class Table:
         return self.k_new[model] if self.k_new else 0
 
     def refit_price(self, model: str, n_steps: int) -> float:
-        """What ``mixed`` charges for the refitted parameters: the refit cost (0 under "paper"; from a table
-        without it, read from an older scores.csv, k_refit ln(#steps))."""
+        """What ``mixed`` charges for the refitted parameters (scoring.refit_price; 0 under "paper"; from a
+        table without the shares, read from an older scores.csv, k_refit ln(#steps))."""
         if not self.k_refit:
             return 0.0
-        if self.refit_cost is None:
+        if self.refit_shares is None:
             return self.k_refit[model] * math.log(n_steps)
-        return self.refit_cost[model]
+        return scoring.refit_price(self.refit_shares[model], n_steps)
 
     def total(self, model: str) -> float:
         return float(sum(self.loglik[model][d] for d in self.demos))
@@ -94,7 +94,7 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
 
     ``penalty``: "paper" is eq. 12's k; "refit" adds, per model, the parameters of existing nodes that
     ``correct`` re-estimated partly on these very demos (AIC/BIC: sum_i share_i k_i, scoring.refit_params;
-    mixed: their Laplace price, scoring.refit_cost): without it, a refit of unchanged structure always
+    mixed: their Laplace price, scoring.refit_price): without it, a refit of unchanged structure always
     beats ``no-update`` by in-sample optimism.
     """
     names = [m.name for m in models]
@@ -116,16 +116,16 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
         k[m.name] = sc.k
     refit = penalty == "refit"
     k_refit = {m.name: scoring.refit_params(m, ds.sha256) for m in models} if refit else None
-    cost = {m.name: scoring.refit_cost(m, ds.sha256) for m in models} if refit else None
+    shares = {m.name: scoring.refit_shares(m, ds.sha256) for m in models} if refit else None
     k_new = {m.name: scoring.new_params(m, ds.sha256) for m in models}
     return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit, k_new,
-                 cost)
+                 shares)
 
 
 def score_tables(models: list[Model], ds, demos_where: str) -> dict[str, Table]:
     """:func:`score_table` under every penalty (``PENALTIES``), from one Viterbi scoring of the models."""
     refit = score_table(models, ds, demos_where, penalty="refit")
-    return {"paper": replace(refit, k_refit=None, refit_cost=None), "refit": refit}
+    return {"paper": replace(refit, k_refit=None, refit_shares=None), "refit": refit}
 
 
 def load_candidates(folder: Path) -> tuple[list[Model], dict]:
@@ -176,29 +176,29 @@ def markdown(table: Table, criterion: str) -> str:
 def scores_csv(table: Table, criterion: str) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["model", "demo", "loglik", "k", "score", *CRITERIA, "steps", "k_refit", "k_new", "refit_cost"])
+    w.writerow(["model", "demo", "loglik", "k", "score", *CRITERIA, "steps", "k_refit", "k_new", "refit_shares"])
     for m in table.models:
         for d in table.demos:
             w.writerow([m, d, repr(table.loglik[m][d]), table.k[m], _fmt_csv(table.score(m, criterion, d)),
                         *(_fmt_csv(table.score(m, c, d)) for c in CRITERIA), table.steps[d],
                         repr(table.k_refit[m]) if table.k_refit else "0.0", table.k_added(m),
-                        repr(table.refit_cost[m]) if table.refit_cost is not None else ""])
+                        json.dumps(table.refit_shares[m]) if table.refit_shares is not None else ""])
     return buf.getvalue()
 
 
 def read_scores_csv(path: Path) -> Table:
     """The :class:`Table` a ``scores.csv`` was written from (its scores recomputed from loglik, k, steps)."""
     loglik: dict[str, dict[str, float]] = {}
-    k, k_refit, k_new, steps, cost = {}, {}, {}, {}, {}
+    k, k_refit, k_new, steps, shares = {}, {}, {}, {}, {}
     with Path(path).open() as f:
         for row in csv.DictReader(f):
             m, d = row["model"], row["demo"]
             loglik.setdefault(m, {})[d] = float(row["loglik"])
             k[m], k_refit[m], k_new[m] = int(row["k"]), float(row["k_refit"]), int(row.get("k_new") or 0)
-            if row.get("refit_cost"):
-                cost[m] = float(row["refit_cost"])
+            if row.get("refit_shares"):
+                shares[m] = tuple((int(a), float(b)) for a, b in json.loads(row["refit_shares"]))
             steps[d] = int(row["steps"])
-    return Table(list(loglik), list(steps), k, loglik, steps, k_refit, k_new, cost if cost else None)
+    return Table(list(loglik), list(steps), k, loglik, steps, k_refit, k_new, shares if shares else None)
 
 
 def _fmt_csv(x: float) -> str:
