@@ -367,7 +367,7 @@ class SelectResult:
     runner_up: str | None
     table: object             # itmcd_cli.select.selection.Table: loglik, k, scores under every criterion
     models: list[Model]
-    tables: dict = field(default_factory=dict)   # the same scores under every penalty ("paper", "refit")
+    tables: dict = field(default_factory=dict)   # the same scores under every penalty (PENALTIES)
     warnings: list[str] = field(default_factory=list)
 
     @property

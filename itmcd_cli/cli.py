@@ -71,6 +71,7 @@ class Criterion(str, Enum):
 class Penalty(str, Enum):
     paper = "paper"
     refit = "refit"
+    laplace = "laplace"
 
 
 def fail(message: str, code: int = 2) -> None:
@@ -325,7 +326,8 @@ def select_cmd(
                             "from these demos); default: the preset's (recommended: mixed; paper: aic).")] = None,
     penalty: Annotated[Penalty | None, typer.Option(
         "--penalty", help="paper: k of eq. 12; refit: also count existing nodes' parameters refitted on these "
-                          "demos; default: the preset's (recommended: refit; paper: paper).")] = None,
+                          "demos (their share); laplace: as refit, but mixed prices a refit by its precision's "
+                          "growth; default: the preset's (recommended: refit; paper: paper).")] = None,
     force: Force = False,
 ) -> None:
     """Score models with Viterbi under their FSA and pick the lowest AIC (or BIC, or mixed).

@@ -269,9 +269,10 @@ def test_explained_demos_select_no_update(explained):
     assert table.decision("aic")[0] == "no-update", margins(table, "no-update")
 
 
-def test_explained_demos_select_no_update_with_refit_penalty(explained):
+@pytest.mark.parametrize("penalty", ["refit", "laplace"])
+def test_explained_demos_select_no_update_with_refit_penalty(explained, penalty):
     base, _, corr, res, models, _ = explained
-    table = selection.score_table(models, corr, "corrective", penalty="refit")
+    table = selection.score_table(models, corr, "corrective", penalty=penalty)
     assert table.decision("aic")[0] == "no-update", margins(table, "no-update")
     assert table.decision("bic")[0] == "no-update", margins(table, "no-update")
     assert table.decision("mixed")[0] == "no-update", margins(table, "no-update")

@@ -143,7 +143,8 @@ def test_select_reproduces_hand_computed_scores(hand, criterion):
 
 
 def test_mixed_criterion_prices_learned_parameters_at_log_steps():
-    # k = 100 of which 30 in new nodes; two nodes of 20 refitted with shares 0.25 and 1 (k_refit 25); 50 + 70 steps
+    # k = 100 of which 30 in new nodes; two nodes of 20 refitted with shares 0.25 and 1 (k_refit 25); 50 + 70 steps;
+    # the "laplace" penalty (a table with the shares)
     shares = ((20, 0.25), (20, 1.0))
     t = selection.Table(["m"], ["a", "b"], {"m": 100}, {"m": {"a": -5.0, "b": 2.0}}, {"a": 50, "b": 70},
                         {"m": 25.0}, {"m": 30}, {"m": shares})
@@ -153,7 +154,7 @@ def test_mixed_criterion_prices_learned_parameters_at_log_steps():
     assert t.score("m", "mixed", "a") == pytest.approx(2 * 70 + 30 * math.log(50) + refit + 20 * math.log(50) + 10.0,
                                                        rel=1e-12)
     assert scoring.refit_price(((10, 0.999999),), 50) == pytest.approx(10 * math.log(50), rel=1e-12)  # the cap
-    # a table from a scores.csv written before the shares: the refitted share at ln(#steps)
+    # the "refit" penalty (a table without the shares): the refitted share at ln(#steps)
     old = dataclasses.replace(t, refit_shares=None)
     assert old.score("m", "mixed") == pytest.approx(2 * 70 + 55 * math.log(120) + 6.0, rel=1e-12)
     assert t.score("m", "aic") == pytest.approx(2 * 125 + 6.0, rel=1e-12)

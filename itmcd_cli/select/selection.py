@@ -2,9 +2,9 @@
 
 For each model, L is the product over the evaluated demos of the Viterbi path probabilities;
 AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L; mixed = 2 k_known + k_new ln(#steps) + refit cost - 2 ln L,
-where k_new counts the parameters of the nodes a correction added, learned from the evaluated demos, and,
-under the "refit" penalty, the refit cost is the Laplace price of re-estimating existing nodes on them,
-scoring.refit_price); the lowest wins, ties going to the smaller k, then to ``no-update``.
+where k_new counts the parameters of the nodes a correction added, learned from the evaluated demos, and
+the refit cost prices existing nodes re-estimated on them: under the "refit" penalty their refitted share
+sum_i share_i k_i at ln(#steps), under "laplace" their Laplace price, scoring.refit_price); the lowest wins, ties going to the smaller k, then to ``no-update``.
 A model that cannot explain a demo (ln L = -inf) scores +inf, printed ``inf``.
 """
 
@@ -38,7 +38,7 @@ class Table:
     steps: dict[str, int]
     k_refit: dict[str, float] | None = None  # parameters refitted on the evaluated demos (penalty "refit")
     k_new: dict[str, int] | None = None  # parameters of the nodes a correction added (part of k)
-    refit_shares: dict[str, tuple] | None = None  # (k_i, share_i) of the refitted nodes (mixed, penalty "refit")
+    refit_shares: dict[str, tuple] | None = None  # (k_i, share_i) of the refitted nodes (penalty "laplace")
 
     def k_eff(self, model: str) -> float:
         """The k a score uses: eq. 12's k, plus the refitted parameters under the "refit" penalty."""
@@ -49,8 +49,8 @@ class Table:
         return self.k_new[model] if self.k_new else 0
 
     def refit_price(self, model: str, n_steps: int) -> float:
-        """What ``mixed`` charges for the refitted parameters (scoring.refit_price; 0 under "paper"; from a
-        table without the shares, read from an older scores.csv, k_refit ln(#steps))."""
+        """What ``mixed`` charges for the refitted parameters: 0 under "paper", k_refit ln(#steps) under
+        "refit", their Laplace price under "laplace" (the table has the shares; scoring.refit_price)."""
         if not self.k_refit:
             return 0.0
         if self.refit_shares is None:
@@ -86,16 +86,16 @@ class Table:
         return r[0], (b - a) if math.isfinite(a) else math.nan, r[1]
 
 
-PENALTIES = ("paper", "refit")
+PENALTIES = ("paper", "refit", "laplace")
 
 
 def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper") -> Table:
     """Viterbi log-likelihoods of every model on every demo of ``ds``.
 
     ``penalty``: "paper" is eq. 12's k; "refit" adds, per model, the parameters of existing nodes that
-    ``correct`` re-estimated partly on these very demos (AIC/BIC: sum_i share_i k_i, scoring.refit_params;
-    mixed: their Laplace price, scoring.refit_price): without it, a refit of unchanged structure always
-    beats ``no-update`` by in-sample optimism.
+    ``correct`` re-estimated partly on these very demos (sum_i share_i k_i, scoring.refit_params): without
+    it, a refit of unchanged structure always beats ``no-update`` by in-sample optimism; "laplace" counts
+    the same under AIC and BIC and prices them by their Laplace cost under mixed (scoring.refit_price).
     """
     names = [m.name for m in models]
     dup = {n for n in names if names.count(n) > 1}
@@ -114,9 +114,9 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
         sc = scoring.score_model(m, ds)
         loglik[m.name] = {d.id: d.viterbi_loglik for d in sc.demos}
         k[m.name] = sc.k
-    refit = penalty == "refit"
+    refit = penalty in ("refit", "laplace")
     k_refit = {m.name: scoring.refit_params(m, ds.sha256) for m in models} if refit else None
-    shares = {m.name: scoring.refit_shares(m, ds.sha256) for m in models} if refit else None
+    shares = {m.name: scoring.refit_shares(m, ds.sha256) for m in models} if penalty == "laplace" else None
     k_new = {m.name: scoring.new_params(m, ds.sha256) for m in models}
     return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit, k_new,
                  shares)
@@ -124,8 +124,9 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
 
 def score_tables(models: list[Model], ds, demos_where: str) -> dict[str, Table]:
     """:func:`score_table` under every penalty (``PENALTIES``), from one Viterbi scoring of the models."""
-    refit = score_table(models, ds, demos_where, penalty="refit")
-    return {"paper": replace(refit, k_refit=None, refit_shares=None), "refit": refit}
+    laplace = score_table(models, ds, demos_where, penalty="laplace")
+    return {"paper": replace(laplace, k_refit=None, refit_shares=None), "refit": replace(laplace, refit_shares=None),
+            "laplace": laplace}
 
 
 def load_candidates(folder: Path) -> tuple[list[Model], dict]:
