@@ -70,11 +70,14 @@ reproduce-selection: $(PLOTS)
 reproduce-rollouts: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(SEED) --out results --work $(OUT)/rollouts --jobs 2
 
-# The same on models and episodes not used while building the executor (model seed 1, episode seeds 1000-1019),
-# run once after it was committed: results/rollouts-fresh.json, results/rollouts-fresh.md.
+# The same on models and episodes not used while building the executor, each round run once after what it
+# tests was committed: round 1 (model seed 1, episode seeds 1000-1019) -> results/rollouts-fresh.*; round 2
+# (model seed 2, episodes 2000-2019, after the followed-goal initiation and the executor fixes) ->
+# results/rollouts-fresh2.*.
+RROUND ?= 2
 reproduce-rollouts-fresh: $(PLOTS)
-	$(PY) -m itmcd_cli.experiments.rollouts --seed 1 --episode-seed 1000 --label rollouts-fresh --out results \
-	    --work $(OUT)/rollouts-fresh --jobs 2
+	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
+	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
 
 # Seeds 0-4: results/seeds.md with every decision and margin.
 reproduce-seeds: $(PLOTS)
