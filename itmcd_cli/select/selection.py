@@ -4,7 +4,8 @@ For each model, L is the product over the evaluated demos of the Viterbi path pr
 AIC = 2k - 2 ln L (BIC = k ln(#steps) - 2 ln L; mixed = 2 k_known + k_new ln(#steps) + refit cost - 2 ln L,
 where k_new counts the parameters of the nodes a correction added, learned from the evaluated demos, and
 the refit cost prices existing nodes re-estimated on them: under the "refit" penalty their refitted share
-sum_i share_i k_i at ln(#steps), under "laplace" their Laplace price, scoring.refit_price); the lowest wins, ties going to the smaller k, then to ``no-update``.
+sum_i share_i k_i at ln(#steps), under "laplace" their Laplace price, scoring.refit_price); the lowest wins,
+ties going to the smaller k, then to ``no-update``.
 A model that cannot explain a demo (ln L = -inf) scores +inf, printed ``inf``.
 """
 
