@@ -701,7 +701,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
             train += [d for d in ds.demos if d.steps >= 2]
         threshold = lowest_best_emission(m, train) - float(lost_margin)
         if not raw_actions:
-            limits = ActionLimits.of(d.actions for d in train)
+            limits = ActionLimits.of((d.actions for d in train), m)
     else:
         notes.append("no training demos to calibrate 'lost' (give --demos SET): only impossible steps end an "
                      "episode as lost" + ("" if raw_actions else ", and actions are executed unclipped and "

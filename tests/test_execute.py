@@ -233,20 +233,63 @@ def test_action_change_is_limited_to_the_demonstrators():
     assert np.isclose(lim.apply(np.array([0.01, 0.0, 1.0]))[0], 0.01)
 
 
+def test_a_movement_starts_as_slowly_as_the_demonstrator_s():
+    """The demonstrator's strokes start from rest with a minimum-jerk speed profile. With the model given,
+    ActionLimits has a ramp: k steps after a hand-over the executed speed is at most the fastest the
+    demonstrator moved k steps after standing still (here well below its top speed for the first steps);
+    without it the executor reaches the top speed within a few steps of each hand-over (so this can fail)."""
+    from itmcd_cli.model.execute import ActionLimits
+
+    m = hand_model()
+    demos = bs.generate("red", 4, seed=2)
+    ramped = ActionLimits.of((d.actions for d in demos), m)
+    flat = ActionLimits.of(d.actions for d in demos)
+    assert flat.ramp is None and ramped.ramp is not None
+    assert ramped.ramp[0] < 0.5 * ramped.speed and np.all(ramped.ramp <= ramped.speed)
+
+    def early_excess(lim):
+        """max over each node's first 4 steps of executed speed / ramp[k] (k steps since the hand-over)."""
+        ep = execute(m, BlockSortEnv(), "red", [0], limits=lim)[0]
+        sp = np.linalg.norm(np.where(lim.binary, 0.0, ep.actions[:-1] / lim.scale), axis=1)
+        starts = np.flatnonzero(np.r_[True, np.diff(ep.phase) != 0])
+        return ep, max(sp[a + k] / ramped.ramp[k] for a in starts for k in range(4) if a + k < len(sp))
+
+    ep, excess = early_excess(ramped)
+    assert ep.success and excess <= 1.0 + 1e-9
+    assert early_excess(flat)[1] > 1.5
+
+
 def test_a_node_hands_over_only_once_it_has_converged():
     """The grasp node's termination fires everywhere (the predictive proposes sort_red from step 1): acting on
     the predictive's argmax would close the gripper at the start; the executor keeps reaching until grasp's
-    commanded step is within its dynamics' noise, i.e. at the block, and the episode succeeds."""
+    controller has converged, i.e. at the block, and the episode succeeds."""
     from itmcd_cli.model.execute import converged
 
     m = hand_model()
     early = [replace(nd, term=weights(20.0)) if nd.name == "grasp" else nd for nd in m.nodes]
     m = m.with_(nodes=tuple(early))
     s = BlockSortEnv().reset("red", 0)
-    assert not converged(m, 0, s, m.nodes[0].policy.K @ s + m.nodes[0].policy.k)
+    assert not converged(m, 0, s)
     ep = execute(m, BlockSortEnv(), "red", [0])[0]
     first_sort = int(np.argmax(ep.phase == 1))
     assert ep.success and np.linalg.norm(ep.states[first_sort, :2] - ep.states[first_sort, 2:4]) < bs.GRASP_RADIUS
+
+
+def test_a_node_has_converged_once_its_goal_is_within_one_noise_std():
+    """return: de = 0.3 (START_CENTRE - e), gripper noise std 1 mm. 3 mm from its goal its next step (0.9 mm)
+    is within the noise, but the goal is 3 noise stds away: not converged (a test of the commanded step stopped
+    a gain-0.1 controller ~10 noise stds short: a return 2 cm outside the start area); 0.5 mm away it is."""
+    from itmcd_cli.model.execute import converged
+
+    m = hand_model()
+    s = BlockSortEnv().reset("red", 0)
+    ret = m.nodes[2]
+    for gap, want in ((3e-3, False), (0.5e-3, True)):
+        s = s.copy()
+        s[:2] = np.asarray(bs.START_CENTRE) + np.array([gap, 0.0])
+        step = ret.policy.K @ s + ret.policy.k
+        assert np.linalg.norm(step[:2]) < 1e-3   # the commanded step is within one noise std either way
+        assert converged(m, 2, s) is want
 
 
 def test_the_successor_is_the_child_whose_goal_its_controller_reaches():
@@ -280,10 +323,29 @@ def test_the_successor_is_the_child_whose_goal_its_controller_reaches():
         assert [e.end for e in eps] == ["success"] * 3, colour
 
 
+def test_goal_regression_rarely_lets_a_chance_column_in():
+    """Where a grasp ends is the block's x (4 mm landing noise); next to it, the block's y and three colour
+    channels that vary by +-0.05 (one colour). Over 300 draws of 6 segments the partial-F rule (5%,
+    Bonferroni) adds one of those four columns in at most 10% and never misses the block's x; forward
+    selection by leave-one-segment-out (its rule before) added one in ~60% (it puts the gripper beside the
+    block for other shades of the colour). With 4 segments at most one column can enter."""
+    from itmcd_cli.model.dynamics import goal_regression
+
+    rng = np.random.default_rng(1)
+    for n, most in ((6, 0.10), (4, 0.0)):
+        spurious = 0
+        for _ in range(300):
+            X = np.c_[rng.uniform(0.1, 0.9, n), rng.uniform(0.2, 0.4, n), 0.85 + rng.normal(0, 0.05, (n, 3))]
+            coef, _c0 = goal_regression(X, X[:, 0] + rng.normal(0, 0.004, n))
+            assert coef[0] != 0.0
+            spurious += bool(np.any(coef[1:] != 0.0))
+        assert spurious / 300 <= most, (n, spurious)
+
+
 def test_goal_regression_selects_the_context_channel_that_predicts_the_end():
     """4 segments, 5 context channels: where the gripper ends is the block's x (plus landing noise); forward
-    selection by leave-one-segment-out finds it, and a goal that does not depend on the context stays a
-    constant (a full least-squares fit would interpolate the 4 points with any 3 columns)."""
+    selection finds it, and a goal that does not depend on the context stays a constant (a full
+    least-squares fit would interpolate the 4 points with any 3 columns)."""
     from itmcd_cli.model.dynamics import goal_regression
 
     rng = np.random.default_rng(0)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from scipy.stats import f as f_dist
 
 from itmcd_cli.model.task import Dynamics, Policy
 
@@ -212,32 +213,45 @@ def _policy_from_gram(M: np.ndarray, n: int, m: int, cs: np.ndarray, weight: flo
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig * np.outer(cs[n:], cs[n:]), floor))
 
 
-def _loo(Z: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
-    """Least squares of ``y (N,)`` on ``Z (N, p)``: (mean squared leave-one-out error, coefficients (p,))."""
-    M = np.linalg.pinv(Z)
-    h = np.einsum("ij,ji->i", Z, M)
-    if np.any(h >= 1.0 - 1e-9):
-        return np.inf, M @ y
-    coef = M @ y
-    return float(np.mean(((y - Z @ coef) / (1.0 - h)) ** 2)), coef
+ENTER_LEVEL = 0.05
+"""Significance level at which :func:`goal_regression` lets a context column enter (Bonferroni-corrected for
+the columns it chose among): the conventional 5%."""
+
+
+def _rss(Z: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
+    """Least squares of ``y (N,)`` on ``Z (N, p)``: (residual sum of squares, coefficients (p,))."""
+    coef = np.linalg.lstsq(Z, y, rcond=None)[0]
+    r = y - Z @ coef
+    return float(r @ r), coef
 
 
 def goal_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
     """Where a segment ends, ``y (N,)`` (one row per segment), as an affine function of the context ``X (N, c)``
-    at its start: forward selection from the constant, adding the column that most lowers the
-    leave-one-segment-out error while it does (a handful of segments cannot fit many columns at once).
-    Returns ``(coef (c,), intercept)``."""
+    at its start: forward stepwise selection from the constant. The column that most lowers the residual sum of
+    squares enters while its partial F test (1 and N - p residual degrees of freedom, p the coefficients with
+    it) is significant at :data:`ENTER_LEVEL` after a Bonferroni correction for the columns it was chosen
+    among, with at least 2 residual degrees of freedom (a variance estimated from one residual has no
+    precision: its 90% interval spans a factor of ~1000, from two ~60). A handful of segments cannot fit many
+    columns: with 4 segments the leave-one-segment-out criterion used before let the red channel (which
+    varies by +-0.05 within red blocks) enter a grasp's goal next to the block's x, its left-out error 7
+    times lower by chance, so the gripper stopped up to 5 cm beside red blocks of other shades and sorted
+    nothing (node modification, right model: 5 of 20 dev episodes). Returns ``(coef (c,), intercept)``."""
     N, c = X.shape
     chosen: list[int] = []
-    best, coef = _loo(np.ones((N, 1)), y)
-    while len(chosen) + 2 < N:
-        trials = [(_loo(np.hstack([X[:, chosen + [j]], np.ones((N, 1))]), y), j) for j in range(c) if j not in chosen]
+    rss, coef = _rss(np.ones((N, 1)), y)
+    while len(chosen) + 4 <= N:
+        trials = [(_rss(np.hstack([X[:, chosen + [j]], np.ones((N, 1))]), y), j) for j in range(c) if j not in chosen]
         if not trials:
             break
-        (err, cf), j = min(trials, key=lambda t: t[0][0])
-        if not err < best:
+        (rss1, cf), j = min(trials, key=lambda t: t[0][0])
+        dof = N - len(chosen) - 2
+        gain = rss - rss1
+        if not gain > 1e-12 * max(rss, float(y @ y), 1e-300):
             break
-        best, coef = err, cf
+        p = 0.0 if rss1 <= 0 else float(f_dist.sf(gain / (rss1 / dof), 1, dof))
+        if p * len(trials) >= ENTER_LEVEL:
+            break
+        rss, coef = rss1, cf
         chosen.append(j)
     out = np.zeros(c)
     out[chosen] = coef[:-1]
@@ -261,7 +275,7 @@ def fit_goal_policy(
        *context* is the state channels none of its actions moves under ``dyn`` (a block on the table while
        reaching for it; its colour).
     2. Where a target channel ends is regressed on the context at the segment's start
-       (:func:`goal_regression`, forward selection by leave-one-segment-out): the goal g_i(s).
+       (:func:`goal_regression`, forward selection by partial F tests): the goal g_i(s).
     3. An acting channel is a proportional controller, a_j = gamma_j (g_i(s) - s_i) / B_ij (i = i(j)),
        gamma_j fitted through the origin on ``w_gain``: its closed loop stops where the target channel
        reaches the goal. A binary (0/1) channel, a command such as a gripper's, is the node's mean command

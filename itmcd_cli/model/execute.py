@@ -5,15 +5,16 @@ Per step t, at state s_t:
 
 1. the acting node: at s_0 the argmax of the tracker's predictive distribution P(rho_0 | s_0)
    (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
-   state change its action commands, B a, is within one noise std of its dynamics), then hands over to
+   state where its controller stops is within one noise std of s_t in its dynamics), then hands over to
    :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t) beta_j(s_j), its initiation here
    times its termination where its own controller stops (:func:`predicted_end`, in the model). A primitive
    ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
    before the goal, so they choose the successor but do not time the switch). It is also left when the
    tracker rules it out (predictive probability 0), for the predictive's argmax;
 2. the acting node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
-   :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change, each channel clipped
-   to the range of the training demos' actions, and
+   :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change (and, k steps into a
+   movement, to the fastest the demonstrator moved k steps after standing still: :attr:`ActionLimits.ramp`),
+   each channel clipped to the range of the training demos' actions, and
    each binary channel (one whose training values are only 0 and 1, e.g. a gripper command) thresholded
    at 0.5 -- a linear-Gaussian policy's mean of a 0/1 command is a frequency, not a command;
 3. the environment returns s_{t+1}; the tracker takes the step (s_t, a_t, s_{t+1}) with the action as
@@ -74,7 +75,16 @@ class ActionLimits:
     of the other channels, each divided by its std ``scale (m,)``, on any training step (a controller far from
     its goal is slowed to the demonstrator's top speed, in its direction, rather than clipped per channel);
     ``change``: the largest such norm of the difference of two consecutive training actions (an action changes
-    no faster than the demonstrator's did: it accelerates as the demonstrator did)."""
+    no faster than the demonstrator's did: it accelerates as the demonstrator did); ``ramp (L,)`` (given the
+    model): ``ramp[k]`` the largest such norm of any training action taken k steps after the demonstrator last
+    stood still (an action that moves the state by at most one noise std in some node's dynamics,
+    :func:`move_norm`), at most ``speed``; a movement k < L steps old is slowed to it.
+
+    Why the ramp: the demonstrator starts every stroke slowly (minimum-jerk, speed ~0 at both ends), and the
+    nodes' linear dynamics of the distance channels were fitted on those slow starts; the executor reached
+    the demonstrator's top speed within 3 steps of a hand-over, where the dynamics are off by 10-15 noise
+    stds (node modification, left model on red-right: 11 of 20 dev episodes `lost` in the first 2-4 grasp
+    steps; docs/results.md)."""
 
     low: np.ndarray
     high: np.ndarray
@@ -82,10 +92,12 @@ class ActionLimits:
     scale: np.ndarray | None = None
     speed: float = np.inf
     change: float = np.inf
+    ramp: np.ndarray | None = None
 
     @staticmethod
-    def of(actions) -> ActionLimits:
-        """From the actions ``(T, m)`` of each training demo (an iterable of arrays)."""
+    def of(actions, model: Model | None = None) -> ActionLimits:
+        """From the actions ``(T, m)`` of each training demo (an iterable of arrays); given the ``model`` (whose
+        dynamics tell standing still from moving), also the :attr:`ramp`."""
         actions = [np.asarray(a, float) for a in actions]
         A = np.vstack(actions)
         if A.shape[0] == 0:
@@ -96,18 +108,35 @@ class ActionLimits:
         speed = float(np.linalg.norm(np.where(binary, 0.0, A / scale), axis=1).max())
         D = np.vstack([np.diff(a, axis=0) for a in actions])
         change = float(np.linalg.norm(np.where(binary, 0.0, D / scale), axis=1).max()) if len(D) else np.inf
-        return ActionLimits(A.min(axis=0), A.max(axis=0), binary, scale, speed, change)
+        ramp = None
+        if model is not None:
+            top: list[float] = []
+            for a in actions:
+                sp = np.linalg.norm(np.where(binary, 0.0, a / scale), axis=1)
+                still = np.min([move_norm(model, i, a, binary) for i in range(model.kappa)], axis=0) <= 1.0
+                age = 0
+                for t in range(len(a)):
+                    if age == len(top):
+                        top.append(0.0)
+                    top[age] = max(top[age], float(sp[t]))
+                    age = 0 if still[t] else age + 1
+            ramp = np.minimum(np.array(top), speed)
+        return ActionLimits(A.min(axis=0), A.max(axis=0), binary, scale, speed, change, ramp)
 
     def _norm(self, a: np.ndarray) -> float:
         return float(np.linalg.norm(np.where(self.binary, 0.0, a / self.scale)))
 
-    def apply(self, a: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
-        """``a (m,)`` limited: speed, then (given the ``previous`` executed action) change, then range."""
+    def apply(self, a: np.ndarray, previous: np.ndarray | None = None, age: int = -1) -> np.ndarray:
+        """``a (m,)`` limited: speed (``age`` steps into a movement: :attr:`ramp`), then (given the ``previous``
+        executed action) change, then range."""
         a = np.asarray(a, float)
         if self.scale is not None:
             norm = self._norm(a)
-            if norm > self.speed:
-                a = np.where(self.binary, a, a * (self.speed / norm))
+            top = self.speed
+            if self.ramp is not None and 0 <= age < len(self.ramp):
+                top = float(self.ramp[age])
+            if norm > top:
+                a = np.where(self.binary, a, a * (top / norm))
             if previous is not None:
                 step = self._norm(a - previous)
                 if step > self.change:
@@ -121,26 +150,39 @@ class ActionLimits:
 
 
 def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator | None,
-                  limits: ActionLimits | None = None, previous: np.ndarray | None = None) -> np.ndarray:
+                  limits: ActionLimits | None = None, previous: np.ndarray | None = None, age: int = -1
+                  ) -> np.ndarray:
     """Node ``i``'s action at ``s``: its policy's mean (``rng``: a draw), through ``limits`` when given
-    (``previous``: the last executed action, for the change limit)."""
+    (``previous``: the last executed action, for the change limit; ``age``: the steps the movement has lasted,
+    for the ramp)."""
     pol = model.nodes[i].policy
     a = pol.K @ s + pol.k
     if rng is not None:
         a = rng.multivariate_normal(a, pol.Sigma)
-    return a if limits is None else limits.apply(a, previous)
+    return a if limits is None else limits.apply(a, previous, age)
 
 
-def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: ActionLimits | None = None) -> bool:
-    """Whether node ``i``'s action ``a (m,)`` at ``s (n,)`` commands no state change beyond one noise std of
-    its dynamics: (B a)^T Sigma^-1 (B a) <= 1, the binary channels of ``limits`` (commands such as a gripper's,
-    not displacements) left out."""
+def move_norm(model: Model, i: int, a: np.ndarray, binary: np.ndarray | None = None) -> np.ndarray:
+    """How far actions ``a (..., m)`` move the state under node ``i``'s dynamics, in its noise metric:
+    sqrt((B a)^T Sigma^-1 (B a)), ``(...)``; the ``binary`` channels (commands, not displacements) left out."""
     dyn = model.nodes[i].dynamics
     a = np.asarray(a, float)
-    if limits is not None:
-        a = np.where(limits.binary, 0.0, a)
-    move = dyn.B @ a
-    return bool(move @ np.linalg.solve(dyn.Sigma, move) <= 1.0)
+    if binary is not None:
+        a = np.where(binary, 0.0, a)
+    move = a @ dyn.B.T
+    return np.sqrt(np.einsum("...i,...i->...", move, np.linalg.solve(dyn.Sigma, move[..., None])[..., 0]))
+
+
+def converged(model: Model, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> bool:
+    """Whether node ``i`` has reached where its controller leads: the state where its policy commands nothing
+    (:func:`predicted_end`) is within one noise std of ``s (n,)`` in its dynamics' metric,
+    d^T Sigma^-1 d <= 1 for d = end - s.
+
+    (Before: its next commanded step B a within one noise std. A proportional controller's step is its gain
+    (~0.1 per step) times the remaining gap, so that stopped ~10 noise stds short of the goal: a return 2 cm
+    short, outside the 4 cm start area, on 2 of 20 dev episodes; docs/results.md.)"""
+    d = predicted_end(model, i, s, limits) - np.asarray(s, float)
+    return bool(d @ np.linalg.solve(model.nodes[i].dynamics.Sigma, d) <= 1.0)
 
 
 def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | None = None) -> np.ndarray:
@@ -193,17 +235,23 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
     s = np.asarray(env.reset(scenario, seed), float)
     states, actions, phases, filt, best = [s], [], [], [], []
     end, lost_at = "timeout", None
-    i = -1
+    i, age = -1, 0
     for _t in range(env.max_steps):
         pred = tracker.predict(s)
         if not np.isfinite(pred).all():
             end, lost_at = "lost", len(phases)
             break
+        was = i
         if i < 0 or pred[i] == 0.0:
             i = int(np.argmax(pred))
-        elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
+        elif converged(model, i, s, limits):
             i = successor(model, tracker.filter.W, i, s, limits)
-        a = policy_action(model, i, s, rng, limits, actions[-1] if actions else np.zeros(model.m))
+        # a movement's age: 0 at a hand-over or after a step that stood still (as the ramp counts it)
+        if i != was or (actions and move_norm(model, i, actions[-1], limits.binary if limits else None) <= 1.0):
+            age = 0
+        else:
+            age += 1
+        a = policy_action(model, i, s, rng, limits, actions[-1] if actions else np.zeros(model.m), age)
         s1 = np.asarray(env.step(a), float)
         step = tracker.update(s, a, s1)
         phases.append(i)
