@@ -146,11 +146,12 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
     doc = {"format": "itmcd.rollouts/1", "seed": seed, "episodes": episodes, "episode_seed": episode_seed,
            "pool": pool, "max_new": max_new,
            "preset": "default (recommended)", "criterion": conf.criterion, "penalty": conf.penalty,
-           "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until its "
-                       "controller has converged, then hands over to the FSA child maximising W sigma_init "
-                       "beta_term(its end); actions slowed to the demos' top speed and change, clipped to their "
-                       "range, binary channels thresholded at 0.5; lost: 2 steps in a row 50 nats below the worst "
-                       "training step",
+           "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until the "
+                       "state its controller leads to is within one noise std, then hands over to the FSA child "
+                       "maximising W sigma_init beta_term(its end); actions slowed to the demos' top speed and "
+                       "change, and k steps into a movement to the demos' fastest k steps after standing still, "
+                       "clipped to their range, binary channels thresholded at 0.5; lost: 2 steps in a row 50 "
+                       "nats below the worst training step",
            "seconds": {"build": round(t_build, 1), "total": round(time.perf_counter() - t0, 1)}, "cases": cases}
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{label}.json").write_text(json.dumps(doc, indent=2) + "\n")
@@ -166,7 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=EPISODES, help="episodes per model and scenario")
     ap.add_argument("--episode-seed", type=int, default=0, help="the first episode's seed")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--parts", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS)
+    ap.add_argument("--parts", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS,
+                    help="experiments to build and run; a subset builds other models than the full run (each "
+                         "recording's simulator seed counts the recordings made before it)")
     ap.add_argument("--pool", type=int, default=reproduce.POOL, help="demos per scenario in a training pool")
     ap.add_argument("--max-new", type=int, default=reproduce.MAX_NEW)
     ap.add_argument("--label", default="rollouts", help="output stem: OUT/LABEL.json, OUT/LABEL.md")

@@ -83,8 +83,8 @@ class ActionLimits:
     Why the ramp: the demonstrator starts every stroke slowly (minimum-jerk, speed ~0 at both ends), and the
     nodes' linear dynamics of the distance channels were fitted on those slow starts; the executor reached
     the demonstrator's top speed within 3 steps of a hand-over, where the dynamics are off by 10-15 noise
-    stds (node modification, left model on red-right: 11 of 20 dev episodes `lost` in the first 2-4 grasp
-    steps; docs/results.md)."""
+    stds (node modification, left model on red-right: 10 of dev episodes 0-19 `lost` at grasp step 2 or 3;
+    with the ramp 6, at steps 5-8, and 31 instead of 25 of episodes 20-59 succeed)."""
 
     low: np.ndarray
     high: np.ndarray
