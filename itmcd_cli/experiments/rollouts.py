@@ -146,9 +146,9 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
     doc = {"format": "itmcd.rollouts/1", "seed": seed, "episodes": episodes, "episode_seed": episode_seed,
            "pool": pool, "max_new": max_new,
            "preset": "default (recommended)", "criterion": conf.criterion, "penalty": conf.penalty,
-           "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until the "
-                       "state its controller leads to is within one noise std, then hands over to the FSA child "
-                       "maximising W sigma_init beta_term(its end); actions slowed to the demos' top speed and "
+           "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until its "
+                       "controller has converged, then hands over to the FSA child maximising W sigma_init "
+                       "beta_term(its end); actions slowed to the demos' top speed and "
                        "change, and k steps into a movement to the demos' fastest k steps after standing still, "
                        "clipped to their range, binary channels thresholded at 0.5; lost: 2 steps in a row 50 "
                        "nats below the worst training step",

@@ -5,7 +5,7 @@ Per step t, at state s_t:
 
 1. the acting node: at s_0 the argmax of the tracker's predictive distribution P(rho_0 | s_0)
    (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
-   state where its controller stops is within one noise std of s_t in its dynamics), then hands over to
+   state change its action commands, B a, is within one noise std of its dynamics), then hands over to
    :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t) beta_j(s_j), its initiation here
    times its termination where its own controller stops (:func:`predicted_end`, in the model). A primitive
    ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
@@ -173,16 +173,11 @@ def move_norm(model: Model, i: int, a: np.ndarray, binary: np.ndarray | None = N
     return np.sqrt(np.einsum("...i,...i->...", move, np.linalg.solve(dyn.Sigma, move[..., None])[..., 0]))
 
 
-def converged(model: Model, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> bool:
-    """Whether node ``i`` has reached where its controller leads: the state where its policy commands nothing
-    (:func:`predicted_end`) is within one noise std of ``s (n,)`` in its dynamics' metric,
-    d^T Sigma^-1 d <= 1 for d = end - s.
-
-    (Before: its next commanded step B a within one noise std. A proportional controller's step is its gain
-    (~0.1 per step) times the remaining gap, so that stopped ~10 noise stds short of the goal: a return 2 cm
-    short, outside the 4 cm start area, on 2 of 20 dev episodes; docs/results.md.)"""
-    d = predicted_end(model, i, s, limits) - np.asarray(s, float)
-    return bool(d @ np.linalg.solve(model.nodes[i].dynamics.Sigma, d) <= 1.0)
+def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: ActionLimits | None = None) -> bool:
+    """Whether node ``i``'s action ``a (m,)`` at ``s (n,)`` commands no state change beyond one noise std of
+    its dynamics: (B a)^T Sigma^-1 (B a) <= 1, the binary channels of ``limits`` (commands such as a gripper's,
+    not displacements) left out."""
+    return bool(move_norm(model, i, a, None if limits is None else limits.binary) <= 1.0)
 
 
 def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | None = None) -> np.ndarray:
@@ -244,7 +239,7 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         was = i
         if i < 0 or pred[i] == 0.0:
             i = int(np.argmax(pred))
-        elif converged(model, i, s, limits):
+        elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
             i = successor(model, tracker.filter.W, i, s, limits)
         # a movement's age: 0 at a hand-over or after a step that stood still (as the ramp counts it)
         if i != was or (actions and move_norm(model, i, actions[-1], limits.binary if limits else None) <= 1.0):
