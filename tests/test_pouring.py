@@ -110,7 +110,7 @@ def test_reduced_protocol(tmp_path):
     assert saved["datasets"] == 2 and saved["correct"] + saved["partial"] + saved["incorrect"] == 2
     assert {r["dataset"] for r in doc["per_dataset"]} == {"i0-c0", "i0-c1"}
     # every rule's counts add up to the datasets, and the run's own rule counts as the run does
-    assert set(saved["by_rule"]) == {f"{c}/{p}" for c in ("aic", "bic", "mixed") for p in ("paper", "refit")}
+    assert set(saved["by_rule"]) == {f"{c}/{p}" for c in ("aic", "bic", "mixed") for p in ("paper", "refit", "laplace")}
     assert all(sum(c.values()) == 2 for c in saved["by_rule"].values())
     own = f"{saved['options']['criterion']}/{saved['options']['penalty']}"
     assert own == "mixed/refit" and saved["options"]["preset"] == "recommended"  # the default preset

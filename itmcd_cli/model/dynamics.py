@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from scipy.stats import f as f_dist
 
 from itmcd_cli.model.task import Dynamics, Policy
 
@@ -236,6 +235,8 @@ def goal_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
     varies by +-0.05 within red blocks) enter a grasp's goal next to the block's x, its left-out error 7
     times lower by chance, so the gripper stopped up to 5 cm beside red blocks of other shades and sorted
     nothing (node modification, right model: 5 of 20 dev episodes). Returns ``(coef (c,), intercept)``."""
+    from scipy.stats import f as f_dist  # here: scipy.stats costs ~0.3 s at import, and only init needs it
+
     N, c = X.shape
     chosen: list[int] = []
     rss, coef = _rss(np.ones((N, 1)), y)
