@@ -36,8 +36,9 @@ def _grasp_ends(ds) -> dict[str, list[np.ndarray]]:
     return out
 
 
-def _positives(monkeypatch, ds, followed: bool) -> list[np.ndarray]:
-    """Positive sets of every ``fit_pu`` call of one user init of RG, in call order (term, init per node)."""
+def _positives(monkeypatch, ds, followed: bool):
+    """(positive sets of every ``fit_pu`` call of one user init of RG, in call order: term, init per node;
+    the model)."""
     seen = []
     fit_pu = classifiers.fit_pu
 

@@ -311,6 +311,13 @@ def fit_goal_policy(
     return Policy(K, k, floor_covariance(Sig, floor))
 
 
+def move_norm(dyn: Dynamics, a: np.ndarray) -> np.ndarray:
+    """How far actions ``a (..., m)`` move the state under ``dyn``, in its noise metric: sqrt((B a)^T
+    Sigma^-1 (B a)), ``(...)``."""
+    move = np.asarray(a, float) @ dyn.B.T
+    return np.sqrt(np.einsum("...i,...i->...", move, np.linalg.solve(dyn.Sigma, move[..., None])[..., 0]))
+
+
 def action_effect(dyn: Dynamics) -> np.ndarray:
     """How far a unit of each action moves each state channel under ``dyn``, in that channel's noise stds:
     ``|B_ij| / sqrt(Sigma_ii)``, (n, m)."""

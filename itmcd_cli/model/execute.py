@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from itmcd_cli.model import dynamics
 from itmcd_cli.model.task import Model
 from itmcd_cli.model.tracking import Tracker
 
@@ -165,12 +166,8 @@ def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator 
 def move_norm(model: Model, i: int, a: np.ndarray, binary: np.ndarray | None = None) -> np.ndarray:
     """How far actions ``a (..., m)`` move the state under node ``i``'s dynamics, in its noise metric:
     sqrt((B a)^T Sigma^-1 (B a)), ``(...)``; the ``binary`` channels (commands, not displacements) left out."""
-    dyn = model.nodes[i].dynamics
     a = np.asarray(a, float)
-    if binary is not None:
-        a = np.where(binary, 0.0, a)
-    move = a @ dyn.B.T
-    return np.sqrt(np.einsum("...i,...i->...", move, np.linalg.solve(dyn.Sigma, move[..., None])[..., 0]))
+    return dynamics.move_norm(model.nodes[i].dynamics, a if binary is None else np.where(binary, 0.0, a))
 
 
 def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: ActionLimits | None = None) -> bool:

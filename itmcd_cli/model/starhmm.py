@@ -276,12 +276,10 @@ def _segment_targets(node: Node, steps: Sequence[Steps], paths: Sequence[np.ndar
     """The phase-q segments of the Viterbi ``paths``: ``decel (N_total,)`` (all demos' steps stacked) 1 on each
     segment's steps from its fastest on (speed: the state change its action commands, |B a| in the node's
     noise metric), and each segment's first and last state, ``starts, ends (N_seg, n)`` (the last: s_{b+1})."""
-    Si = np.linalg.inv(node.dynamics.Sigma)
     decel, starts, ends = [], [], []
     for st, p in zip(steps, paths, strict=True):
         f = np.zeros(st.N)
-        move = st.A @ node.dynamics.B.T
-        speed = np.einsum("ti,ij,tj->t", move, Si, move)
+        speed = dynamics.move_norm(node.dynamics, st.A)
         on = np.flatnonzero(np.asarray(p) == q)
         for seg in np.split(on, np.flatnonzero(np.diff(on) > 1) + 1) if on.size else []:
             f[seg[int(np.argmax(speed[seg])):]] = 1.0

@@ -15,15 +15,9 @@ from itmcd_cli.model.task import Model, check_demos, n_params, node_params
 
 
 def refit_params(model: Model, demos_sha256: str | None) -> float:
-    """Parameters of existing nodes re-estimated on the evaluated demos: sum_i share_i k_i.
-
-    ``share_i`` (recorded by ``correct`` in ``model.refit``) is the fraction of node i's EM weight that
-    came from the corrective demos; it counts only when those are the demos being scored.
-    """
-    if not model.refit or model.refit["demos"].get("sha256") != demos_sha256:
-        return 0.0
-    per_node = node_params(model)
-    return float(sum(share * per_node[i] for i, share in model.refit["share"].items() if i in per_node))
+    """Parameters of existing nodes re-estimated on the evaluated demos: sum_i share_i k_i over
+    :func:`refit_shares` (it counts only when those are the demos being scored)."""
+    return float(sum(s * k for k, s in refit_shares(model, demos_sha256)))
 
 
 def refit_shares(model: Model, demos_sha256: str | None) -> tuple[tuple[int, float], ...]:

@@ -42,7 +42,7 @@ class Table:
     refit_shares: dict[str, tuple] | None = None  # (k_i, share_i) of the refitted nodes (penalty "laplace")
 
     def k_eff(self, model: str) -> float:
-        """The k a score uses: eq. 12's k, plus the refitted parameters under the "refit" penalty."""
+        """The k AIC and BIC use: eq. 12's k, plus the refitted parameters under "refit" and "laplace"."""
         return self.k[model] + (self.k_refit[model] if self.k_refit else 0.0)
 
     def k_added(self, model: str) -> int:
