@@ -191,3 +191,74 @@ def test_auto_warns_at_the_lower_edge():
     _, notes, summary = init_gmm(ds, "g", rng=np.random.default_rng(0), components="auto")
     assert summary["components"] == 2
     assert any("edge of the range searched (2..12)" in n for n in notes)
+
+
+# ---------------------------------------------------------------- merging segment types (merge_primitives)
+
+
+def _linear_steps(rng, T, A, B, noise):
+    """One demo of s' = A s + B a + noise: Steps with (T, n) arrays."""
+    n, m = B.shape
+    s = np.zeros((T + 1, n))
+    a = rng.normal(0.0, 1.0, (T, m))
+    for t in range(T):
+        s[t + 1] = A @ s[t] + B @ a[t] + rng.normal(0.0, noise, n)
+    return starhmm.Steps(s[:-1], a, s[1:], np.ones((T, 1)))
+
+
+def test_merge_gains_merge_types_of_one_dynamics_and_keep_different_ones():
+    """Types 0 and 1 are pieces of one linear-Gaussian law, type 2 another law: only (0, 1) gains. Type 3
+    follows the first law again but after type 2, so merging it with 0 or 1 would make the demo use that
+    primitive twice: such pairs are not considered, whatever their fit."""
+    from itmcd_cli.learn.init_gmm import merge_gains
+
+    rng = np.random.default_rng(0)
+    A = np.array([[0.9, 0.1], [0.0, 0.95]])
+    B1, B2 = np.array([[1.0], [0.0]]), np.array([[0.0], [-1.0]])
+    hyper = {**starhmm.DEFAULT_HYPER, "ridge": 0.01}
+    law1, law2 = _linear_steps(rng, 60, A, B1, 0.01), _linear_steps(rng, 60, A, B2, 0.01)
+
+    def demo(*pieces):
+        return [starhmm.Steps(*(np.vstack([getattr(p, f)[sl] for p, sl in pieces]) for f in ("S", "A", "S1")),
+                              np.ones((120, 1)))]
+
+    steps = demo((law1, slice(0, 60)), (law2, slice(0, 60)))
+    scales = starhmm.Scales.of(steps, hyper)
+    gains = merge_gains([np.array([0] * 30 + [1] * 30 + [2] * 60)], steps, scales, hyper)
+    assert [(a, b) for _, a, b in gains] == [(0, 1)]
+    # the same steps with the first law's second half after the other law's: merging 3 with 0 would be a revisit
+    steps2 = demo((law1, slice(0, 30)), (law2, slice(0, 60)), (law1, slice(30, 60)))
+    assert merge_gains([np.array([0] * 30 + [2] * 60 + [3] * 30)], steps2, scales, hyper) == []
+
+
+def _push_init(op: str, seed: int, merge: bool = True, structure: str = "all"):
+    from itmcd_cli import api
+
+    ds = _push_set(op, 4, 1000 * seed + 1)
+    hyper = {**api.get_preset(None).hyper, "merge_primitives": merge}
+    return init_gmm(ds, "g", rng=np.random.default_rng(seed), components="auto", hyper=hyper, structure=structure)
+
+
+@pytest.mark.parametrize("op, seed", [("alice", 0), ("bob", 1), ("carol", 2)])
+def test_auto_with_merging_finds_the_three_phases_of_the_push_task(op, seed):
+    """4 demos of reach -> push -> retract by each operator: the GMM cuts them into 8-10 pieces, merging by
+    BIC leaves 3 nodes. Fitted left to right, they are one per phase (the most used node of each labelled
+    phase, in order); EM with every transition may re-use the reach node for the retract (carol, seed 2)."""
+    from itmcd_cli.sim import reach
+
+    _, _, summary = _push_init(op, seed)
+    assert summary["segment_types"] > 3 and summary["merges"]
+    assert summary["nodes"] == 3
+    model, _, summary = _push_init(op, seed, structure="forward")
+    assert summary["nodes"] == 3 and model.kappa == 3
+    eps = reach.generate(op, 4, 1000 * seed + 1)
+    paths = per_step_nodes(model, [Demo(e.id, e.t, e.states, e.actions) for e in eps])
+    lab = np.concatenate([np.array(e.labels[:-1]) for e in eps])
+    node = np.concatenate(paths)
+    main = [int(np.bincount(node[lab == phase], minlength=3).argmax()) for phase in ("reach", "push", "retract")]
+    assert main == [0, 1, 2]
+
+
+def test_without_merging_auto_over_segments_the_push_task():
+    _, _, summary = _push_init("alice", 0, merge=False)
+    assert summary["merges"] == [] and summary["nodes"] > 3

@@ -15,7 +15,7 @@ from itmcd_cli.model.starhmm import DEFAULT_HYPER
 
 RECOMMENDED = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50, "initiation_followed": True}
 PAPER = {"ridge": 1e-6, "min_phase": 0.0, "anomaly_margin": 0.0, "anomaly_heldout": False, "drop_variants": False,
-         "likelihood": "dynamics", "initiation_followed": False}
+         "likelihood": "dynamics", "initiation_followed": False, "merge_primitives": False}
 TASK = Path(__file__).resolve().parents[1] / "data" / "blocksort" / "tasks" / "R.yaml"
 
 

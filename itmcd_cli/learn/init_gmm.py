@@ -6,16 +6,21 @@
    again, and a note warns when the final choice is still at an end of the range searched. (Choosing by
    the held-out likelihood of each demo left out was measured and not taken: on 4 pushing demos it fell
    from -9 nats per point at 2 components to -1130 at 12, dominated by a few held-out points in the
-   near-degenerate directions of (s, a), so it chose 2 components for 3 phases.) A merge rule for
-   segment types whose dynamics cannot be told apart was tried and not kept: a likelihood-ratio test
-   (1% level) left 5-8 nodes on 4 demos of a 3-phase pushing task, a BIC version merged to 2 (the pieces
-   of one phase are different linear fits of its non-linear distance features).
+   near-degenerate directions of (s, a), so it chose 2 components for 3 phases.)
 2. Per-step labels: the most responsible component of each step.
 3. Smoothing into a segmentation: a run of one label shorter than ``min_steps`` steps is absorbed by a
    neighbouring run (the shortest run first; it joins the neighbour whose component gives its points
    the higher summed log-density), repeated until every run is at least ``min_steps`` long (or a demo
    is a single run). ``min_steps`` defaults to ``MIN_DURATION_S`` seconds at the demo set's rate.
    Components left with too few steps to fit dynamics (``n + m + 1``) are then absorbed the same way.
+3b. Merging (hyper-parameter ``merge_primitives``, off in both presets): a GMM over (s, a) cuts a
+   movement into pieces along its path, so 4 demos of a 3-phase pushing task gave 6-14 nodes.
+   :func:`merge_primitives` merges segment types whose emissions one linear-Gaussian node explains,
+   pair by pair, by BIC (see there); a merge that would make a demo use a primitive twice (reach and
+   retract share their free-motion dynamics) is not considered. On the pushing task it leaves 3 nodes;
+   on the pouring task it merges 7-9 nodes into 3-4 (short phases such as a grasp share the dynamics of
+   their neighbours and carry few steps against a node's ~200 parameters), and the corrections there
+   need the finer primitives (docs/choices.md 21), so it is not on by default.
 4. Initial node parameters: one node per remaining component, from an M-step over the hard segmentation
    (gamma = the labels, a termination where a run ends, an entry where one starts): dynamics by least
    squares on the node's steps, termination and initiation classifiers as in EM's M-step.
@@ -36,8 +41,8 @@ from dataclasses import replace
 import numpy as np
 
 from itmcd_cli.errors import ItmcdError
-from itmcd_cli.model import fsa, kernels, mixture, starhmm
-from itmcd_cli.model.task import Dynamics, Features, Model, Node
+from itmcd_cli.model import dynamics, fsa, kernels, mixture, starhmm
+from itmcd_cli.model.task import Dynamics, Features, Model, Node, policy_params
 
 AUTO_COMPONENTS = range(2, 13)  # component counts tried by BIC with ``components="auto"``
 AUTO_MAX_COMPONENTS = 48        # the range is widened up to this when the choice is at its upper end
@@ -171,6 +176,88 @@ def choose_components(X: np.ndarray, rng: np.random.Generator) -> tuple[object, 
         hi = min(2 * hi, cap)
 
 
+# ---------------------------------------------------------------- merging segment types (step 3b)
+
+
+def _runs_of(lab: np.ndarray, c: int) -> int:
+    return sum(1 for r in fsa.runs(lab) if r[0] == c)
+
+
+def _first_use_labels(labels: list[np.ndarray]) -> tuple[list[np.ndarray], int]:
+    """Labels renumbered 0..K-1 in order of first use (the order :func:`forward_transitions` assumes)."""
+    remap = {c: i for i, c in enumerate(_order_of_use(labels))}
+    return [np.array([remap[int(c)] for c in lab], dtype=np.int64) for lab in labels], len(remap)
+
+
+def merge_gains(labels: list[np.ndarray], steps, scales: starhmm.Scales, hyper: dict) -> list[tuple[float, int, int]]:
+    """BIC gains of merging two segment types, ``[(gain, a, b)]`` with gain > 0, best first.
+
+    For each type, and for each pair (a, b), one node's emission (the dynamics, and under the joint
+    likelihood the policy) is fitted to its steps as in EM's M-step (same ridge and covariance floor) and
+    its log-likelihood L summed over them. gain = k/2 ln N - (L_a + L_b - L_ab): the parameters one node
+    fewer saves (k: one node's dynamics (+ policy) parameters; N: all steps) against the log-likelihood the
+    merged fit loses. Pairs whose merge would give some demo more runs of the merged type than it has of
+    a or of b (a new revisit) are left out. ``labels``: per demo (N_d,) over the steps of ``steps``.
+    """
+    S = np.vstack([st.S for st in steps])
+    A = np.vstack([st.A for st in steps])
+    S1 = np.vstack([st.S1 for st in steps])
+    lab = np.concatenate(labels)
+    joint = starhmm.is_joint(hyper)
+    types = sorted({int(c) for c in lab})
+    pairs = [(a, b) for i, a in enumerate(types) for b in types[i + 1:]
+             if all(_runs_of(np.where(x == b, a, x), a) <= max(_runs_of(x, a), _runs_of(x, b)) for x in labels)]
+    if not pairs:
+        return []
+    masks = [lab == c for c in types] + [(lab == a) | (lab == b) for a, b in pairs]
+    W = np.column_stack(masks).astype(float)
+    dyns, pols = dynamics.fit_dynamics_nodes(S, A, S1, W, floor=scales.floor, ridge=hyper["ridge"],
+                                             offset=hyper["offset"], col_scale=scales.col_scale,
+                                             action_floor=scales.action_floor if joint else None)
+    ok = np.array([d is not None and (not joint or p is not None) for d, p in zip(dyns, pols, strict=True)])
+    if not ok.any():
+        return []
+    fitted = [j for j in range(len(masks)) if ok[j]]
+    ll = dynamics.log_emission([dyns[j] for j in fitted], S, A, S1)
+    if joint:
+        ll = ll + dynamics.log_policy([pols[j] for j in fitted], S, A)
+    L = np.full(len(masks), np.nan)
+    L[fitted] = (ll * W[:, fitted]).sum(axis=0)
+    single = dict(zip(types, L[:len(types)], strict=True))
+    n, m = S.shape[1], A.shape[1]
+    k = dyns[fitted[0]].n_params + (policy_params(n, m) if joint else 0)
+    half_pen = 0.5 * k * np.log(len(S))
+    gains = [(float(half_pen - (single[a] + single[b] - L[len(types) + j])), a, b) for j, (a, b) in enumerate(pairs)]
+    # a type (or pair) too few steps to fit (Viterbi may leave one a few steps) has no gain: NaN drops out
+    return sorted((g for g in gains if g[0] > 0), key=lambda g: (-g[0], g[1], g[2]))
+
+
+def merge_primitives(base: Model, labels: list[np.ndarray], steps, scales: starhmm.Scales, hyper: dict,
+                     mins: list[int]) -> tuple[list[np.ndarray], list[list[int]]]:
+    """Step 3b: fit the segmentation by a left-to-right EM, re-segment by Viterbi, merge the pair of types
+    with the best :func:`merge_gains` gain; repeat until no pair gains. The left-to-right structure
+    keeps EM from re-using one type for two phases between merges. Returns the final segmentation
+    (per demo (N_d,), types 0..K-1 in order of first use) and the merges made ([a, b], in the numbering
+    of their round)."""
+    n, m = base.n, base.m
+    merges: list[list[int]] = []
+    while True:
+        labels, K = _first_use_labels(labels)
+        structure = forward_transitions(K)
+        placeholders = tuple(_placeholder(i, n, m) for i in range(K))
+        nodes0 = starhmm.m_step(placeholders, structure, steps, hard_posteriors(labels, K), hyper, scales)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the final EM reports its own warnings
+            res = starhmm.fit_em(nodes0, structure, steps, hyper)
+        labels, K = _first_use_labels([p for p, _ in starhmm.viterbi(res.nodes, structure, steps, mins)])
+        gains = merge_gains(labels, steps, scales, hyper)
+        if not gains:
+            return labels, merges
+        _, a, b = gains[0]
+        merges.append([a, b])
+        labels = [np.where(lab == b, a, lab) for lab in labels]
+
+
 # ---------------------------------------------------------------- the method
 
 
@@ -216,6 +303,11 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
                  hyper=dict(hyper))
     steps = starhmm.prepare(base, demos)
     scales = starhmm.Scales.of(steps, hyper)
+    mins = starhmm.phase_steps(demos, hyper["min_phase"])
+    segment_types = int(max(int(lab.max()) for lab in labels)) + 1
+    merges: list[list[int]] = []
+    if hyper["merge_primitives"]:
+        labels, merges = merge_primitives(base, labels, steps, scales, hyper, mins)
     K = int(max(int(lab.max()) for lab in labels)) + 1
     base = base.with_(nodes=tuple(_placeholder(i, n, m) for i in range(K)))
     structure = all_transitions(K) if structure == "all" else forward_transitions(K)
@@ -225,13 +317,13 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
         warnings.simplefilter("always")
         res = starhmm.fit_em(nodes0, structure, steps, hyper)
     notes += [str(c.message) for c in caught]
-    mins = starhmm.phase_steps(demos, hyper["min_phase"])
     paths = [p for p, _ in starhmm.viterbi(res.nodes, structure, steps, mins)]
     if any(p.size and p[0] < 0 for p in paths):
         raise ItmcdError("a demo has zero likelihood under the fitted STARHMM", where=where)
     model = fsa_from_paths(base, res.nodes, steps, paths, scales)
     seqs = model_sequences(paths)
-    summary = {"components": int(len(gmm.weights)), "segments_nodes": K, "min_steps": min_steps,
+    summary = {"components": int(len(gmm.weights)), "segment_types": segment_types, "merges": merges,
+               "segments_nodes": K, "min_steps": min_steps,
                "nodes": model.kappa, "iterations": res.n_iter, "converged": res.converged,
                "loglik_trace": res.loglik_history,
                "sequences": {d.id: seq for d, seq in zip(demos, seqs, strict=True)}}

@@ -40,6 +40,7 @@ DEFAULT_HYPER = {
     "likelihood": "dynamics",  # "dynamics": the paper's emission; "joint": + each node's policy density
     "drop_variants": False,  # correct: a new node starting and ending where an existing one does is not new
     "initiation_followed": False,  # user init: initiation positives are the parents' goals this node followed
+    "merge_primitives": False,  # GMM init: merge segment types one node's emission explains (BIC)
 }
 
 

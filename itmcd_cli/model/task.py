@@ -80,6 +80,16 @@ class Policy:
     k: np.ndarray
     Sigma: np.ndarray
 
+    @property
+    def n_params(self) -> int:
+        m, n = self.K.shape
+        return policy_params(n, m)
+
+
+def policy_params(n: int, m: int) -> int:
+    """Free parameters of a policy over n states and m actions: K, k and Sigma, m(n + 1) + m(m + 1)/2."""
+    return m * (n + 1) + m * (m + 1) // 2
+
 
 @dataclass(frozen=True)
 class Node:
@@ -178,7 +188,7 @@ def node_params(model: Model) -> dict[int, int]:
     """
     eta = etas([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
-    pol = model.m * (model.n + 1) + model.m * (model.m + 1) // 2 if likelihood_of(model.hyper) == "joint" else 0
+    pol = policy_params(model.n, model.m) if likelihood_of(model.hyper) == "joint" else 0
     return {nd.id: eta[nd.id] * 2 * d + nd.dynamics.n_params + pol for nd in model.nodes}
 
 
