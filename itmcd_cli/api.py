@@ -652,13 +652,14 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
     step the tracker's predictive phase acts with its node's policy (its mean; ``stochastic``: a draw); an
     episode ends on success, on the time limit or ``lost`` (:mod:`itmcd_cli.model.execute`). The lost
     threshold is the lowest best-node log emission of any step of ``demos`` (default: the demo sets the model
-    was trained on, when they can be read) minus ``lost_margin`` nats; without demos only impossible steps
-    are lost. The same demos give the executed actions' limits (:class:`itmcd_cli.model.execute.ActionLimits`:
+    was trained on, when they can be read), in sample or with each demo left out of its nodes' fit
+    (:func:`itmcd_cli.model.execute.lost_calibration`), minus ``lost_margin`` nats; without demos only
+    impossible steps are lost. The same demos give the executed actions' limits (:class:`itmcd_cli.model.execute.ActionLimits`:
     each channel clipped to its training range, binary 0/1 channels thresholded at 0.5; ``raw_actions``: the
     policy's output as it is). Writes ``out/report.json`` (schemas/rollout.schema.json), per episode
     ``episode_<seed>.npz`` (states, actions, phase) and ``timeline_<seed>.png``."""
     from itmcd_cli.io.files import validate
-    from itmcd_cli.model.execute import ActionLimits, execute, lowest_best_emission
+    from itmcd_cli.model.execute import ActionLimits, execute, lost_calibration
     from itmcd_cli.model.task import check_demos
     from itmcd_cli.sim.env import ENVIRONMENTS
 
@@ -700,7 +701,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
             ds = read_demoset(p)
             check_demos(m, ds, f"{p}/manifest.yaml")
             train += [d for d in ds.demos if d.steps >= 2]
-        threshold = lowest_best_emission(m, train) - float(lost_margin)
+        threshold = lost_calibration(m, train) - float(lost_margin)
         if not raw_actions:
             limits = ActionLimits.of((d.actions for d in train), m)
     else:

@@ -379,3 +379,76 @@ def test_segment_policy_drives_the_gripper_to_the_block():
 
     assert np.all(final_distance(goal) < bs.GRASP_RADIUS)
     assert np.median(final_distance(plain)) > bs.GRASP_RADIUS
+
+
+# ---------------------------------------------------------------- calibrating 'lost' on held-out demos
+
+
+def _chain_demos(noise_scale: float = 1.0, n: int = 4, seed: int = 0):
+    """Demos of the known 3-node chain (sample.example_chain); ``noise_scale`` widens the last demo's dynamics
+    noise (an operator the others do not predict)."""
+    from itmcd_cli.model import starhmm
+    from itmcd_cli.model.demos import Demo
+    from itmcd_cli.model.sample import example_chain, sample_demo
+
+    chain = example_chain()
+    st = starhmm.fsa_structure(chain)
+    rng = np.random.default_rng(seed)
+    demos = []
+    for i in range(n):
+        m = chain if i < n - 1 else chain.with_(nodes=tuple(
+            replace(nd, dynamics=replace(nd.dynamics, Sigma=nd.dynamics.Sigma * noise_scale ** 2)) for nd in chain.nodes))
+        s, a, _ = sample_demo(m, st, np.array([0.0, 0.0]), 300, rng, stop_at=2)
+        demos.append(Demo(f"d{i}", np.arange(len(s)) * 0.05, s, a))
+    return chain, demos
+
+
+def test_heldout_worst_step_refits_each_node_without_the_demo():
+    """Against a direct computation: per demo, each node's dynamics fitted by the single-node least squares on
+    the other demos' Viterbi steps of that node; then the demo's worst best-node step."""
+    from itmcd_cli.model import dynamics, starhmm
+    from itmcd_cli.model.execute import heldout_lowest_best_emission
+
+    chain, demos = _chain_demos()
+    hyper = starhmm.hyper_of(chain)
+    steps = starhmm.prepare(chain, demos)
+    paths = [p for p, _ in starhmm.viterbi(chain.nodes, starhmm.fsa_structure(chain), steps)]
+    scales = starhmm.Scales.of(steps, hyper)
+    worst = np.inf
+    for d in range(len(demos)):
+        others = [j for j in range(len(demos)) if j != d]
+        S, A, S1 = (np.vstack([getattr(steps[j], f) for j in others]) for f in ("S", "A", "S1"))
+        lab = np.concatenate([paths[j] for j in others])
+        dyns = [dynamics.fit_dynamics(S, A, S1, (lab == q).astype(float), floor=scales.floor, ridge=hyper["ridge"],
+                                      offset=hyper["offset"], col_scale=scales.col_scale) or nd.dynamics
+                for q, nd in enumerate(chain.nodes)]
+        st = steps[d]
+        worst = min(worst, float(dynamics.log_emission(dyns, st.S, st.A, st.S1).max(axis=1).min()))
+    assert heldout_lowest_best_emission(chain, demos) == pytest.approx(worst, rel=1e-9, abs=1e-9)
+
+
+def test_lost_calibration_reaches_below_a_demo_the_others_do_not_predict():
+    """A last demo with 4x the dynamics noise: in sample the (true) model scores its steps as they are; its
+    nodes refitted on the other demos score them no better, and the calibration is the smaller of the two.
+    With the noisy demo left out of the set entirely, the calibration is much higher: it is that demo's
+    worst step which sets it."""
+    from itmcd_cli.model.execute import heldout_lowest_best_emission, lost_calibration, lowest_best_emission
+
+    chain, demos = _chain_demos(noise_scale=4.0)
+    cal = lost_calibration(chain, demos)
+    assert cal == min(lowest_best_emission(chain, demos), heldout_lowest_best_emission(chain, demos))
+    assert heldout_lowest_best_emission(chain, demos) < lowest_best_emission(chain, demos[:-1])
+    assert lost_calibration(chain, demos[:-1]) > cal + 10.0
+
+
+def test_rollout_threshold_is_the_calibration_minus_the_margin(model_file, tmp_path):
+    from itmcd_cli.io.demoset import read_demoset
+    from itmcd_cli.io.model_file import read_model
+    from itmcd_cli.model.execute import lost_calibration
+
+    ds = api.simulate("blocksort", "red", n=3, seed=1, out=tmp_path / "rec", fmt="csv")
+    demos = api.ingest(sorted(Path(ds).glob("*.csv")), mapping=Path(ds) / "mapping.yaml", out=tmp_path / "d").out
+    res = api.rollout(model_file, scenario="red", n=1, seed=0, out=tmp_path / "ro", demos=demos, pictures=False,
+                      lost_margin=7.0)
+    expected = lost_calibration(read_model(model_file), [d for d in read_demoset(demos).demos if d.steps >= 2]) - 7.0
+    assert res.report["lost_threshold"] == pytest.approx(expected)

@@ -23,8 +23,8 @@ Per step t, at state s_t:
 The episode ends with ``success`` (the environment's test), ``timeout`` (its time limit), or ``lost``: no node
 explains the observed transitions of :data:`LOST_STEPS` consecutive steps, i.e. the largest per-node log
 emission of each, max_i log p(s_{t+1} | s_t, a_t, rho_t = i), is below ``lost_threshold`` (nats; the caller
-derives it from the training demos: the lowest such value on any training step, minus a margin), or the step
-is impossible under every phase the FSA allows (the forward pass's probability 0).
+derives it from the training demos, :func:`lost_calibration`, minus a margin), or the step is impossible under
+every phase the FSA allows (the forward pass's probability 0).
 """
 
 from __future__ import annotations
@@ -215,6 +215,46 @@ def lowest_best_emission(model: Model, demos) -> float:
         rep = tracker.replay(d.states, d.actions)
         worst = min(worst, float(rep.log_emit.max(axis=1).min()))
     return worst
+
+
+def heldout_lowest_best_emission(model: Model, demos) -> float:
+    """min over ``demos`` (objects with ``states (T, n)``, ``actions (T, m)``; at least 2) of the worst step of
+    demo d under the model's nodes refitted without d: max_i log emission, each node's dynamics (and, under the
+    joint likelihood, policy) re-estimated as in EM's M-step on the steps of the other demos that the model's
+    Viterbi path gives it (a node no other demo uses keeps its own). The worst step of a demo the model did not
+    see: an in-sample minimum flags new demos of the demonstrator's own as unexplained (nats)."""
+    from itmcd_cli.model import starhmm
+
+    hyper = starhmm.hyper_of(model)
+    steps = starhmm.prepare(model, demos)
+    paths = [p for p, _ in starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), steps)]
+    scales = starhmm.Scales.of(steps, hyper)
+    S, A, S1 = (np.vstack([getattr(st, f) for st in steps]) for f in ("S", "A", "S1"))
+    onehot = np.zeros((len(S), model.kappa))
+    onehot[np.arange(len(S)), np.concatenate(paths)] = 1.0
+    demo_of = np.repeat(np.arange(len(steps)), [st.N for st in steps])
+    joint = starhmm.is_joint(hyper)
+    worst = np.inf
+    for d, st in enumerate(steps):
+        dyns, pols = dynamics.fit_dynamics_nodes(
+            S, A, S1, onehot * (demo_of != d)[:, None], floor=scales.floor, ridge=hyper["ridge"],
+            offset=hyper["offset"], col_scale=scales.col_scale, action_floor=scales.action_floor if joint else None)
+        dyns = [f if f is not None else nd.dynamics for f, nd in zip(dyns, model.nodes, strict=True)]
+        le = dynamics.log_emission(dyns, st.S, st.A, st.S1)
+        if joint:
+            pols = [f if f is not None else nd.policy for f, nd in zip(pols, model.nodes, strict=True)]
+            le = le + dynamics.log_policy(pols, st.S, st.A)
+        worst = min(worst, float(le.max(axis=1).min()))
+    return worst
+
+
+def lost_calibration(model: Model, demos) -> float:
+    """The worst step the model explains in its training demos, in sample or held out: the smaller of
+    :func:`lowest_best_emission` and :func:`heldout_lowest_best_emission` (nats). Minus a 50-nat margin, the
+    in-sample minimum alone flagged 12 of 220 new demonstrator demos as lost (2 consecutive steps below it;
+    the selected models of `make reproduce-rollouts`), this 5; a model corrected from one demo gained most:
+    leaving that demo out shows how little of it the other demos explain (docs/choices.md 19 d)."""
+    return min(lowest_best_emission(model, demos), heldout_lowest_best_emission(model, demos))
 
 
 def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool = False,
