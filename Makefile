@@ -73,8 +73,9 @@ reproduce-rollouts: $(PLOTS)
 # The same on models and episodes not used while building the executor, each round run once after what it
 # tests was committed: round 1 (model seed 1, episode seeds 1000-1019) -> results/rollouts-fresh.*; round 2
 # (model seed 2, episodes 2000-2019, after the followed-goal initiation and the executor fixes) ->
-# results/rollouts-fresh2.*.
-RROUND ?= 2
+# results/rollouts-fresh2.*; round 3 (model seed 3, episodes 3000-3019, after the held-out 'lost'
+# calibration) -> results/rollouts-fresh3.*.
+RROUND ?= 3
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
