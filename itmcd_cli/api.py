@@ -654,7 +654,8 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
     threshold is the lowest best-node log emission of any step of ``demos`` (default: the demo sets the model
     was trained on, when they can be read), in sample or with each demo left out of its nodes' fit
     (:func:`itmcd_cli.model.execute.lost_calibration`), minus ``lost_margin`` nats; without demos only
-    impossible steps are lost. The same demos give the executed actions' limits (:class:`itmcd_cli.model.execute.ActionLimits`:
+    impossible steps are lost. The same demos give the executed actions' limits
+    (:class:`itmcd_cli.model.execute.ActionLimits`:
     each channel clipped to its training range, binary 0/1 channels thresholded at 0.5; ``raw_actions``: the
     policy's output as it is). Writes ``out/report.json`` (schemas/rollout.schema.json), per episode
     ``episode_<seed>.npz`` (states, actions, phase) and ``timeline_<seed>.png``."""

@@ -396,8 +396,9 @@ def _chain_demos(noise_scale: float = 1.0, n: int = 4, seed: int = 0):
     rng = np.random.default_rng(seed)
     demos = []
     for i in range(n):
-        m = chain if i < n - 1 else chain.with_(nodes=tuple(
-            replace(nd, dynamics=replace(nd.dynamics, Sigma=nd.dynamics.Sigma * noise_scale ** 2)) for nd in chain.nodes))
+        wide = tuple(replace(nd, dynamics=replace(nd.dynamics, Sigma=nd.dynamics.Sigma * noise_scale ** 2))
+                     for nd in chain.nodes)
+        m = chain if i < n - 1 else chain.with_(nodes=wide)
         s, a, _ = sample_demo(m, st, np.array([0.0, 0.0]), 300, rng, stop_at=2)
         demos.append(Demo(f"d{i}", np.arange(len(s)) * 0.05, s, a))
     return chain, demos
