@@ -128,9 +128,7 @@ def init_new_nodes(
     sub = mixture.fit_gmm(X_corr[idx], n_new, rng)
     lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
     steps = starhmm.prepare(model, corr_demos)
-    S = np.vstack([st.S for st in steps])
-    A = np.vstack([st.A for st in steps])
-    S1 = np.vstack([st.S1 for st in steps])
+    S, A, S1 = starhmm.stacked(steps)
     Phi = np.vstack([st.Phi for st in steps])
     first_id = max(nd.id for nd in model.nodes) + 1
     nodes = []

@@ -199,9 +199,7 @@ def merge_gains(labels: list[np.ndarray], steps, scales: starhmm.Scales, hyper: 
     merged fit loses. Pairs whose merge would give some demo more runs of the merged type than it has of
     a or of b (a new revisit) are left out. ``labels``: per demo (N_d,) over the steps of ``steps``.
     """
-    S = np.vstack([st.S for st in steps])
-    A = np.vstack([st.A for st in steps])
-    S1 = np.vstack([st.S1 for st in steps])
+    S, A, S1 = starhmm.stacked(steps)
     lab = np.concatenate(labels)
     joint = starhmm.is_joint(hyper)
     types = sorted({int(c) for c in lab})

@@ -229,7 +229,7 @@ def heldout_lowest_best_emission(model: Model, demos) -> float:
     steps = starhmm.prepare(model, demos)
     paths = [p for p, _ in starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), steps)]
     scales = starhmm.Scales.of(steps, hyper)
-    S, A, S1 = (np.vstack([getattr(st, f) for st in steps]) for f in ("S", "A", "S1"))
+    S, A, S1 = starhmm.stacked(steps)
     onehot = np.zeros((len(S), model.kappa))
     onehot[np.arange(len(S)), np.concatenate(paths)] = 1.0
     demo_of = np.repeat(np.arange(len(steps)), [st.N for st in steps])

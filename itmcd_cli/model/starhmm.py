@@ -72,6 +72,11 @@ class Steps:
         return self.S.shape[0]
 
 
+def stacked(steps: Sequence[Steps]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every demo's steps one after another: ``S (N, n)``, ``A (N, m)``, ``S1 (N, n)``."""
+    return tuple(np.vstack([getattr(st, f) for st in steps]) for f in ("S", "A", "S1"))
+
+
 def prepare(model: Model, demos) -> list[Steps]:
     """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2, under the model's
     likelihood setting."""
@@ -185,8 +190,7 @@ class Scales:
 
     @staticmethod
     def of(steps: Sequence[Steps], hyper: dict) -> Scales:
-        S = np.vstack([st.S for st in steps])
-        A = np.vstack([st.A for st in steps])
+        S, A, _ = stacked(steps)
         floor = dynamics.increment_floor([(st.S, st.A, st.S1) for st in steps], hyper["cov_floor"])
         return Scales(floor, dynamics.regressor_scale(S, A, hyper["offset"]),
                       dynamics.action_floor(A, hyper["cov_floor"]))
@@ -210,9 +214,7 @@ def m_step(
     free = np.asarray(structure.free, bool)
     joint = _joint(steps, hyper)
     kappa = len(nodes)
-    S = np.vstack([st.S for st in steps])
-    A = np.vstack([st.A for st in steps])
-    S1 = np.vstack([st.S1 for st in steps])
+    S, A, S1 = stacked(steps)
     Phi = np.vstack([st.Phi for st in steps])
     gamma = np.vstack([p.gamma for p in posts])
     enter = np.vstack([p.enter_post for p in posts])

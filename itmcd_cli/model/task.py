@@ -80,11 +80,6 @@ class Policy:
     k: np.ndarray
     Sigma: np.ndarray
 
-    @property
-    def n_params(self) -> int:
-        m, n = self.K.shape
-        return policy_params(n, m)
-
 
 def policy_params(n: int, m: int) -> int:
     """Free parameters of a policy over n states and m actions: K, k and Sigma, m(n + 1) + m(m + 1)/2."""
