@@ -34,6 +34,7 @@ for seed in seeds:
     main = [int(np.bincount(node[lab == ph]).argmax()) for ph in ("reach", "push", "retract")]
     nodes.append(summ["nodes"])
     good.append(main == [0, 1, 2])
+    revisits = sum(len(q) != len(set(q)) for q in seqs)
     print(seed, op, "components", summ["components"], "types", summ["segment_types"], "merges", len(summ["merges"]),
-          "nodes", summ["nodes"], "revisiting demos", sum(len(q) != len(set(q)) for q in seqs), "phases", main, flush=True)
+          "nodes", summ["nodes"], "revisiting demos", revisits, "phases", main, flush=True)
 print(f"3 nodes in {sum(k == 3 for k in nodes)} of {len(nodes)}; phases one per node in {sum(good)} of {len(good)}")
