@@ -254,8 +254,9 @@ def init_cmd(
     if method == Method.gmm:
         rng = s.get("components_range")
         searched = f" of {rng[0]}..{rng[1]} by BIC" if rng else ""
-        tail = (f" (GMM {s['components']} components{searched}; {s['segments_nodes']} segment types, "
-                f"{m.kappa} nodes after the merge; EM {s['iterations']} iterations"
+        merged = f", {s['segments_nodes']} after merging primitives" if s.get("merges") else ""
+        tail = (f" (GMM {s['components']} components{searched}; {s['segment_types']} segment types{merged}, "
+                f"{m.kappa} nodes in the FSA; EM {s['iterations']} iterations"
                 f"{'' if s['converged'] else ', not converged'})")
     elif s:
         tail = f", EM {s['iterations']} iterations"

@@ -262,3 +262,16 @@ def test_auto_with_merging_finds_the_three_phases_of_the_push_task(op, seed):
 def test_without_merging_auto_over_segments_the_push_task():
     _, _, summary = _push_init("alice", 0, merge=False)
     assert summary["merges"] == [] and summary["nodes"] > 3
+
+
+def test_cli_merges_primitives_when_asked(tmp_path):
+    """`itmcd init --method gmm --hyper merge_primitives=true` on push demos: the model records the setting and
+    the output line says how many segment types merging left."""
+    with output_dir(tmp_path / "demos") as tmp:
+        write_demoset(tmp, _push_set("alice", 4, 1))
+    cmd = [sys.executable, "-m", "itmcd_cli", "init", "--method", "gmm", "--demos", str(tmp_path / "demos"),
+           "--name", "G", "--out", str(tmp_path / "m"), "--hyper", "merge_primitives=true"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "3 after merging primitives, 3 nodes in the FSA" in r.stdout
+    assert read_model(tmp_path / "m" / "model.yaml").hyper["merge_primitives"] is True
