@@ -606,3 +606,30 @@ def test_same_role_finds_a_new_node_that_starts_and_ends_where_an_existing_one_d
     assert corrections.same_role(model, nodes, steps, whole, [3]) == {}
     unused = [ph.copy() for ph in phases]
     assert corrections.same_role(model, nodes, steps, unused, [3]) == {}
+
+
+def test_a_correction_fits_new_nodes_under_the_models_floors(tmp_path):
+    """A fast operator's model (push task, bob) corrected with a slow operator's demos (carol): every node of the
+    `add1` candidate — the new one included — has Sigma >= the covariance floor of the prior demos, the scale
+    the model's own nodes were fitted under. Recomputed on prior + corrective demos, the floor would be ~27%
+    lower (carol's increments are smaller) and the new node would sit below the others' floor."""
+    from itmcd_cli import api
+    from itmcd_cli.experiments import sametask
+    from itmcd_cli.model import dynamics
+
+    spec = tmp_path / "task.yaml"
+    spec.write_text(yaml.safe_dump(sametask.task_spec(), sort_keys=False))
+    sets = {}
+    for tag, op, n, seed in (("init", "bob", 4, 1001), ("same", "carol", 2, 1002)):
+        rec = api.simulate("push", op, n=n, seed=seed, out=tmp_path / "rec" / tag)
+        sets[tag] = api.ingest(sorted(rec.glob("*.mcap")), mapping=rec / "mapping.yaml", out=tmp_path / tag).out
+    model = api.init(sets["init"], out=tmp_path / "m", method="user", task=spec, name="initial", seed=1).model
+    prior, corrective = api.read_demoset(sets["init"]), api.read_demoset(sets["same"])
+    hyper = starhmm.hyper_of(model)
+    floor = starhmm.Scales.of(starhmm.prepare(model, prior.demos), hyper).floor
+    pooled = starhmm.Scales.of(starhmm.prepare(model, list(prior.demos) + list(corrective.demos)), hyper).floor
+    assert np.all(pooled[floor > 0] < 0.9 * floor[floor > 0])  # the case the rule is for
+    base = corrections.base_gmm(model, prior.demos, 1)
+    cand, _ = corrections.run_candidate(model, prior, corrective, corrections.Candidate(False, False, 1), 1, base)
+    assert cand.kappa == model.kappa + 1
+    assert all(dynamics.above_floor(nd.dynamics.Sigma, floor) for nd in cand.nodes)

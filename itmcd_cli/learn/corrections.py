@@ -282,7 +282,9 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
     train = list(prior.demos) + list(corrective.demos)
     with threadpool_limits(1):  # identical arithmetic in any process layout (--jobs N, Dask)
         steps = starhmm.prepare(model, train)
-        scales = starhmm.Scales.of(steps, hyper)
+        # the model's scales (floors, ridge standardisation): from the demos it was trained on, so that old and new
+        # nodes are bounded alike (docs/choices.md 22)
+        scales = starhmm.Scales.of(starhmm.prepare(model, prior.demos), hyper)
         structure = candidate_structure(model, cand)
         nodes0 = tuple(model.nodes)
         notes: dict = {}
@@ -291,7 +293,7 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
             new_nodes, gmm, notes = init_new_nodes(model, prior.demos, corrective.demos, cand.n_new, rng, hyper,
                                                    scales, base)
             nodes0 = nodes0 + tuple(new_nodes)
-        res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback)
+        res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback, scales=scales)
         updated, sequences, variants = update_fsa(model, res.nodes, structure, corrective.demos, cand.name, scales)
     if cand.n_new:
         notes["new_nodes_kept"] = updated.kappa - model.kappa  # the others no corrective path used

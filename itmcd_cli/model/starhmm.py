@@ -323,9 +323,8 @@ def project_onto_floor(nodes: Sequence[Node], free: np.ndarray, scales: Scales, 
     """Free nodes' Sigma (and, with the ``joint`` likelihood, their policies' Sigma) moved onto
     {Sigma >= diag(floor)} (the M-step's feasible set), others unchanged.
 
-    The floors come from this run's data, so a node fitted earlier on other data (``correct`` refitting
-    an existing node on prior + corrective demos) can start below them; without this, the first M-step
-    would make that move and EM's objective could drop at iteration 1.
+    The floors come from this run's scales, so a node fitted earlier under other scales can start below
+    them; without this, the first M-step would make that move and EM's objective could drop at iteration 1.
     """
     def lifted(Sigma: np.ndarray, floor: np.ndarray) -> np.ndarray | None:
         return None if dynamics.above_floor(Sigma, floor) else dynamics.floor_covariance(Sigma, floor)
@@ -342,19 +341,20 @@ def project_onto_floor(nodes: Sequence[Node], free: np.ndarray, scales: Scales, 
 
 def fit_em(
     nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], hyper: dict, *,
-    callback: Callable[[int, float], None] | None = None,
+    callback: Callable[[int, float], None] | None = None, scales: Scales | None = None,
 ) -> EMResult:
     """EM (see :func:`_fit_em`) with one BLAS thread: its matrices are small, and threads only add overhead
-    (and make results depend on the thread count)."""
+    (and make results depend on the thread count). ``scales``: the floors and regressor scales to fit under
+    (default: :meth:`Scales.of` these steps; ``correct`` passes the prior demos', docs/choices.md 22)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):
-        return _fit_em(nodes, structure, steps, hyper, callback=callback)
+        return _fit_em(nodes, structure, steps, hyper, callback=callback, scales=scales)
 
 
 def _fit_em(
     nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], hyper: dict, *,
-    callback: Callable[[int, float], None] | None = None,
+    callback: Callable[[int, float], None] | None = None, scales: Scales | None = None,
 ) -> EMResult:
     """EM for the free nodes of ``structure``. Monitors loglik - penalty; a final E-step is included.
 
@@ -362,7 +362,7 @@ def _fit_em(
     change relative to the objective, this does not depend on the units of the states) or after
     ``max_iter`` M-steps; warns if the objective drops by more than the optimiser's tolerance.
     """
-    scales = Scales.of(steps, hyper)
+    scales = scales or Scales.of(steps, hyper)
     joint = _joint(steps, hyper)
     n_steps = max(1, sum(st.N for st in steps))
     nodes = project_onto_floor(nodes, structure.free, scales, joint)
