@@ -167,8 +167,9 @@ reproduce-sametask: $(PLOTS)
 # seeds 10-19, pouring data seeds 4-6, push cases 100-109, the real demos) was run once -> results/fresh.json;
 # round 2 (seeds 20-29, 7-9, 110-119), registered after the floor fix that followed it -> results/fresh2.json;
 # round 3 (seeds 30-39, 10-12, 120-129), registered after the refit price and initiation changes -> fresh3.json;
-# round 4 (seeds 40-49, 13-15, 130-139), the defaults after round 3's revert, unchanged since -> fresh4.json.
-ROUND ?= 4
+# round 4 (seeds 40-49, 13-15, 130-139), the defaults after round 3's revert, unchanged since -> fresh4.json;
+# round 5 (seeds 50-59, 16-18, 140-149), after correct kept the model's scales (docs/choices.md 22) -> fresh5.json.
+ROUND ?= 5
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
