@@ -282,9 +282,9 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
     train = list(prior.demos) + list(corrective.demos)
     with threadpool_limits(1):  # identical arithmetic in any process layout (--jobs N, Dask)
         steps = starhmm.prepare(model, train)
-        # the model's scales (floors, ridge standardisation): from the demos it was trained on, so that old and new
-        # nodes are bounded alike (docs/choices.md 22)
-        scales = starhmm.Scales.of(starhmm.prepare(model, prior.demos), hyper)
+        # the model's scales (floors, ridge standardisation): from the demos it was trained on (the prior ones,
+        # steps' first), so that old and new nodes are bounded alike (docs/choices.md 22)
+        scales = starhmm.Scales.of(steps[:len(prior.demos)], hyper)
         structure = candidate_structure(model, cand)
         nodes0 = tuple(model.nodes)
         notes: dict = {}

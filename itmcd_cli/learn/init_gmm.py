@@ -216,9 +216,7 @@ def merge_gains(labels: list[np.ndarray], steps, scales: starhmm.Scales, hyper: 
     if not ok.any():
         return []
     fitted = [j for j in range(len(masks)) if ok[j]]
-    ll = dynamics.log_emission([dyns[j] for j in fitted], S, A, S1)
-    if joint:
-        ll = ll + dynamics.log_policy([pols[j] for j in fitted], S, A)
+    ll = starhmm.log_emissions([dyns[j] for j in fitted], [pols[j] for j in fitted] if joint else None, S, A, S1)
     L = np.full(len(masks), np.nan)
     L[fitted] = (ll * W[:, fitted]).sum(axis=0)
     single = dict(zip(types, L[:len(types)], strict=True))

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from itmcd_cli.model import dynamics
+from itmcd_cli.model import dynamics, starhmm
 from itmcd_cli.model.task import Model
 from itmcd_cli.model.tracking import Tracker
 
@@ -209,12 +209,8 @@ def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: Action
 
 def lowest_best_emission(model: Model, demos) -> float:
     """min over the steps of ``demos`` of max_i log emission: the worst step the model explains in training."""
-    tracker = Tracker(model)
-    worst = np.inf
-    for d in demos:
-        rep = tracker.replay(d.states, d.actions)
-        worst = min(worst, float(rep.log_emit.max(axis=1).min()))
-    return worst
+    return min((float(starhmm.phase_inputs(model.nodes, st)[0].max(axis=1).min())
+                for st in starhmm.prepare(model, demos)), default=np.inf)
 
 
 def heldout_lowest_best_emission(model: Model, demos) -> float:
@@ -223,8 +219,6 @@ def heldout_lowest_best_emission(model: Model, demos) -> float:
     joint likelihood, policy) re-estimated as in EM's M-step on the steps of the other demos that the model's
     Viterbi path gives it (a node no other demo uses keeps its own). The worst step of a demo the model did not
     see: an in-sample minimum flags new demos of the demonstrator's own as unexplained (nats)."""
-    from itmcd_cli.model import starhmm
-
     hyper = starhmm.hyper_of(model)
     steps = starhmm.prepare(model, demos)
     paths = [p for p, _ in starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), steps)]
@@ -240,11 +234,8 @@ def heldout_lowest_best_emission(model: Model, demos) -> float:
             S, A, S1, onehot * (demo_of != d)[:, None], floor=scales.floor, ridge=hyper["ridge"],
             offset=hyper["offset"], col_scale=scales.col_scale, action_floor=scales.action_floor if joint else None)
         dyns = [f if f is not None else nd.dynamics for f, nd in zip(dyns, model.nodes, strict=True)]
-        le = dynamics.log_emission(dyns, st.S, st.A, st.S1)
-        if joint:
-            pols = [f if f is not None else nd.policy for f, nd in zip(pols, model.nodes, strict=True)]
-            le = le + dynamics.log_policy(pols, st.S, st.A)
-        worst = min(worst, float(le.max(axis=1).min()))
+        pols = [f if f is not None else nd.policy for f, nd in zip(pols, model.nodes, strict=True)] if joint else None
+        worst = min(worst, float(starhmm.log_emissions(dyns, pols, st.S, st.A, st.S1).max(axis=1).min()))
     return worst
 
 

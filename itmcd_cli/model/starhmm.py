@@ -25,7 +25,7 @@ import numpy as np
 
 from itmcd_cli.model import classifiers, dynamics, kernels
 from itmcd_cli.model.fsa import allowed_fsa
-from itmcd_cli.model.task import Model, Node, likelihood_of
+from itmcd_cli.model.task import Dynamics, Model, Node, Policy, likelihood_of
 
 DEFAULT_HYPER = {
     "l2": 1.0,          # L2 penalty on standardised classifier weights (biases: none, initiation 1e-4)
@@ -112,14 +112,22 @@ def fsa_structure(model: Model) -> Structure:
     return Structure(allowed, np.zeros(model.kappa, bool))
 
 
+def log_emissions(dyns: Sequence[Dynamics], pols: Sequence[Policy] | None, S: np.ndarray, A: np.ndarray,
+                  S1: np.ndarray) -> np.ndarray:
+    """Each step's log emission under each node, (N, K): log N(s_{t+1}; A_i s_t + B_i a_t (+ c_i), Sigma_i),
+    plus log N(a_t; K_i s_t + k_i, Sigma^pi_i) when the policies ``pols`` are given (the joint likelihood)."""
+    out = dynamics.log_emission(list(dyns), S, A, S1)
+    return out if pols is None else out + dynamics.log_policy(list(pols), S, A)
+
+
 def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(log_emit, init_logit, term_logit), each (N, kappa), for one demo."""
-    log_emit = dynamics.log_emission([nd.dynamics for nd in nodes], st.S, st.A, st.S1)
     if st.joint:
         missing = [nd.name for nd in nodes if nd.policy is None]
         if missing:
             raise ValueError(f"the joint likelihood needs every node's policy; {missing[0]!r} has none")
-        log_emit = log_emit + dynamics.log_policy([nd.policy for nd in nodes], st.S, st.A)
+    log_emit = log_emissions([nd.dynamics for nd in nodes], [nd.policy for nd in nodes] if st.joint else None,
+                             st.S, st.A, st.S1)
     init_logit = st.Phi @ np.array([nd.init for nd in nodes]).T
     term_logit = st.Phi @ np.array([nd.term for nd in nodes]).T
     return log_emit, init_logit, term_logit
