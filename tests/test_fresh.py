@@ -10,9 +10,13 @@ def _doc(fig6_hits: int, pour_correct: int, no_growth: int, added: int) -> dict:
             "registered": {"data": fresh.FRESH, "targets": fresh.TARGETS},
             "fig6": {"seeds": fresh.FRESH["fig6_seeds"], "decisions": 60, "as_paper": fig6_hits,
                      "misses": [{"seed": 12, "decision": "edge_addition:blue_from_table", "paper": "RB", "got": "other",
-                                 "selected": "edge", "runner_up": "mod", "margin": 3.0}]},
+                                 "selected": "edge", "runner_up": "mod", "margin": 3.0, "within_reach": []},
+                                {"seed": 13, "decision": "node_modification:left_model_right_demo", "paper": "LR",
+                                 "got": "L/R", "selected": "add1", "runner_up": "mod", "margin": 4.0,
+                                 "within_reach": ["mod", "mod+edge"]}]},
             "pouring": {"4": {"correct": pour_correct, "partial": 25 - pour_correct, "incorrect": 0,
-                              "misses": [{"dataset": "i0-c1", "class": "partial"}]}},
+                              "misses": [{"dataset": "i0-c1", "class": "partial", "correct_candidates": ["add2"]},
+                                         {"dataset": "i1-c0", "class": "incorrect", "correct_candidates": []}]}},
             "sametask": {"same_task": {"cases": 10, "no_growth": no_growth, "no_growth_share": no_growth / 10},
                          "new_subtask": {"cases": 10, "added": added, "added_share": added / 10}},
             "real": {"parts": [{"part": "segmentation", "task": "lift", "verdict": "aligned"}]}}
@@ -31,8 +35,10 @@ def test_table_names_every_result_and_miss():
     md = fresh.markdown(doc)
     first, last = fresh.FRESH["fig6_seeds"][0], fresh.FRESH["fig6_seeds"][-1]
     assert f"| Fig. 6, seeds {first}-{last} | 50/60 as in the paper | >= 57/60 | no |" in md
-    assert "| pouring, data seed 4 | 20 / 5 / 0" in md and "i0-c1 (partial)" in md
-    assert "seed 12 edge_addition:blue_from_table: other" in md
+    assert "| pouring, data seed 4 | 20 / 5 / 0" in md
+    assert "i0-c1 (partial; add2), i1-c0 (incorrect; none)" in md  # which misses a correct candidate could have avoided
+    assert "seed 12 edge_addition:blue_from_table: other" in md and "over mod; within reach: none)" in md
+    assert "over mod; within reach: mod, mod+edge)" in md and "1 of 2 such" in md
     assert "| same task, another operator: no growth | 7/10 | >= 90% | no |" in md
     assert "| new sub-task: a node added | 10/10 | >= 90% | yes |" in md
     assert "lift segmentation | aligned" in md
@@ -46,3 +52,11 @@ def test_rounds_use_disjoint_data():
     for key in ("fig6_seeds", "pouring_data_seeds", "sametask_seeds"):  # and none is development data
         assert min(fresh.FRESH[key]) >= {"fig6_seeds": 10, "pouring_data_seeds": 4, "sametask_seeds": 100}[key]
     assert fresh.FRESH == fresh.ROUNDS[max(fresh.ROUNDS)] and fresh.FRESH is not fresh.ROUNDS[max(fresh.ROUNDS)]
+
+
+def test_within_reach_lists_the_candidates_with_the_papers_outcome():
+    run = {"labels": {"blue_from_table": {"no-update": "RB*", "edge": "other", "mod+edge": "RB", "add1": "R/B"}}}
+    assert fresh.within_reach(run, "edge_addition", "blue_from_table") == ["mod+edge"]
+    run["labels"]["blue_from_table"]["mod+edge"] = "other"
+    assert fresh.within_reach(run, "edge_addition", "blue_from_table") == []
+    assert fresh.within_reach(run, "node_addition", "green") == ["RG"]  # the three given models include the paper's

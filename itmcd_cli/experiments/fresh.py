@@ -60,9 +60,20 @@ def fig6(data: dict, work: Path, jobs: int) -> dict:
                 hits += 1
             else:
                 misses.append({"seed": r["seed"], "decision": f"{exp}:{key}", "paper": want, "got": got,
-                               "selected": m["selected"], "runner_up": m["runner_up"], "margin": m["margin"]})
+                               "selected": m["selected"], "runner_up": m["runner_up"], "margin": m["margin"],
+                               "within_reach": within_reach(r, exp, key)})
     return {"seeds": data["fig6_seeds"], "decisions": len(runs) * len(seeds.DECISIONS), "as_paper": hits,
             "misses": misses, "seconds": [r["seconds"] for r in runs]}
+
+
+def within_reach(run: dict, exp: str, key: str) -> list[str]:
+    """The candidates of one Fig. 6 decision whose outcome is the paper's (a diagnostic: a miss with none is
+    the candidate set's, not the selection's). Node addition compares the three given models, one of which
+    is always the paper's."""
+    want = seeds.PAPER[exp][key]
+    if exp == "node_addition":
+        return [want]
+    return [c for c, lab in run["labels"][key].items() if lab == want]
 
 
 def pour(data: dict, work: Path, jobs: int) -> dict:
@@ -72,7 +83,9 @@ def pour(data: dict, work: Path, jobs: int) -> dict:
                       "--data-seed", str(s), "--jobs", str(jobs), *POUR_FLAGS])
         doc = json.loads((work / "pouring" / f"seed{s}.json").read_text())
         out[str(s)] = {k: doc[k] for k in ("datasets", "correct", "partial", "incorrect", "by_rule", "runtime_s")}
-        out[str(s)]["misses"] = [{"dataset": r["dataset"], "class": r["class"]}
+        out[str(s)]["misses"] = [{"dataset": r["dataset"], "class": r["class"],
+                                  "correct_candidates": [c for c, k in r["candidate_classes"].items()
+                                                         if k == pouring.CORRECT]}
                                  for r in doc["per_dataset"] if r["class"] != pouring.CORRECT]
     return out
 
@@ -134,13 +147,17 @@ def markdown(doc: dict) -> str:
     for p in doc.get("real", {}).get("parts", []):
         lines.append(f"| real demos, {p['task']} {p['part']} | {p['verdict']} | (the real-data issue's rules) | |")
     if doc.get("fig6", {}).get("misses"):
-        lines += ["", "Fig. 6 misses:", ""]
+        ms = doc["fig6"]["misses"]
+        lines += ["", "Fig. 6 misses (the candidates whose outcome is the paper's: a miss with none is the candidate "
+                  f"set's, not the selection's; {sum(1 for m in ms if not m['within_reach'])} of {len(ms)} such):", ""]
         lines += [f"- seed {m['seed']} {m['decision']}: {m['got']} (paper {m['paper']}; selected {m['selected']}, "
-                  f"margin {m['margin']} over {m['runner_up']})" for m in doc["fig6"]["misses"]]
+                  f"margin {m['margin']} over {m['runner_up']}; within reach: {', '.join(m['within_reach']) or 'none'})"
+                  for m in ms]
     for s, r in doc.get("pouring", {}).items():
         if r["misses"]:
-            lines.append(f"\npouring seed {s} misses: " + ", ".join(f"{m['dataset']} ({m['class']})"
-                                                                   for m in r["misses"]))
+            lines.append(f"\npouring seed {s} misses (correct candidates; none: no candidate was): " + ", ".join(
+                f"{m['dataset']} ({m['class']}; {', '.join(m['correct_candidates']) or 'none'})"
+                for m in r["misses"]))
     return "\n".join(lines) + "\n"
 
 
