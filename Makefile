@@ -74,8 +74,9 @@ reproduce-rollouts: $(PLOTS)
 # tests was committed: round 1 (model seed 1, episode seeds 1000-1019) -> results/rollouts-fresh.*; round 2
 # (model seed 2, episodes 2000-2019, after the followed-goal initiation and the executor fixes) ->
 # results/rollouts-fresh2.*; round 3 (model seed 3, episodes 3000-3019, after the held-out 'lost'
-# calibration) -> results/rollouts-fresh3.*.
-RROUND ?= 3
+# calibration) -> results/rollouts-fresh3.*; round 4 (model seed 4, episodes 4000-4019, after correct kept the
+# model's scales) -> results/rollouts-fresh4.*.
+RROUND ?= 4
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -168,8 +169,9 @@ reproduce-sametask: $(PLOTS)
 # round 2 (seeds 20-29, 7-9, 110-119), registered after the floor fix that followed it -> results/fresh2.json;
 # round 3 (seeds 30-39, 10-12, 120-129), registered after the refit price and initiation changes -> fresh3.json;
 # round 4 (seeds 40-49, 13-15, 130-139), the defaults after round 3's revert, unchanged since -> fresh4.json;
-# round 5 (seeds 50-59, 16-18, 140-149), after correct kept the model's scales (docs/choices.md 22) -> fresh5.json.
-ROUND ?= 5
+# round 5 (seeds 50-59, 16-18, 140-149), after correct kept the model's scales (docs/choices.md 22) -> fresh5.json;
+# round 6 (seeds 60-69, 19-21, 150-159), the same defaults, each miss with what its candidates could give -> fresh6.json.
+ROUND ?= 6
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
