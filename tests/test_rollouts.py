@@ -4,6 +4,9 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
+
+import numpy as np
 
 from itmcd_cli.experiments import rollouts
 
@@ -23,3 +26,15 @@ def test_reduced_rollout_experiment(tmp_path):
                 assert sum(r["ends"].values()) == 2 and 0.0 <= r["success_rate"] <= 1.0
     md = (tmp_path / "res" / "rollouts.md").read_text()
     assert "| RG |" in md and "**(a) green**" in md and "(b) red" in md
+    # the selected model of each case, tracked on new demos of each of its scenarios
+    rows = {(r["case"], r["scenario"]): r for r in doc["tracking"]}
+    assert set(rows) == {(c["case"], s) for c in doc["cases"] for s in c["corrected"] + c["original"]}
+    for r in rows.values():
+        assert r["demos"] == rollouts.TRACK_DEMOS and r["steps"] > 0 and 0.0 <= r["worst_demo"] <= r["agreement"] <= 1
+    assert "### Tracking: the selected models" in md and "| node addition: green_demo |" in md
+
+
+def test_pooled_agreement_weighs_each_demo_by_its_steps():
+    res = SimpleNamespace(tracks=[SimpleNamespace(phase=np.zeros(10)), SimpleNamespace(phase=np.zeros(30))],
+                          viterbi_agreement=[1.0, 0.5])
+    assert rollouts.pooled_agreement(res) == (25 / 40, 40)

@@ -9,7 +9,9 @@ gripper command thresholded at 0.5) on
 - (a) the scenario the correction addressed, and
 - (b) the scenarios the initial model was built for,
 
-with the same episode seeds ``E .. E+N-1`` for every model (paired; ``--episode-seed E``, 0 by default). Per
+with the same episode seeds ``E .. E+N-1`` for every model (paired; ``--episode-seed E``, 0 by default), and
+tracks the selected model over new demonstrator demos of those scenarios (:func:`tracking`: the share of steps
+whose filtered most probable phase is the offline Viterbi phase, issue 16's tracking target). Per
 experiment the table has the initial model,
 the selected one and the models the selection rejected: node addition, every one of R, RG, RGB; node modification
 and edge addition, ``no-update`` (the initial model) and the best-scoring candidate of each outcome class other
@@ -33,6 +35,10 @@ from itmcd_cli.experiments import reproduce
 
 EXPERIMENTS = ("node_addition", "node_modification", "edge_addition")
 EPISODES = 20
+TRACK_DEMOS = 5
+TRACK_SEED = 900_000
+"""New demos for :func:`tracking`: TRACK_DEMOS per scenario, simulator seed TRACK_SEED + 100 x (the models'
+seed) + the scenario's index, far from every seed the experiments record with (seed x 1000 + a count)."""
 
 
 def _case(experiment: str, case: str, corrected: list[str], original: list[str], models: list[dict]) -> dict:
@@ -107,6 +113,35 @@ def execute(cases: list[dict], work: Path, episodes: int, jobs: int, first: int 
     return dict(zip(todo, results, strict=True))
 
 
+def pooled_agreement(res: api.TrackResult) -> tuple[float, int]:
+    """(share of all steps whose filtered phase is the offline Viterbi phase, steps) over a track's demos."""
+    steps = [tr.phase.shape[0] for tr in res.tracks]
+    return sum(a * n for a, n in zip(res.viterbi_agreement, steps, strict=True)) / max(sum(steps), 1), sum(steps)
+
+
+def tracking(cases: list[dict], work: Path, seed: int, n: int = TRACK_DEMOS) -> list[dict]:
+    """The selected model of each case replayed through the online tracker (:func:`itmcd_cli.api.track`) on
+    ``n`` new demos of each of its scenarios (:data:`TRACK_SEED`): one row per (case, scenario) with the pooled
+    agreement with offline Viterbi and the worst demo's."""
+    scenarios = sorted({sc for c in cases for sc in c["corrected"] + c["original"]})
+    sets = {}
+    for i, sc in enumerate(scenarios):
+        rec = api.simulate("blocksort", sc, n=n, seed=TRACK_SEED + 100 * seed + i, out=work / "track" / "rec" / sc,
+                           force=True)
+        sets[sc] = api.ingest(sorted(rec.glob("*.mcap")), mapping=rec / "mapping.yaml",
+                              out=work / "track" / "demos" / sc, force=True).out
+    rows = []
+    for c in cases:
+        m = next(m for m in c["models"] if m["role"] == "selected")
+        for sc in c["corrected"] + c["original"]:
+            res = api.track(m["path"], sets[sc])
+            share, steps = pooled_agreement(res)
+            rows.append({"experiment": c["experiment"], "case": c["case"], "model": m["name"], "scenario": sc,
+                         "demos": len(res.demos), "steps": steps, "agreement": round(share, 4),
+                         "worst_demo": round(min(res.viterbi_agreement), 4)})
+    return rows
+
+
 def table(doc: dict) -> str:
     """Markdown: per experiment and case, a row per model and a column per scenario (success %)."""
     n, e0 = doc["episodes"], doc.get("episode_seed", 0)
@@ -127,6 +162,16 @@ def table(doc: dict) -> str:
             cls = f" ({m['class']})" if m.get("class") and m["class"] != m["name"] else ""
             lines.append(f"| {m['name']}{cls} | {m['role']} | " + " | ".join(cells) + " |")
         lines.append("")
+    if doc.get("tracking"):
+        tr = doc["tracking"]
+        lines += [f"### Tracking: the selected models on {tr[0]['demos']} new demonstrator demos per scenario", "",
+                  "Share of steps whose filtered most probable phase (online, causal) is the offline Viterbi phase "
+                  f"(target >= 95%; worst row {100 * min(r['agreement'] for r in tr):.1f}%).", "",
+                  "| experiment: case | model | scenario | steps | agreement | worst demo |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {r['experiment'].replace('_', ' ')}: {r['case']} | {r['model']} | {r['scenario']} | "
+                  f"{r['steps']} | {100 * r['agreement']:.1f}% | {100 * r['worst_demo']:.1f}% |" for r in tr]
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -143,6 +188,7 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
     for c in cases:
         for m in c["models"]:
             m["results"] = {sc: results[(m["path"], sc)] for sc in c["corrected"] + c["original"]}
+    track = tracking(cases, work, seed)
     doc = {"format": "itmcd.rollouts/1", "seed": seed, "episodes": episodes, "episode_seed": episode_seed,
            "pool": pool, "max_new": max_new,
            "preset": "default (recommended)", "criterion": conf.criterion, "penalty": conf.penalty,
@@ -152,7 +198,8 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
                        "change, and k steps into a movement to the demos' fastest k steps after standing still, "
                        "clipped to their range, binary channels thresholded at 0.5; lost: 2 steps in a row 50 "
                        "nats below the worst training step",
-           "seconds": {"build": round(t_build, 1), "total": round(time.perf_counter() - t0, 1)}, "cases": cases}
+           "seconds": {"build": round(t_build, 1), "total": round(time.perf_counter() - t0, 1)}, "cases": cases,
+           "tracking": track}
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{label}.json").write_text(json.dumps(doc, indent=2) + "\n")
     (out / f"{label}.md").write_text(f"# Rollouts of the Fig. 6 models (seed {seed})\n\n" + table(doc) + "\n")
