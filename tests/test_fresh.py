@@ -38,7 +38,7 @@ def test_table_names_every_result_and_miss():
     assert "| pouring, data seed 4 | 20 / 5 / 0" in md
     assert "i0-c1 (partial; add2), i1-c0 (incorrect; none)" in md  # which misses a correct candidate could have avoided
     assert "seed 12 edge_addition:blue_from_table: other" in md and "over mod; within reach: none)" in md
-    assert "over mod; within reach: mod, mod+edge)" in md and "1 of 2 such" in md
+    assert "over mod; within reach: mod, mod+edge)" in md and "1 of 2 have none" in md
     assert "| same task, another operator: no growth | 7/10 | >= 90% | no |" in md
     assert "| new sub-task: a node added | 10/10 | >= 90% | yes |" in md
     assert "lift segmentation | aligned" in md

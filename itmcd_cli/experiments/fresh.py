@@ -151,8 +151,9 @@ def markdown(doc: dict) -> str:
         lines.append(f"| real demos, {p['task']} {p['part']} | {p['verdict']} | (the real-data issue's rules) | |")
     if doc.get("fig6", {}).get("misses"):
         ms = doc["fig6"]["misses"]
-        lines += ["", "Fig. 6 misses (the candidates whose outcome is the paper's: a miss with none is the candidate "
-                  f"set's, not the selection's; {sum(1 for m in ms if not m['within_reach'])} of {len(ms)} such):", ""]
+        lines += ["", "Fig. 6 misses, each with the candidates whose outcome is the paper's (a miss with none is the "
+                  f"candidate set's, not the selection's: {sum(1 for m in ms if not m['within_reach'])} of {len(ms)} "
+                  "have none):", ""]
         lines += [f"- seed {m['seed']} {m['decision']}: {m['got']} (paper {m['paper']}; selected {m['selected']}, "
                   f"margin {m['margin']} over {m['runner_up']}; within reach: {', '.join(m['within_reach']) or 'none'})"
                   for m in ms]
