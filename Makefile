@@ -65,7 +65,8 @@ demo: $(BASE)
 reproduce-selection: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.reproduce --seed $(SEED) --out results --jobs 2
 
-# The Fig. 6 models (initial, selected, rejected) executed in the simulator, 20 episodes per model and scenario:
+# The Fig. 6 models (initial, selected, rejected) executed in the simulator, 20 episodes per model and scenario,
+# and the selected ones tracked on 5 new demos per scenario (filtered phase vs offline Viterbi):
 # results/rollouts.json, results/rollouts.md (models and episodes in $(OUT)/rollouts; < 10 min on 2 cores).
 reproduce-rollouts: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(SEED) --out results --work $(OUT)/rollouts --jobs 2
