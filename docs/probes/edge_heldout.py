@@ -5,7 +5,8 @@ scored on the corrective demo they were fitted on and on new blue-from-table dem
     python docs/probes/edge_heldout.py /tmp/f6 0 4 51
 
 For each seed (a run folder of ``experiments.seeds``): the label each candidate's FSA gets (RB, RB*, R/B, other),
-and, for every distinct FSA, its Viterbi log-likelihood on the corrective demo (in sample) and summed over 5
+and, for every candidate (identical FSAs score alike), its Viterbi log-likelihood on the corrective demo (in
+sample) and summed over 5
 new demos of scenario ``blue`` (simulator seed 1000 * seed + 777, never used by the experiment). In sample is
 what selection sees; held out is what the candidate would explain next time.
 """

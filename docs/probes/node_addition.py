@@ -68,9 +68,11 @@ for seed in map(int, sys.argv[2:]):
     print(f"seed {seed}")
     for colour, want in PAPER.items():
         ds = read_demoset(work / "demos" / f"test_{colour}")
+        in_sample = {}
         for name, m in models.items():
             names = [nd.name for nd in m.nodes]
             (st,), ((path, lp),) = viterbi(m, ds)
+            in_sample[name] = lp
             emit = starhmm.phase_inputs(m.nodes, st)[0][np.arange(st.N), path].sum()
             runs_ = [names[path[0]]] + [names[b] for a, b in zip(path[:-1], path[1:], strict=True) if a != b]
             hand = [f"{names[path[t - 1]]}->{names[path[t]]} term {expit(m.nodes[path[t - 1]].term @ st.Phi[t]):.3g} "
@@ -78,8 +80,8 @@ for seed in map(int, sys.argv[2:]):
                     for t in range(1, st.N) if path[t] != path[t - 1]]
             print(f"  {colour:5s} {name:3s} {lp:9.1f} = emissions {emit:9.1f} + transitions {lp - emit:6.1f}  "
                   f"{'-'.join(runs_)}  [{'; '.join(hand)}]")
-        for tag, ms in (("in sample", models), ("held out", held)):
-            ll = {n: sum(v for _, v in viterbi(m, ds)[1]) for n, m in ms.items()}
+        held_ll = {n: sum(v for _, v in viterbi(m, ds)[1]) for n, m in held.items()}
+        for tag, ms, ll in (("in sample", models, in_sample), ("held out", held, held_ll)):
             aic = {n: 2 * n_params(m) - 2 * ll[n] for n, m in ms.items()}
             pick = min(aic, key=aic.get)
             hits[tag] += pick == want
