@@ -2,9 +2,11 @@
 
 ``filter_step_us``: one :meth:`PhaseFilter.step` call from Python (the compiled forward step, given the step's
 log emission and logits); ``filter_loop_us``: the same steps in one compiled loop (:func:`kernels.online_filter`,
-per step); ``predict_us``: :meth:`Tracker.predict` (logits of s_t through starhmm.phase_inputs + the compiled
-predictive); ``update_us``: :meth:`Tracker.update` (the step's emission and logits through starhmm.phase_inputs
-+ the compiled step). Medians over repeats. Run ``python benchmarks/bench_track.py``.
+per step); ``filter_min10_*``: the same with ``min_steps = 10`` (the recommended ``min_phase`` 1 s at 10 Hz:
+the filter over phase and age); ``predict_us``: :meth:`Tracker.predict` (logits of s_t through
+starhmm.phase_inputs + the compiled predictive); ``update_us``: :meth:`Tracker.update` (the step's
+emission and logits through starhmm.phase_inputs + the compiled step). Medians over repeats. Run
+``python benchmarks/bench_track.py``.
 """
 
 from __future__ import annotations
@@ -62,15 +64,18 @@ def run(K: int = 10, n: int = 11, m: int = 3, T: int = 2000, repeats: int = 5) -
     st = starhmm.prepare(model, [type("D", (), {"states": S, "actions": A})()])[0]
     _, il, tl = starhmm.phase_inputs(model.nodes, st)
     allowed, pi = starhmm.fsa_structure(model).kernel_args()
-    filt = PhaseFilter(allowed, pi)
+    filters = {d: PhaseFilter(allowed, pi, d) for d in (1, 10)}
 
-    def filter_steps(k):
-        filt.reset()
-        for t in range(k):
-            filt.step(le[t], il[t], tl[t])
+    def filter_steps(d):
+        def go(k):
+            filt = filters[d]
+            filt.reset()
+            for t in range(k):
+                filt.step(le[t], il[t], tl[t])
+        return go
 
-    def loop(k):
-        kernels.online_filter(le[:k], il[:k], tl[:k], allowed, pi)
+    def loop(d):
+        return lambda k: kernels.online_filter(le[:k], il[:k], tl[:k], allowed, pi, d)
 
     def predict(k):
         tracker.reset()
@@ -84,8 +89,10 @@ def run(K: int = 10, n: int = 11, m: int = 3, T: int = 2000, repeats: int = 5) -
 
     return {"tracker": {
         "K": K, "n": n, "m": m, "steps": T,
-        "filter_step_us": per_step(filter_steps, T, repeats),
-        "filter_loop_us": per_step(loop, T, repeats),
+        "filter_step_us": per_step(filter_steps(1), T, repeats),
+        "filter_loop_us": per_step(loop(1), T, repeats),
+        "filter_min10_step_us": per_step(filter_steps(10), T, repeats),
+        "filter_min10_loop_us": per_step(loop(10), T, repeats),
         "predict_us": per_step(predict, T // 4, repeats),
         "update_us": per_step(update, T // 4, repeats),
         "target_us": 20.0,

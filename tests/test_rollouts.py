@@ -38,3 +38,11 @@ def test_pooled_agreement_weighs_each_demo_by_its_steps():
     res = SimpleNamespace(tracks=[SimpleNamespace(phase=np.zeros(10)), SimpleNamespace(phase=np.zeros(30))],
                           viterbi_agreement=[1.0, 0.5])
     assert rollouts.pooled_agreement(res) == (25 / 40, 40)
+
+
+def test_selected_model_is_the_initial_one_when_the_selection_kept_it():
+    kept = {"models": [{"name": "R", "role": "initial"}, {"name": "RG", "role": "rejected"},
+                       {"name": "RGB", "role": "rejected"}]}
+    assert rollouts.selected_model(kept)["name"] == "R"
+    chose = {"models": [{"name": "R", "role": "initial"}, {"name": "RG", "role": "selected"}]}
+    assert rollouts.selected_model(chose)["name"] == "RG"

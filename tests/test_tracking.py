@@ -4,11 +4,12 @@ causal; its predictive distribution is the filtered one of the step before pushe
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_kernels import brute_force
+from test_kernels import GRAPHS, _path_logps, _random_model, brute_force
 
 from itmcd_cli.io.demoset import read_demoset
 from itmcd_cli.io.model_file import read_model
@@ -29,8 +30,8 @@ def random_inputs(rng, k, n, scale=1.0):
     return le, il, tl, allowed, pi
 
 
-def run_filter(le, il, tl, allowed, pi):
-    f = PhaseFilter(allowed, pi)
+def run_filter(le, il, tl, allowed, pi, d=1):
+    f = PhaseFilter(allowed, pi, d)
     preds, filts, incs = [], [], []
     for t in range(le.shape[0]):
         p0 = f.predict(il[t], tl[t])
@@ -114,6 +115,99 @@ def test_filter_is_causal():
         np.testing.assert_array_equal(p3[: t + 2], pred[: t + 2])
 
 
+def _earlier_runs_at_least(rho, d):
+    """Every segment but the last (the current one, still running) lasts at least d steps."""
+    cuts = [t for t in range(1, len(rho)) if rho[t] != rho[t - 1]]
+    starts = [0, *cuts]
+    return all(b - a >= d for a, b in zip(starts[:-1], starts[1:], strict=True))
+
+
+@pytest.mark.parametrize("name", ["chain", "loop", "multi_start", "forbidden", "two_nodes"])
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_min_steps_filter_equals_enumeration_of_long_segment_paths(name, d, seed):
+    """With min_steps d the filtered step t is P(rho_t | steps 0..t) over the paths whose every segment
+    before the current one lasts >= d steps (enumerated, terminations marginalised); the predictive and the
+    batch replay agree with the step-by-step filter, and the increments sum to log P(data, such a path)."""
+    k = GRAPHS[name][0]
+    args = _random_model(name, 7 if k <= 2 else 6, seed, scale=3.0)
+    le, il, tl, allowed, pi = args
+    pred, filt, inc, f = run_filter(le, il, tl, allowed, pi, d)
+    n = le.shape[0]
+    for t in range(n):
+        paths = _path_logps((le[: t + 1], il[: t + 1], tl[: t + 1], allowed, pi))
+        ok = {rho: lp for rho, lp in paths.items() if _earlier_runs_at_least(rho, d)}
+        want = np.zeros(k)
+        for rho, lp in ok.items():
+            want[rho[-1]] += np.exp(lp)
+        np.testing.assert_allclose(filt[t], want / want.sum(), rtol=0, atol=1e-12)
+        total = np.logaddexp.reduce(list(ok.values()))
+        np.testing.assert_allclose(inc[: t + 1].sum(), total, rtol=1e-10)
+        if t == n - 1:
+            plain = np.logaddexp.reduce(list(paths.values()))
+            assert total < plain  # the constraint removes paths: it is not the model's likelihood
+    bp, bf, binc = kernels.online_filter(le, il, tl, allowed, pi, d)
+    np.testing.assert_array_equal(bf, filt)
+    np.testing.assert_array_equal(bp, pred)
+    np.testing.assert_array_equal(binc, inc)
+
+
+def test_min_steps_one_is_the_plain_filter_and_bad_values_raise():
+    rng = np.random.default_rng(11)
+    le, il, tl, allowed, pi = random_inputs(rng, 4, 30)
+    a = run_filter(le, il, tl, allowed, pi, 1)
+    np.testing.assert_array_equal(a[1], kernels.online_filter(le, il, tl, allowed, pi, 1)[1])
+    np.testing.assert_allclose(a[1], kernels.filtered(le, il, tl, allowed, pi)[0], atol=1e-12)
+    assert not np.allclose(run_filter(le, il, tl, allowed, pi, 4)[1], a[1])
+    for bad in (0, -2):
+        with pytest.raises(ValueError, match="min_steps"):
+            PhaseFilter(allowed, pi, bad)
+        with pytest.raises(ValueError, match="min_steps"):
+            kernels.online_filter(le, il, tl, allowed, pi, bad)
+
+
+def test_min_steps_filter_is_causal():
+    rng = np.random.default_rng(5)
+    le, il, tl, allowed, pi = random_inputs(rng, 5, 40)
+    pred, filt, inc, _ = run_filter(le, il, tl, allowed, pi, 4)
+    t = 17
+    le2, il2, tl2 = le.copy(), il.copy(), tl.copy()
+    for x in (le2, il2, tl2):
+        x[t + 1:] = rng.normal(0, 50, x[t + 1:].shape)
+    p2, f2, i2, _ = run_filter(le2, il2, tl2, allowed, pi, 4)
+    np.testing.assert_array_equal(f2[: t + 1], filt[: t + 1])
+    np.testing.assert_array_equal(p2[: t + 1], pred[: t + 1])
+    np.testing.assert_array_equal(i2[: t + 1], inc[: t + 1])
+    assert not np.array_equal(f2[t + 1:], filt[t + 1:])
+
+
+def test_tracker_keeps_the_models_min_phase(tmp_path):
+    """A model with min_phase 2 s at 10 Hz is tracked over paths of >= 20-step phases (the paths its Viterbi
+    segmentation keeps; on this demo they differ from the unconstrained ones); with min_phase 0 the tracker
+    is the plain forward pass."""
+    from itmcd_cli import api
+
+    model = read_model(ROOT / "data" / "example" / "model.yaml")
+    ds = read_demoset(ROOT / "data" / "example" / "demos")
+    d = ds.demos[0]
+    one = replace(model, rate_hz=float(ds.rate_hz), hyper={**model.hyper, "min_phase": 2.0})
+    zero = replace(one, hyper={**model.hyper, "min_phase": 0.0})
+    steps = starhmm.phase_steps([d], 2.0)[0]
+    assert steps == 20 and Tracker(one).filter.d == steps == starhmm.model_min_steps(one)
+    assert Tracker(zero).filter.d == 1 and starhmm.model_min_steps(replace(one, rate_hz=None)) == 1
+    st = starhmm.prepare(one, [d])[0]
+    args = (*starhmm.phase_inputs(one.nodes, st), *starhmm.fsa_structure(one).kernel_args())
+    np.testing.assert_array_equal(Tracker(one).replay(d.states, d.actions).filtered,
+                                  kernels.online_filter(*args, steps)[1])
+    np.testing.assert_allclose(Tracker(zero).replay(d.states, d.actions).filtered, kernels.filtered(*args)[0],
+                               atol=1e-12)
+    # itmcd track compares the filtered phase with the model's own segmentation (Viterbi, the same min_steps)
+    res = api.track(one, ROOT / "data" / "example" / "demos")
+    path, _ = kernels.viterbi(*args, min_steps=steps)
+    assert res.viterbi_agreement[0] == float(np.mean(res.tracks[0].phase == path))
+    assert res.viterbi_agreement[0] != float(np.mean(res.tracks[0].phase == kernels.viterbi(*args)[0]))
+
+
 def test_impossible_step_makes_the_filter_lost():
     allowed = np.array([[True, True], [False, True], [True, False]])
     le = np.zeros((3, 2))
@@ -133,6 +227,8 @@ def test_tracker_on_a_real_model_equals_the_forward_pass(which, tmp_path):
         demos = read_demoset(ROOT / "data" / "example" / "demos").demos[:2]
     else:
         model, demos = blocksort_model(tmp_path)
+    # the plain forward pass: no minimum phase (with one, test_tracker_keeps_the_models_min_phase)
+    model = replace(model, hyper={**model.hyper, "min_phase": 0.0})
     tracker = Tracker(model)
     structure = starhmm.fsa_structure(model)
     for d in demos:

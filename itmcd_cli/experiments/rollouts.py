@@ -119,6 +119,13 @@ def pooled_agreement(res: api.TrackResult) -> tuple[float, int]:
     return sum(a * n for a, n in zip(res.viterbi_agreement, steps, strict=True)) / max(sum(steps), 1), sum(steps)
 
 
+def selected_model(case: dict) -> dict:
+    """The model the selection chose: the one in the role ``selected``, or the initial one when the
+    selection kept it (node addition choosing R: no other model is selected)."""
+    return next((m for m in case["models"] if m["role"] == "selected"),
+                next(m for m in case["models"] if m["role"] == "initial"))
+
+
 def tracking(cases: list[dict], work: Path, seed: int, n: int = TRACK_DEMOS) -> list[dict]:
     """The selected model of each case replayed through the online tracker (:func:`itmcd_cli.api.track`) on
     ``n`` new demos of each of its scenarios (:data:`TRACK_SEED`): one row per (case, scenario) with the pooled
@@ -132,7 +139,7 @@ def tracking(cases: list[dict], work: Path, seed: int, n: int = TRACK_DEMOS) -> 
                               out=work / "track" / "demos" / sc, force=True).out
     rows = []
     for c in cases:
-        m = next(m for m in c["models"] if m["role"] == "selected")
+        m = selected_model(c)
         for sc in c["corrected"] + c["original"]:
             res = api.track(m["path"], sets[sc])
             share, steps = pooled_agreement(res)

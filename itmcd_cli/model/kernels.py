@@ -768,6 +768,114 @@ def _online_run(le, il, tl, W, logW, pred_ptr, pred_idx, pred, filt, inc):
 
 
 @numba.njit(cache=True)
+def _online_min_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, lp):
+    """The predictive step of the forward pass restricted to paths whose every segment but the current one
+    lasts at least ``d >= 2`` steps (the paths :func:`_viterbi_min` maximises over): ``lp (K, d)``, log
+    sum over such paths of P(rho_0..rho_t = (j, age a), data of steps 0..t-1), up to a common constant, from
+    ``la_prev (K, d)`` (step t-1's filtered log alpha over (phase, age), max-normalised; a + 1 steps into the
+    segment, a = d - 1: d or more) and step t's logits ``il, tl (1, K)``; ``work (9, K)`` scratch. A segment
+    is left only at a = d - 1 and only for another phase (re-entering j continues j's segment: its
+    ``M_t[j, j]``). Exact log-space arithmetic (logaddexp per term). Returns False when no state is reachable.
+    """
+    k, d = lp.shape
+    if t == 0:
+        ls0 = work[0]
+        for j in range(k):
+            ls0[j] = _log_sigmoid(il[0, j])
+        logz = _row_logz(logW, k, ls0)
+        if logz == -np.inf:
+            return False
+        for j in range(k):
+            lp[j, 0] = logW[k, j] + ls0[j] - logz
+            for a in range(1, d):
+                lp[j, a] = -np.inf
+        return True
+    st, logsig, lq, l1b = work[0:1], work[1:2], work[2:3], work[3:4]
+    _prep_step(il, tl, 0, W, logW, st, logsig, lq, l1b)
+    ok = False
+    for j in range(k):
+        # enter j (age 0) from another phase at age d - 1
+        c = -np.inf
+        for pp in range(pred_ptr[j], pred_ptr[j + 1]):
+            i = pred_idx[pp]
+            if i != j:
+                c = _logaddexp(c, la_prev[i, d - 1] + lq[0, i] + logW[i, j])
+        lp[j, 0] = c + logsig[0, j]
+        # stay: M_t[j, j] = (1 - beta_j) + beta_j Init_jj
+        stay = l1b[0, j] if lq[0, j] == -np.inf or logW[j, j] == -np.inf else _logaddexp(
+            l1b[0, j], lq[0, j] + logW[j, j] + logsig[0, j])
+        full = _logaddexp(la_prev[j, d - 2], la_prev[j, d - 1])
+        for a in range(d - 2, 0, -1):
+            lp[j, a] = la_prev[j, a - 1] + stay
+        lp[j, d - 1] = full + stay
+        for a in range(d):
+            if lp[j, a] > -np.inf:
+                ok = True
+    return ok
+
+
+@numba.njit(cache=True)
+def _online_min_step(t, la_prev, le, il, tl, W, logW, pred_ptr, pred_idx, work, lp, la):
+    """:func:`_online_min_predict`, then ``la = lp + le (per phase) - max`` (``(K, d)``); returns the max
+    (``-inf``: the data are impossible on every such path)."""
+    k, d = lp.shape
+    if not _online_min_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, lp):
+        return -np.inf
+    m = -np.inf
+    for j in range(k):
+        for a in range(d):
+            v = lp[j, a] + le[j]
+            la[j, a] = v
+            if v > m:
+                m = v
+    if m == -np.inf:
+        return -np.inf
+    for j in range(k):
+        for a in range(d):
+            la[j, a] -= m
+    return m
+
+
+@numba.njit(cache=True)
+def _phase_log(x, out):
+    """``out[j] = log sum_a exp(x[j, a])`` of ``x (K, d)``."""
+    k, d = x.shape
+    for j in range(k):
+        v = -np.inf
+        for a in range(d):
+            v = _logaddexp(v, x[j, a])
+        out[j] = v
+
+
+@numba.njit(cache=True)
+def _online_min_run(le, il, tl, W, logW, pred_ptr, pred_idx, d, pred, filt, inc):
+    """:func:`_online_min_step` over every row (as :func:`_online_run`; probabilities per phase, summed over
+    ages); returns the number of steps done."""
+    n, k = le.shape
+    work = np.empty((9, k))
+    lp = np.empty((k, d))
+    la_prev = np.zeros((k, d))
+    la = np.empty((k, d))
+    x = np.empty(k)
+    lse_prev = 0.0
+    for t in range(n):
+        m = _online_min_step(t, la_prev, le[t], il[t:t + 1], tl[t:t + 1], W, logW, pred_ptr, pred_idx, work,
+                             lp, la)
+        if m == -np.inf:
+            return t
+        _phase_log(lp, x)
+        _normalise_log(x, pred[t])
+        _phase_log(la, x)
+        lse = _normalise_log(x, filt[t])
+        inc[t] = m + lse - (lse_prev if t > 0 else 0.0)
+        lse_prev = lse
+        for j in range(k):
+            for a in range(d):
+                la_prev[j, a] = la[j, a]
+    return n
+
+
+@numba.njit(cache=True)
 def _normalise_log(x, out):
     """``out = exp(x - max x) / sum``; returns ``log sum_j exp(x_j)``."""
     k = x.shape[0]
@@ -1150,17 +1258,26 @@ def predecessors(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _csr((W[:k] > 0).T)
 
 
-def online_filter(log_emit, init_logit, term_logit, allowed, pi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def online_filter(log_emit, init_logit, term_logit, allowed, pi, min_steps: int = 1
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The online filter over a whole demo, one step at a time: ``pred (N, K)`` with row t
     ``P(rho_t | steps 0..t-1, s_t)`` (before step t's emission), ``filt (N, K)`` with row t
-    ``P(rho_t | steps 0..t)``, ``inc (N,)`` ``log p(x_t | x_<t)``; rows from an impossible step on are NaN."""
+    ``P(rho_t | steps 0..t)``, ``inc (N,)`` ``log p(x_t | x_<t)``; rows from an impossible step on are NaN.
+    ``min_steps > 1``: over the paths whose every segment but the current one lasts at least ``min_steps``
+    steps (those :func:`viterbi` maximises over with the same ``min_steps``; ``inc`` then sums to the log of
+    P(data, such a path), not of p(data))."""
     le, il, tl, W, logW = _validate(log_emit, init_logit, term_logit, allowed, pi)
     n, k = le.shape
     ptr, idx = predecessors(W)
     pred = np.full((n, k), np.nan)
     filt = np.full((n, k), np.nan)
     inc = np.full(n, np.nan)
-    done = _online_run(le, il, tl, W, logW, ptr, idx, pred, filt, inc)
+    if int(min_steps) < 1:
+        raise ValueError(f"min_steps must be >= 1, got {min_steps}")
+    if int(min_steps) == 1:
+        done = _online_run(le, il, tl, W, logW, ptr, idx, pred, filt, inc)
+    else:
+        done = _online_min_run(le, il, tl, W, logW, ptr, idx, int(min_steps), pred, filt, inc)
     if done < n:
         inc[done] = -np.inf
     return pred, filt, inc

@@ -171,6 +171,15 @@ def phase_steps(demos, seconds: float) -> list[int]:
     return out
 
 
+def model_min_steps(model: Model) -> int:
+    """The steps of the model's ``min_phase`` (seconds) at the rate it was trained at (1 when either is
+    unset): :func:`phase_steps` of a demo at that rate."""
+    seconds = float(hyper_of(model)["min_phase"])
+    if seconds <= 0 or not model.rate_hz:
+        return 1
+    return max(1, int(round(seconds * float(model.rate_hz))))
+
+
 def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None,
             joint: bool = False) -> float:
     """What EM's M-step subtracts from the log-likelihood: the classifiers' L2 penalty and, given the

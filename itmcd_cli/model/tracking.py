@@ -9,7 +9,10 @@ step t-1) needs s_t. So two distributions over the K phases exist for step t:
                                                             pass's normalised message alpha_t / sum alpha_t
 
 (predictive of step 0: Init_{START, .}(s_0)). Each is a (K,) array over the model's nodes in node order.
-Both are causal: nothing after s_{t+1} enters step t.
+Both are causal: nothing after s_{t+1} enters step t. A model with ``min_phase > 0`` is tracked over the
+paths its Viterbi segmentation keeps (every phase before the current one at least that long): the forward
+pass over (phase, age) states, :func:`itmcd_cli.model.kernels.online_filter` with ``min_steps``
+(docs/choices.md 23).
 
 :class:`PhaseFilter` runs on the per-step inputs of :mod:`itmcd_cli.model.kernels` (log emission and
 classifier logits of one step); :class:`Tracker` gets those inputs from a model through
@@ -31,37 +34,56 @@ from itmcd_cli.model.task import Model
 
 class PhaseFilter:
     """The forward pass of the STARHMM with allowed transitions ``allowed (K+1, K)`` and weights ``pi``,
-    advanced one step at a time (compiled: :func:`itmcd_cli.model.kernels._online_step`)."""
+    advanced one step at a time (compiled: :func:`itmcd_cli.model.kernels._online_step`). With
+    ``min_steps = d > 1`` it runs over the paths whose every segment but the current one lasts at least d
+    steps, the paths a model's Viterbi segmentation keeps (hyper ``min_phase``; state: phase and age,
+    :func:`itmcd_cli.model.kernels._online_min_step`)."""
 
-    def __init__(self, allowed: np.ndarray, pi: np.ndarray | None = None):
+    def __init__(self, allowed: np.ndarray, pi: np.ndarray | None = None, min_steps: int = 1):
         allowed = np.asarray(allowed, bool)
         self.K = allowed.shape[1]
+        if int(min_steps) < 1:
+            raise ValueError(f"min_steps must be >= 1, got {min_steps}")
+        self.d = int(min_steps)
         self.W, self.logW = kernels.transition_weights(allowed, np.ones(allowed.shape) if pi is None else pi, self.K)
         self._ptr, self._idx = kernels.predecessors(self.W)
         self._work = np.empty((9, self.K))
         self._ex = np.empty(self.K, dtype=np.bool_)
-        self._lp = np.empty(self.K)
+        self._lp = np.empty((1, self.K) if self.d == 1 else (self.K, self.d))
+        self._x = np.empty(self.K)
         self.reset()
 
     def reset(self) -> None:
         """Forget the past: the next step is step 0 (its phase drawn from START)."""
         self.t = 0
-        self._la = np.zeros((1, self.K))   # filtered log alpha of the last step, max-normalised
+        self._la = np.zeros(self._lp.shape)  # filtered log alpha of the last step, max-normalised
         self._lse = 0.0               # log sum exp of it
         self.loglik = 0.0             # log p(steps 0..t-1)
         self.lost = False             # a step had probability 0 under every phase: the filter has stopped
+
+    def _predict(self, il: np.ndarray, tl: np.ndarray) -> bool:
+        if self.d == 1:
+            return kernels._online_predict(self.t, self._la, il, tl, self.W, self.logW, self._ptr, self._idx,
+                                           self._work, self._ex, self._lp[0])
+        return kernels._online_min_predict(self.t, self._la, il, tl, self.W, self.logW, self._ptr, self._idx,
+                                           self._work, self._lp)
+
+    def _phase(self, x: np.ndarray, out: np.ndarray) -> float:
+        """Normalised phase probabilities ``out (K,)`` of log alpha ``x`` (summed over ages); log sum exp."""
+        if self.d == 1:
+            return kernels._normalise_log(x[0], out)
+        kernels._phase_log(x, self._x)
+        return kernels._normalise_log(self._x, out)
 
     def predict(self, init_logit: np.ndarray, term_logit: np.ndarray) -> np.ndarray:
         """Predictive ``(K,)`` for the next step from its logits at s_t (``(K,)`` each); the state is unchanged.
         All NaN when no phase is reachable."""
         il = np.ascontiguousarray(init_logit, float).reshape(1, self.K)
         tl = np.ascontiguousarray(term_logit, float).reshape(1, self.K)
-        ok = not self.lost and kernels._online_predict(self.t, self._la, il, tl, self.W, self.logW, self._ptr,
-                                                       self._idx, self._work, self._ex, self._lp)
-        if not ok:
+        if self.lost or not self._predict(il, tl):
             return np.full(self.K, np.nan)
         out = np.empty(self.K)
-        kernels._normalise_log(self._lp, out)
+        self._phase(self._lp, out)
         return out
 
     def step(self, log_emit: np.ndarray, init_logit: np.ndarray, term_logit: np.ndarray
@@ -72,15 +94,21 @@ class PhaseFilter:
         il = np.ascontiguousarray(init_logit, float).reshape(1, self.K)
         tl = np.ascontiguousarray(term_logit, float).reshape(1, self.K)
         pred, filt = np.empty(self.K), np.empty(self.K)
-        la = np.empty((1, self.K))
-        m = -np.inf if self.lost else kernels._online_step(self.t, self._la, le, il, tl, self.W, self.logW,
-                                                           self._ptr, self._idx, self._work, self._ex, self._lp, la)
+        la = np.empty(self._lp.shape)
+        if self.lost:
+            m = -np.inf
+        elif self.d == 1:
+            m = kernels._online_step(self.t, self._la, le, il, tl, self.W, self.logW, self._ptr, self._idx,
+                                     self._work, self._ex, self._lp[0], la)
+        else:
+            m = kernels._online_min_step(self.t, self._la, le, il, tl, self.W, self.logW, self._ptr, self._idx,
+                                         self._work, self._lp, la)
         if m == -np.inf:
             self.lost = True
             self.t += 1
             return np.full(self.K, np.nan), np.full(self.K, np.nan), -np.inf
-        kernels._normalise_log(self._lp, pred)
-        lse = kernels._normalise_log(la[0], filt)
+        self._phase(self._lp, pred)
+        lse = self._phase(la, filt)
         inc = m + lse - (self._lse if self.t > 0 else 0.0)
         self._la, self._lse = la, lse
         self.loglik += inc
@@ -130,7 +158,9 @@ def step_inputs(model: Model, s: np.ndarray, a: np.ndarray, s_next: np.ndarray
 
 
 class Tracker:
-    """Online phase tracking for a model (its FSA: T(i) = {i} ∪ children(i), as it is scored).
+    """Online phase tracking for a model (its FSA: T(i) = {i} ∪ children(i), as it is scored; the paths its
+    segmentation keeps: every phase but the current one at least ``min_phase`` long,
+    :func:`starhmm.model_min_steps`).
 
     ``predict(s)`` -> predictive (K,) at the current state; ``update(s, a, s_next)`` -> :class:`TrackStep`;
     ``replay(states, actions)`` -> :class:`Track` of a recorded demo (the same steps, computed in one go).
@@ -139,7 +169,7 @@ class Tracker:
     def __init__(self, model: Model, structure: starhmm.Structure | None = None):
         self.model = model
         structure = structure if structure is not None else starhmm.fsa_structure(model)
-        self.filter = PhaseFilter(*structure.kernel_args())
+        self.filter = PhaseFilter(*structure.kernel_args(), starhmm.model_min_steps(model))
         self.K = model.kappa
         self._init = np.array([nd.init for nd in model.nodes])
         self._term = np.array([nd.term for nd in model.nodes])
@@ -181,6 +211,6 @@ class Tracker:
         st = starhmm.prepare(self.model, [SimpleNamespace(states=states, actions=actions)])[0]
         le, il, tl = starhmm.phase_inputs(self.model.nodes, st)
         allowed = self.filter.W > 0
-        pred, filt, inc = kernels.online_filter(le, il, tl, allowed, self.filter.W)
+        pred, filt, inc = kernels.online_filter(le, il, tl, allowed, self.filter.W, self.filter.d)
         phase = np.where(np.isfinite(filt).all(axis=1), np.argmax(np.nan_to_num(filt, nan=-1.0), axis=1), -1)
         return Track(pred, filt, phase, expit(tl), le, inc)
