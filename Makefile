@@ -76,8 +76,9 @@ reproduce-rollouts: $(PLOTS)
 # (model seed 2, episodes 2000-2019, after the followed-goal initiation and the executor fixes) ->
 # results/rollouts-fresh2.*; round 3 (model seed 3, episodes 3000-3019, after the held-out 'lost'
 # calibration) -> results/rollouts-fresh3.*; round 4 (model seed 4, episodes 4000-4019, after correct kept the
-# model's scales) -> results/rollouts-fresh4.*.
-RROUND ?= 4
+# model's scales) -> results/rollouts-fresh4.*; round 5 (model seed 5, episodes 5000-5019, after the tracker
+# kept the model's min_phase, docs/choices.md 23) -> results/rollouts-fresh5.*.
+RROUND ?= 5
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
