@@ -700,21 +700,27 @@ def _backward(log_emit, W, logW, logsig, lq, l1b, succ_ptr, succ_idx, la, term_p
 
 
 @numba.njit(cache=True)
+def _start_log(il, logW, ls0, out):
+    """``out[j] = log Init_{START, j}`` at step 0 from its initiation logits ``il (1, K)`` (``ls0 (K,)``
+    scratch); False when START reaches no phase."""
+    k = il.shape[1]
+    for j in range(k):
+        ls0[j] = _log_sigmoid(il[0, j])
+    logz = _row_logz(logW, k, ls0)
+    if logz == -np.inf:
+        return False
+    for j in range(k):
+        out[j] = logW[k, j] + ls0[j] - logz
+    return True
+
+
+@numba.njit(cache=True)
 def _online_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, ex, lp):
     """``lp[j] = log sum_i exp(la_prev_i) M_t[i, j]`` (t >= 1) or ``log Init_{START, j}`` (t = 0), up to a
     common constant, from step t's logits ``il, tl (1, K)``; ``la_prev (1, K)``; ``work (9, K)`` and ``ex (K,)``
     scratch.  Returns False when no phase is reachable.  The same arithmetic as :func:`_forward`'s step t."""
-    k = il.shape[1]
     if t == 0:
-        ls0 = work[0]
-        for j in range(k):
-            ls0[j] = _log_sigmoid(il[0, j])
-        logz = _row_logz(logW, k, ls0)
-        if logz == -np.inf:
-            return False
-        for j in range(k):
-            lp[j] = logW[k, j] + ls0[j] - logz
-        return True
+        return _start_log(il, logW, work[0], lp)
     st, logsig, lq, l1b = work[0:1], work[1:2], work[2:3], work[3:4]
     lm = _prep_step(il, tl, 0, W, logW, st, logsig, lq, l1b)
     sh = _predict_step(la_prev, 0, lq, l1b, logsig, st, 0, lm, W, logW, pred_ptr, pred_idx, work[4], work[5],
@@ -779,14 +785,10 @@ def _online_min_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, l
     """
     k, d = lp.shape
     if t == 0:
-        ls0 = work[0]
-        for j in range(k):
-            ls0[j] = _log_sigmoid(il[0, j])
-        logz = _row_logz(logW, k, ls0)
-        if logz == -np.inf:
+        if not _start_log(il, logW, work[0], work[1]):
             return False
         for j in range(k):
-            lp[j, 0] = logW[k, j] + ls0[j] - logz
+            lp[j, 0] = work[1, j]
             for a in range(1, d):
                 lp[j, a] = -np.inf
         return True
