@@ -123,7 +123,8 @@ class TrackStep:
     ``predicted (K,)``: P(rho_t | .. s_t), before a_t; ``filtered (K,)``: P(rho_t | .. s_{t+1});
     ``phase``: argmax of ``filtered`` (phase index); ``term (K,)``: beta_i(s_t), the probability that node
     i, had it been the phase of step t-1, terminated at s_t (its termination classifier); ``log_emit (K,)``:
-    log p(step t | rho_t = i); ``loglik``: log p(step t | the past) (the forward pass's increment).
+    log p(step t | rho_t = i); ``loglik``: log p(step t | the past) (the forward pass's increment; with a
+    minimum phase, of the restricted path set, so they sum to log P(data, such a path)).
     """
 
     t: int
