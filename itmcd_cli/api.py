@@ -562,6 +562,7 @@ class TrackResult:
     demos: list[Demo]
     tracks: list
     viterbi_agreement: list[float]
+    min_steps: int = 1  # the model's minimum phase in steps (filter and Viterbi)
 
     def rows(self):
         """One dict per step: demo, t (step index), time (s, of s_t), phase (node id), name, p (its filtered
@@ -581,7 +582,9 @@ class TrackResult:
                        "term": [float(x) for x in tr.term[t]], "loglik": float(tr.loglik[t])}
 
     def lines(self) -> list[str]:
-        out = []
+        paths = (f"paths whose phases last >= {self.min_steps} steps (min_phase "
+                 f"{float(self.model.hyper.get('min_phase', 0.0)):g} s)" if self.min_steps > 1 else "every path")
+        out = [f"{self.model.name}: {self.model.kappa} phases, tracked over {paths}"]
         names = [nd.name for nd in self.model.nodes]
         for r in self.rows():
             if r["phase"] is None:
@@ -621,7 +624,7 @@ def track(model: PathLike | Model, source: PathLike, *, mapping: PathLike | None
     # the model's segmentation: every phase at least min_phase long, as the tracker's paths
     paths = viterbi(m.nodes, fsa_structure(m), prepare(m, demos), [tracker.filter.d] * len(demos)) if demos else []
     agree = [float(np.mean(tr.phase == p)) for tr, (p, _) in zip(tracks, paths, strict=True)]
-    return TrackResult(m, demos, tracks, agree)
+    return TrackResult(m, demos, tracks, agree, tracker.filter.d)
 
 
 @dataclass(frozen=True)

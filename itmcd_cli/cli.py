@@ -90,6 +90,9 @@ def guarded(fn):
             fail(str(exc), 2)
         except KeyboardInterrupt:
             fail("interrupted", 130)
+        except BrokenPipeError:  # the reader went away (`itmcd track ... | head`): stop quietly, as cat does
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise typer.Exit(141) from None
         except typer.Exit:
             raise
         except Exception as exc:  # internal failure: say so, traceback only on request

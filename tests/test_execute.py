@@ -173,6 +173,17 @@ def test_track_cli_json_and_bad_input(tmp_path):
     assert r.returncode == 2 and "$.state_names" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+def test_track_into_a_closed_pipe_stops_quietly():
+    """`itmcd track ... | head`: the reader has gone away; no 'internal error', the shell's broken-pipe status."""
+    env = {k: v for k, v in os.environ.items() if k != "ITMCD_DEBUG"}
+    p = subprocess.Popen([sys.executable, "-m", "itmcd_cli", "track", "--model", str(ROOT / "data" / "example" /
+                          "model.yaml"), str(ROOT / "data" / "example" / "demos")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    p.stdout.close()  # before the command has started writing (it takes ~1 s to import): every write fails
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=300) == 141 and "error" not in err, err
+
+
 def test_action_limits_clip_to_the_training_range_and_threshold_binary_channels():
     from itmcd_cli.model.execute import ActionLimits
 

@@ -206,6 +206,8 @@ def test_tracker_keeps_the_models_min_phase(tmp_path):
     path, _ = kernels.viterbi(*args, min_steps=steps)
     assert res.viterbi_agreement[0] == float(np.mean(res.tracks[0].phase == path))
     assert res.viterbi_agreement[0] != float(np.mean(res.tracks[0].phase == kernels.viterbi(*args)[0]))
+    assert res.min_steps == 20 and "over paths whose phases last >= 20 steps (min_phase 2 s)" in res.lines()[0]
+    assert api.track(zero, ROOT / "data" / "example" / "demos").lines()[0].endswith("tracked over every path")
 
 
 def test_impossible_step_makes_the_filter_lost():
