@@ -77,8 +77,9 @@ reproduce-rollouts: $(PLOTS)
 # results/rollouts-fresh2.*; round 3 (model seed 3, episodes 3000-3019, after the held-out 'lost'
 # calibration) -> results/rollouts-fresh3.*; round 4 (model seed 4, episodes 4000-4019, after correct kept the
 # model's scales) -> results/rollouts-fresh4.*; round 5 (model seed 5, episodes 5000-5019, after the tracker
-# kept the model's min_phase, docs/choices.md 23) -> results/rollouts-fresh5.*.
-RROUND ?= 5
+# kept the model's min_phase, docs/choices.md 23) -> results/rollouts-fresh5.*; round 6 (model seed 6, episodes
+# 6000-6019, the same configuration: a second sample of it) -> results/rollouts-fresh6.*.
+RROUND ?= 6
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
