@@ -562,7 +562,13 @@ class TrackResult:
     demos: list[Demo]
     tracks: list
     viterbi_agreement: list[float]
-    min_steps: int = 1  # the model's minimum phase in steps (filter and Viterbi)
+
+    @property
+    def min_steps(self) -> int:
+        """The model's minimum phase in steps, as the filter and the Viterbi paths used it."""
+        from itmcd_cli.model.starhmm import model_min_steps
+
+        return model_min_steps(self.model)
 
     def rows(self):
         """One dict per step: demo, t (step index), time (s, of s_t), phase (node id), name, p (its filtered
@@ -582,8 +588,11 @@ class TrackResult:
                        "term": [float(x) for x in tr.term[t]], "loglik": float(tr.loglik[t])}
 
     def lines(self) -> list[str]:
-        paths = (f"paths whose phases last >= {self.min_steps} steps (min_phase "
-                 f"{float(self.model.hyper.get('min_phase', 0.0)):g} s)" if self.min_steps > 1 else "every path")
+        from itmcd_cli.model.starhmm import hyper_of
+
+        d = self.min_steps
+        paths = (f"paths whose phases last >= {d} steps (min_phase {float(hyper_of(self.model)['min_phase']):g} s)"
+                 if d > 1 else "every path")
         out = [f"{self.model.name}: {self.model.kappa} phases, tracked over {paths}"]
         names = [nd.name for nd in self.model.nodes]
         for r in self.rows():
@@ -624,7 +633,7 @@ def track(model: PathLike | Model, source: PathLike, *, mapping: PathLike | None
     # the model's segmentation: every phase at least min_phase long, as the tracker's paths
     paths = viterbi(m.nodes, fsa_structure(m), prepare(m, demos), [tracker.filter.d] * len(demos)) if demos else []
     agree = [float(np.mean(tr.phase == p)) for tr, (p, _) in zip(tracks, paths, strict=True)]
-    return TrackResult(m, demos, tracks, agree, tracker.filter.d)
+    return TrackResult(m, demos, tracks, agree)
 
 
 @dataclass(frozen=True)

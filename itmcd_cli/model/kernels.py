@@ -804,8 +804,7 @@ def _online_min_predict(t, la_prev, il, tl, W, logW, pred_ptr, pred_idx, work, l
                 c = _logaddexp(c, la_prev[i, d - 1] + lq[0, i] + logW[i, j])
         lp[j, 0] = c + logsig[0, j]
         # stay: M_t[j, j] = (1 - beta_j) + beta_j Init_jj
-        stay = l1b[0, j] if lq[0, j] == -np.inf or logW[j, j] == -np.inf else _logaddexp(
-            l1b[0, j], lq[0, j] + logW[j, j] + logsig[0, j])
+        stay = _logaddexp(l1b[0, j], lq[0, j] + logW[j, j] + logsig[0, j])
         full = _logaddexp(la_prev[j, d - 2], la_prev[j, d - 1])
         for a in range(d - 2, 0, -1):
             lp[j, a] = la_prev[j, a - 1] + stay

@@ -162,22 +162,24 @@ def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
     return [kernels.viterbi(*phase_inputs(nodes, st), allowed, pi, d) for st, d in zip(steps, mins, strict=True)]
 
 
+def _steps(seconds: float, dt: float | None) -> int:
+    """The number of steps of ``dt`` seconds lasting ``seconds`` (at least 1; 1 when either is unset)."""
+    return max(1, int(round(seconds / dt))) if seconds > 0 and dt else 1
+
+
 def phase_steps(demos, seconds: float) -> list[int]:
     """Per demo (with times ``t (T,)`` in seconds), the number of steps lasting ``seconds`` (at least 1)."""
     out = []
     for d in demos:
         dt = np.diff(np.asarray(d.t, float))
-        out.append(max(1, int(round(seconds / float(np.median(dt))))) if seconds > 0 and dt.size else 1)
+        out.append(_steps(seconds, float(np.median(dt)) if dt.size else None))
     return out
 
 
 def model_min_steps(model: Model) -> int:
     """The steps of the model's ``min_phase`` (seconds) at the rate it was trained at (1 when either is
     unset): :func:`phase_steps` of a demo at that rate."""
-    seconds = float(hyper_of(model)["min_phase"])
-    if seconds <= 0 or not model.rate_hz:
-        return 1
-    return max(1, int(round(seconds * float(model.rate_hz))))
+    return _steps(float(hyper_of(model)["min_phase"]), 1.0 / float(model.rate_hz) if model.rate_hz else None)
 
 
 def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams: np.ndarray | None = None,
