@@ -100,7 +100,7 @@ def parse_hyper(items: str | Iterable[str] | dict | None) -> dict:
     ``ridge=0.01``, ``offset=true``), a list mixing both, or a dict; keys checked against
     :data:`itmcd_cli.model.starhmm.DEFAULT_HYPER`."""
     from itmcd_cli.model.starhmm import DEFAULT_HYPER
-    from itmcd_cli.model.task import bad_likelihood
+    from itmcd_cli.model.task import bad_choice
 
     if items is None:
         return {}
@@ -134,8 +134,8 @@ def parse_hyper(items: str | Iterable[str] | dict | None) -> dict:
     unknown = sorted(set(doc) - set(DEFAULT_HYPER))
     if unknown:
         raise ItmcdError(f"unknown key {unknown[0]!r}; known: {', '.join(DEFAULT_HYPER)}", where="--hyper")
-    if (why := bad_likelihood(doc)) is not None:
-        raise ItmcdError(why, where="--hyper")
+    if (bad := bad_choice(doc)) is not None:
+        raise ItmcdError(bad[1], where="--hyper")
     return doc
 
 
@@ -661,13 +661,13 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
             stochastic: bool = False, time_limit_s: float = 40.0, demos: PathLike | None = None,
             lost_margin: float = 50.0, raw_actions: bool = False, pictures: bool = True, force: bool = False,
             command: str | None = None) -> RolloutResult:
-    """Execute a model in a simulated environment ``n`` times (episode seeds ``seed .. seed + n - 1``): each
-    step the tracker's predictive phase acts with its node's policy (its mean; ``stochastic``: a draw); an
-    episode ends on success, on the time limit or ``lost`` (:mod:`itmcd_cli.model.execute`). The lost
-    threshold is the lowest best-node log emission of any step of ``demos`` (default: the demo sets the model
+    """Execute a model in a simulated environment ``n`` times (episode seeds ``seed .. seed + n - 1``): each step the
+    tracker's predictive phase acts with its node's controller (its policy unless it has one of its own; its mean;
+    ``stochastic``: a draw); an episode ends on success, on the time limit or ``lost`` (:mod:`itmcd_cli.model.execute`).
+    The lost threshold is the lowest best-node log emission of any step of ``demos`` (default: the demo sets the model
     was trained on, when they can be read), in sample or with each demo left out of its nodes' fit
-    (:func:`itmcd_cli.model.execute.lost_calibration`), minus ``lost_margin`` nats; without demos only
-    impossible steps are lost. The same demos give the executed actions' limits
+    (:func:`itmcd_cli.model.execute.lost_calibration`), minus ``lost_margin`` nats; without demos only impossible steps
+    are lost. The same demos give the executed actions' limits
     (:class:`itmcd_cli.model.execute.ActionLimits`:
     each channel clipped to its training range, binary 0/1 channels thresholded at 0.5; ``raw_actions``: the
     policy's output as it is). Writes ``out/report.json`` (schemas/rollout.schema.json), per episode
@@ -699,7 +699,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
         raise ItmcdError(f"the model was trained at {m.rate_hz:g} Hz, the {sim} environment steps at "
                          f"{env.rate_hz:g} Hz", where=str(mpath), field="$.rate_hz")
     for i, nd in enumerate(m.nodes):
-        if nd.policy is None:
+        if nd.acting is None:
             raise ItmcdError(f"node {nd.name!r} has no policy: it cannot act", where=str(mpath),
                              field=f"$.nodes[{i}].policy")
     check_output(Path(out), force=force)

@@ -26,8 +26,10 @@ def model_to_dict(model: Model) -> dict:
         if nd.dynamics.c is not None:
             dyn["c"] = _arr(nd.dynamics.c)
         entry = {"id": int(nd.id), "name": nd.name, "init": _arr(nd.init), "term": _arr(nd.term), "dynamics": dyn}
-        if nd.policy is not None:
-            entry["policy"] = {"K": _arr(nd.policy.K), "k": _arr(nd.policy.k), "Sigma": _arr(nd.policy.Sigma)}
+        for key in ("policy", "controller"):
+            pol = getattr(nd, key)
+            if pol is not None:
+                entry[key] = {"K": _arr(pol.K), "k": _arr(pol.k), "Sigma": _arr(pol.Sigma)}
         nodes.append(entry)
     doc = {
         "format": "itmcd.model/1",
@@ -109,12 +111,13 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
             Sigma=_covariance(dd, "Sigma", n, where, dfld),
             c=_matrix(dd, "c", (n,), where, dfld) if "c" in dd else None,
         )
-        pol = None
-        if "policy" in nd:
-            pd, pfld = nd["policy"], f"{fld}.policy"
-            pol = Policy(_matrix(pd, "K", (m, n), where, pfld), _matrix(pd, "k", (m,), where, pfld),
-                         _covariance(pd, "Sigma", m, where, pfld) if m else np.zeros((0, 0)))
-        nodes.append(Node(int(nd["id"]), nd["name"], init, term, dyn, pol))
+        pols = {}
+        for key in ("policy", "controller"):
+            if key in nd:
+                pd, pfld = nd[key], f"{fld}.{key}"
+                pols[key] = Policy(_matrix(pd, "K", (m, n), where, pfld), _matrix(pd, "k", (m,), where, pfld),
+                                   _covariance(pd, "Sigma", m, where, pfld) if m else np.zeros((0, 0)))
+        nodes.append(Node(int(nd["id"]), nd["name"], init, term, dyn, pols.get("policy"), pols.get("controller")))
     for j, (a, b) in enumerate(doc["edges"]):
         for x in (a, b):
             if x not in ids:

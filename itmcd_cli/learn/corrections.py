@@ -12,6 +12,7 @@ A candidate is (node_mod, edge_add, n_new) minus the all-off one: 4K + 3 candida
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -114,7 +115,9 @@ def init_new_nodes(
 
     Corrective step pairs scoring below ``base``'s threshold under the model's GMM are anomalous (at least
     2(n+m+1) per new node, the lowest-scoring, so a fit is possible); a GMM with ``n_new`` components over
-    them assigns each anomalous step to a new node.
+    them assigns each anomalous step to a new node (hyper-parameter ``new_init: gmm``, the paper's), or
+    :func:`time_labels` does, in time order (``new_init: time``: new nodes start as consecutive phases).
+    The GMM's components join the model's either way.
     Each new node gets dynamics fitted on its steps, an initiation classifier separating its steps from
     the other corrective steps, and a bias-only termination with the mean duration of its runs.
     ``base`` is :func:`base_gmm`'s result. Returns the nodes, the base GMM joined with the new components,
@@ -126,8 +129,11 @@ def init_new_nodes(
     n_min = 2 * (model.n + model.m + 1) * n_new
     idx = mixture.anomalies(gmm, thr, X_corr, n_min)
     sub = mixture.fit_gmm(X_corr[idx], n_new, rng)
-    lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
     steps = starhmm.prepare(model, corr_demos)
+    if hyper["new_init"] == "time":
+        lab = time_labels(idx, [st.N for st in steps], n_new)
+    else:
+        lab = np.argmax(mixture.component_logpdf(sub, X_corr[idx]), axis=1)
     S, A, S1 = starhmm.stacked(steps)
     Phi = np.vstack([st.Phi for st in steps])
     first_id = max(nd.id for nd in model.nodes) + 1
@@ -156,6 +162,21 @@ def init_new_nodes(
              # the same threshold on the prior demos' own steps
              "prior_steps_flagged": float(np.mean(mixture.score_samples(gmm, X_train) < thr))}
     return nodes, joined, notes
+
+
+def time_labels(idx: np.ndarray, lengths: Sequence[int], n_new: int) -> np.ndarray:
+    """The new node of each anomalous step ``idx (P,)`` (rows of demos of ``lengths`` stacked), in time order:
+    each demo's anomalous steps, sorted, split into ``n_new`` consecutive runs of (nearly) equal count, the
+    first run to node 0. ``(P,)`` ints in [0, n_new)."""
+    starts = np.r_[0, np.cumsum(lengths)]
+    demo = np.searchsorted(starts, idx, side="right") - 1
+    lab = np.empty(len(idx), int)
+    for d in np.unique(demo):
+        sel = np.flatnonzero(demo == d)
+        rank = np.empty(len(sel), int)
+        rank[np.argsort(idx[sel], kind="stable")] = np.arange(len(sel))
+        lab[sel] = rank * n_new // len(sel)
+    return lab
 
 
 # ---------------------------------------------------------------- FSA update
@@ -209,7 +230,8 @@ def update_fsa(
     names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
     ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
     kept = list(nodes[:kappa])
-    fitted = starhmm.segment_policies(nodes, used_new, steps, paths, scales, hyper["ridge"])
+    fitted = starhmm.segment_policies(nodes, used_new, steps, paths, scales, hyper["ridge"],
+                                      controller=starhmm.scores_policy(hyper))
     for rank, q in enumerate(used_new):
         ids[q] = first_id + rank
         kept.append(replace(fitted[q], id=first_id + rank, name=names[rank]))

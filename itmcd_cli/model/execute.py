@@ -11,7 +11,8 @@ Per step t, at state s_t:
    ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
    before the goal, so they choose the successor but do not time the switch). It is also left when the
    tracker rules it out (predictive probability 0), for the predictive's argmax;
-2. the acting node's policy gives a_t = K s_t + k (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
+2. the acting node's controller (its policy unless it has one of its own) gives a_t = K s_t + k
+   (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
    :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change (and, k steps into a
    movement, to the fastest the demonstrator moved k steps after standing still: :attr:`ActionLimits.ramp`),
    each channel clipped to the range of the training demos' actions, and
@@ -156,7 +157,7 @@ def policy_action(model: Model, i: int, s: np.ndarray, rng: np.random.Generator 
     """Node ``i``'s action at ``s``: its policy's mean (``rng``: a draw), through ``limits`` when given
     (``previous``: the last executed action, for the change limit; ``age``: the steps the movement has lasted,
     for the ramp)."""
-    pol = model.nodes[i].policy
+    pol = model.nodes[i].acting
     a = pol.K @ s + pol.k
     if rng is not None:
         a = rng.multivariate_normal(a, pol.Sigma)
@@ -181,7 +182,7 @@ def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | No
     """Where node ``j``'s controller stops, starting from ``s (n,)``, to first order in the model: the state
     s + B u its actions can reach at which its policy commands no further action, K (s + B u) + k = 0 on
     the action channels that are not binary commands (``limits``; without: all); least squares in u."""
-    pol, B = model.nodes[j].policy, model.nodes[j].dynamics.B
+    pol, B = model.nodes[j].acting, model.nodes[j].dynamics.B
     act = np.ones(model.m, bool) if limits is None else ~limits.binary
     Ka, Ba = pol.K[act], B[:, act]
     u = np.linalg.lstsq(Ka @ Ba, -(Ka @ s + pol.k[act]), rcond=None)[0]
@@ -303,7 +304,7 @@ def execute(model: Model, env, scenario: str, seeds, *, stochastic: bool = False
             lost_threshold: float = -np.inf, limits: ActionLimits | None = None) -> list[Episode]:
     """One :func:`run_episode` per seed. Every node needs a policy; ``limits`` (None: the raw policy output)
     clip and threshold every executed action."""
-    missing = [nd.name for nd in model.nodes if nd.policy is None]
+    missing = [nd.name for nd in model.nodes if nd.acting is None]
     if missing:
         raise ValueError(f"nodes without a policy cannot act: {', '.join(missing)}")
     tracker = Tracker(model)

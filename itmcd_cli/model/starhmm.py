@@ -25,7 +25,7 @@ import numpy as np
 
 from itmcd_cli.model import classifiers, dynamics, kernels
 from itmcd_cli.model.fsa import allowed_fsa
-from itmcd_cli.model.task import Dynamics, Model, Node, Policy, likelihood_of
+from itmcd_cli.model.task import Dynamics, Model, Node, Policy, likelihood_of, scores_policy
 
 DEFAULT_HYPER = {
     "l2": 1.0,          # L2 penalty on standardised classifier weights (biases: none, initiation 1e-4)
@@ -41,6 +41,8 @@ DEFAULT_HYPER = {
     "drop_variants": False,  # correct: a new node starting and ending where an existing one does is not new
     "initiation_followed": False,  # user init: initiation positives are the parents' goals this node followed
     "merge_primitives": False,  # GMM init: merge segment types one node's emission explains (BIC)
+    "score_policy": False,  # score (select) demos' actions too, under policies fitted on EM's last posteriors
+    "new_init": "gmm",  # correct: new nodes start from a GMM over the anomalous (s, a), or "time": in time order
 }
 
 
@@ -77,10 +79,11 @@ def stacked(steps: Sequence[Steps]) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return tuple(np.vstack([getattr(st, f) for st in steps]) for f in ("S", "A", "S1"))
 
 
-def prepare(model: Model, demos) -> list[Steps]:
+def prepare(model: Model, demos, *, scoring: bool = False) -> list[Steps]:
     """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2, under the model's
-    likelihood setting."""
-    joint = is_joint(hyper_of(model))
+    likelihood setting; ``scoring``: for a score, which includes the actions under ``score_policy`` too."""
+    hyper = hyper_of(model)
+    joint = is_joint(hyper) or (scoring and scores_policy(hyper))
     out = []
     for d in demos:
         s, a = np.asarray(d.states, float), np.asarray(d.actions, float)
@@ -272,13 +275,16 @@ def m_step(
 
 
 def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequence[Steps],
-                     paths: Sequence[np.ndarray], scales: Scales, ridge: float) -> dict[int, Node]:
+                     paths: Sequence[np.ndarray], scales: Scales, ridge: float, *,
+                     controller: bool = False) -> dict[int, Node]:
     """``{q: nodes[q]}`` for each phase q in ``phases``, with its policy fitted on the steps the Viterbi
     ``paths`` (N,) assign to q, as the paper does after EM (dynamics likelihood: EM does not learn
     policies): :func:`dynamics.fit_goal_policy`, a controller towards where q's segments end, each action
-    driving the state channel it moves most in every node (``nodes``: all of the model's). Under the
-    joint likelihood EM learned the policies with everything else, and the nodes are returned unchanged;
-    so is a node with too few steps."""
+    driving the state channel it moves most in every node (``nodes``: all of the model's). With
+    ``controller`` (``score_policy``: the policy is the action density EM's posteriors gave, which is
+    scored) the fit is the node's ``controller`` and its policy is kept. Under the joint likelihood EM
+    learned the policies with everything else, and the nodes are returned unchanged; so is a node with too
+    few steps."""
     if any(st.joint for st in steps):
         return {q: nodes[q] for q in phases}
     S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
@@ -289,7 +295,10 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
         decel, starts, ends = _segment_targets(nodes[q], steps, paths, q)
         pol = dynamics.fit_goal_policy(S, A, (flat == q).astype(float), decel, starts, ends, nodes[q].dynamics,
                                        moves, floor=scales.action_floor, ridge=ridge, col_scale=scales.col_scale)
-        out[q] = replace(nodes[q], policy=pol if pol is not None else nodes[q].policy)
+        if controller:
+            out[q] = replace(nodes[q], controller=pol) if pol is not None else nodes[q]
+        else:
+            out[q] = replace(nodes[q], policy=pol if pol is not None else nodes[q].policy)
     return out
 
 
@@ -419,4 +428,28 @@ def _fit_em(
             callback(it, cll)
         converged = abs(cobj - obj) <= hyper["tol"] * n_steps
         obj = cobj
+    if not joint and scores_policy(hyper) and np.isfinite(ll):
+        nodes = action_policies(nodes, structure.free, steps, posts, hyper, scales, ref_weight)
     return EMResult(nodes, ll, history, ll_hist, it, bool(converged), posts)
+
+
+def action_policies(nodes: Sequence[Node], free: np.ndarray, steps: Sequence[Steps],
+                    posts: Sequence[kernels.Posterior], hyper: dict, scales: Scales,
+                    ref_weight: np.ndarray | None) -> tuple[Node, ...]:
+    """``score_policy`` under the dynamics likelihood: each free node's policy a ~ N(K s + k, Sigma) fitted on
+    the posteriors ``posts`` (the joint M-step's closed form: weighted ridge regression with the same ridges
+    and action floor), the segmentation left to the dynamics. A node too light to fit keeps its policy."""
+    fi = np.flatnonzero(np.asarray(free, bool))
+    if not fi.size:
+        return tuple(nodes)
+    S, A, S1 = stacked(steps)
+    gamma = np.vstack([p.gamma for p in posts])
+    _, pols = dynamics.fit_dynamics_nodes(
+        S, A, S1, gamma[:, fi], floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
+        col_scale=scales.col_scale, ref_weight=None if ref_weight is None else np.asarray(ref_weight)[fi],
+        action_floor=scales.action_floor)
+    out = list(nodes)
+    for j, i in enumerate(fi):
+        if pols[j] is not None:
+            out[i] = replace(out[i], policy=pols[j])
+    return tuple(out)

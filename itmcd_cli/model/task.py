@@ -17,6 +17,8 @@ from itmcd_cli.errors import ItmcdError
 from itmcd_cli.model.fsa import etas
 
 LIKELIHOODS = ("dynamics", "joint")  # the emission: dynamics only (the paper), or dynamics + policy
+# hyper-parameters that take one of a few words, the paper's first
+CHOICES = {"likelihood": LIKELIHOODS, "new_init": ("gmm", "time")}
 
 
 def likelihood_of(hyper: dict) -> str:
@@ -24,10 +26,19 @@ def likelihood_of(hyper: dict) -> str:
     return hyper.get("likelihood", LIKELIHOODS[0])
 
 
-def bad_likelihood(hyper: dict) -> str | None:
-    """Why ``hyper['likelihood']`` is not a known setting (None when it is, or is absent)."""
-    v = likelihood_of(hyper)
-    return None if v in LIKELIHOODS else f"likelihood: expected one of {', '.join(LIKELIHOODS)}, got {v!r}"
+def scores_policy(hyper: dict) -> bool:
+    """Whether demos are scored with each node's policy density as well as its dynamics: under the joint
+    likelihood, or with ``score_policy`` (segmentation by the dynamics alone, docs/choices.md 24)."""
+    return likelihood_of(hyper) == "joint" or bool(hyper.get("score_policy", False))
+
+
+def bad_choice(hyper: dict) -> tuple[str, str] | None:
+    """(key, why) for the first word-valued hyper-parameter (``likelihood``, ``new_init``) that is not a known
+    setting; None when each is, or is absent."""
+    for key, words in CHOICES.items():
+        if key in hyper and hyper[key] not in words:
+            return key, f"{key}: expected one of {', '.join(words)}, got {hyper[key]!r}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -73,8 +84,8 @@ class Dynamics:
 
 @dataclass(frozen=True)
 class Policy:
-    """``a ~ N(K s + k, Sigma)``: ``K (m, n)``, ``k (m,)``, ``Sigma (m, m)``. Counted in k only under the joint
-    likelihood (where it is part of the emission)."""
+    """``a ~ N(K s + k, Sigma)``: ``K (m, n)``, ``k (m,)``, ``Sigma (m, m)``. Counted in k only where demos are
+    scored with it (:func:`scores_policy`)."""
 
     K: np.ndarray
     k: np.ndarray
@@ -93,7 +104,13 @@ class Node:
     init: np.ndarray  # (d,) initiation weights, bias first
     term: np.ndarray  # (d,) termination weights, bias first
     dynamics: Dynamics
-    policy: Policy | None = None
+    policy: Policy | None = None  # the action density (scored under scores_policy)
+    controller: Policy | None = None  # what execution acts with, when it is not the policy
+
+    @property
+    def acting(self) -> Policy | None:
+        """The controller execution uses: ``controller``, else ``policy``."""
+        return self.controller if self.controller is not None else self.policy
 
 
 @dataclass(frozen=True)
@@ -151,13 +168,14 @@ class Model:
 
 
 def check_likelihood(model: Model, where: str) -> None:
-    """The model's likelihood setting is known, and under ``joint`` every node has a policy."""
-    if (why := bad_likelihood(model.hyper)) is not None:
-        raise ItmcdError(why, where=where, field="$.hyper.likelihood")
-    if likelihood_of(model.hyper) == "joint":
+    """The model's word-valued settings are known, and where it scores its policies (:func:`scores_policy`)
+    every node has one."""
+    if (bad := bad_choice(model.hyper)) is not None:
+        raise ItmcdError(bad[1], where=where, field=f"$.hyper.{bad[0]}")
+    if scores_policy(model.hyper):
         for i, nd in enumerate(model.nodes):
             if nd.policy is None:
-                raise ItmcdError(f"node {nd.name!r} has no policy; the joint likelihood needs one", where=where,
+                raise ItmcdError(f"node {nd.name!r} has no policy; scoring actions needs one", where=where,
                                  field=f"$.nodes[{i}].policy")
 
 
@@ -176,14 +194,14 @@ def check_demos(model: Model, ds, where: str) -> None:
 
 
 def node_params(model: Model) -> dict[int, int]:
-    """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|), and under
-    the joint likelihood (``hyper.likelihood: joint``) its policy's m(n + 1) + m(m + 1)/2.
+    """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|), and where
+    demos are scored with the policies (:func:`scores_policy`) its policy's m(n + 1) + m(m + 1)/2.
 
     eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START a parent of the start nodes.
     """
     eta = etas([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
-    pol = policy_params(model.n, model.m) if likelihood_of(model.hyper) == "joint" else 0
+    pol = policy_params(model.n, model.m) if scores_policy(model.hyper) else 0
     return {nd.id: eta[nd.id] * 2 * d + nd.dynamics.n_params + pol for nd in model.nodes}
 
 

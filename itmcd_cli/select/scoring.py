@@ -1,6 +1,7 @@
 """Scoring a model on demos: log-likelihoods, Viterbi paths, the parameter count k, AIC, BIC and mixed.
 
-k is eqs. 12-13 (:func:`itmcd_cli.model.task.n_params`). Likelihoods leave out P(s_1) and P(a_t).
+k is eqs. 12-13 (:func:`itmcd_cli.model.task.n_params`). Likelihoods leave out P(s_1), and P(a_t) unless the
+model scores its policies (the joint likelihood, or ``score_policy``: :func:`itmcd_cli.model.task.scores_policy`).
 """
 
 from __future__ import annotations
@@ -171,7 +172,7 @@ def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "")
     demo set's step labels, the segmentation's agreement with them."""
     check_demos(model, ds, f"{demos_path}/manifest.yaml" if demos_path else "demos")
     structure = starhmm.fsa_structure(model)
-    steps = starhmm.prepare(model, ds.demos)
+    steps = starhmm.prepare(model, ds.demos, scoring=True)
     ids = np.array([nd.id for nd in model.nodes])
     demos = []
     for d, (ll, path, vll) in zip(ds.demos, starhmm.score(model.nodes, structure, steps), strict=True):
