@@ -85,3 +85,12 @@ def test_reduced_run_lift_segmentation(tmp_path):
     assert [p["demo"] for p in seg["per_demo"]] == ["lift_demo_1", "lift_demo_2", "lift_demo_3"]
     assert all(p["phases"] >= 1 for p in seg["per_demo"])
     assert (tmp_path / "res" / "real.md").read_text().startswith("# ITMCD on real")
+
+
+def test_markdown_reports_a_part_that_errored():
+    doc = {"runtime_s": 1.0, "not_run": [], "results": [
+        {"part": part, "task": "lift", "verdict": "error", "error": f"m.yaml: $.x: bad {part}"}
+        for part in ("segmentation", "no_growth", "missing_subtask")]}
+    text = real.markdown(doc)
+    for part in ("segmentation", "no_growth", "missing_subtask"):
+        assert f"| lift | **error**: m.yaml: $.x: bad {part} |" in text

@@ -92,6 +92,25 @@ def test_frozen_nodes_keep_their_policies():
     assert res.nodes[1].policy is not model.nodes[1].policy
 
 
+def test_a_node_too_light_for_a_policy_gets_the_pooled_one():
+    demos, _ = example_demos(3, np.random.default_rng(5))
+    model = _chain(score_policy=True)
+    steps = starhmm.prepare(model, demos)
+    hyper = starhmm.hyper_of(model)
+    scales = starhmm.Scales.of(steps, hyper)
+    posts = starhmm.e_step(model.nodes, _free(model), steps)
+    for p in posts:  # node 2 gets (almost) no weight
+        p.gamma[:, 2] = 0.0
+    bare = tuple(replace(nd, policy=None) for nd in model.nodes)
+    out = starhmm.action_policies(bare, np.ones(3, bool), steps, posts, hyper, scales, None)
+    S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
+    pooled = scales.policy(S, A, np.ones(len(S)), hyper["ridge"])
+    np.testing.assert_allclose(out[2].policy.K, pooled.K, rtol=1e-12)
+    assert not np.allclose(out[0].policy.K, pooled.K)
+    kept = starhmm.action_policies(model.nodes, np.ones(3, bool), steps, posts, hyper, scales, None)
+    assert kept[2].policy is model.nodes[2].policy  # a node with a policy keeps it
+
+
 def test_score_adds_exactly_the_policy_density_and_counts_it():
     rng = np.random.default_rng(7)
     states, actions = rng.normal(size=(30, 2)), rng.normal(size=(30, 2))

@@ -347,6 +347,9 @@ def markdown(doc: dict) -> str:
     for r in doc["results"]:
         if r["part"] != "segmentation":
             continue
+        if r["verdict"] == "error":  # the pipeline refused these data: the reason, not a table row
+            lines.append(f"| {r['task']} | **error**: {r['error']} |" + " |" * 4)
+            continue
         for p in r["per_demo"]:
             ev = ", ".join(f"{e['gripper']} {e['kind']} {e['step']}: {e['distance']}" for e in p["events"])
             lines.append(f"| {r['task']} | {p['demo']} | {p['steps']} | {p['phases']} | {ev} | {p['chance']:.2f} |")
@@ -358,6 +361,9 @@ def markdown(doc: dict) -> str:
     for r in doc["results"]:
         if r["part"] != "no_growth":
             continue
+        if r["verdict"] == "error":  # the pipeline refused these data: the reason, not a table row
+            lines.append(f"| {r['task']} | **error**: {r['error']} |" + " |" * 5)
+            continue
         for c in r["cases_detail"]:
             lines.append(f"| {r['task']} | {c['held_out']} | {c['initial_nodes']} | {c['selected']} | "
                          f"{_f(c['margin'])} | {c['runner_up']} | {len(c['new_nodes'])} |")
@@ -367,6 +373,9 @@ def markdown(doc: dict) -> str:
               "|---|---|---|---|---|---|---|"]
     for r in doc["results"]:
         if r["part"] != "missing_subtask":
+            continue
+        if r["verdict"] == "error":  # the pipeline refused these data: the reason, not a table row
+            lines.append(f"| {r['task']} | **error**: {r['error']} |" + " |" * 5)
             continue
         for p in r["per_demo"]:
             lines.append(f"| {r['task']} | {p['demo']} | {p['cut_step']} | {p['boundary_distance']} | "

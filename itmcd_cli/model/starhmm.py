@@ -438,7 +438,8 @@ def action_policies(nodes: Sequence[Node], free: np.ndarray, steps: Sequence[Ste
                     ref_weight: np.ndarray | None) -> tuple[Node, ...]:
     """``score_policy`` under the dynamics likelihood: each free node's policy a ~ N(K s + k, Sigma) fitted on
     the posteriors ``posts`` (the joint M-step's closed form: weighted ridge regression with the same ridges
-    and action floor), the segmentation left to the dynamics. A node too light to fit keeps its policy."""
+    and action floor), the segmentation left to the dynamics. A node too light to fit keeps its policy, or,
+    without one, gets the policy of all the steps (it must have one to be scored)."""
     fi = np.flatnonzero(np.asarray(free, bool))
     if not fi.size:
         return tuple(nodes)
@@ -449,7 +450,12 @@ def action_policies(nodes: Sequence[Node], free: np.ndarray, steps: Sequence[Ste
         col_scale=scales.col_scale, ref_weight=None if ref_weight is None else np.asarray(ref_weight)[fi],
         action_floor=scales.action_floor)
     out = list(nodes)
+    pooled = None
     for j, i in enumerate(fi):
+        if pols[j] is None and out[i].policy is None:
+            if pooled is None:
+                pooled = scales.policy(S, A, np.ones(len(S)), hyper["ridge"])
+            pols[j] = pooled
         if pols[j] is not None:
             out[i] = replace(out[i], policy=pols[j])
     return tuple(out)
