@@ -79,7 +79,7 @@ reproduce-rollouts: $(PLOTS)
 # model's scales) -> results/rollouts-fresh4.*; round 5 (model seed 5, episodes 5000-5019, after the tracker
 # kept the model's min_phase, docs/choices.md 23) -> results/rollouts-fresh5.*; round 6 (model seed 6, episodes
 # 6000-6019, the same configuration: a second sample of it) -> results/rollouts-fresh6.*.
-RROUND ?= 6
+RROUND ?= 7
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -174,7 +174,7 @@ reproduce-sametask: $(PLOTS)
 # round 4 (seeds 40-49, 13-15, 130-139), the defaults after round 3's revert, unchanged since -> fresh4.json;
 # round 5 (seeds 50-59, 16-18, 140-149), after correct kept the model's scales (docs/choices.md 22) -> fresh5.json;
 # round 6 (seeds 60-69, 19-21, 150-159), the same defaults, each miss with what its candidates could give -> fresh6.json.
-ROUND ?= 6
+ROUND ?= 7
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 

@@ -137,7 +137,7 @@ def test_heldout_leaves_each_initial_demo_out_in_turn(tmp_path):
     three = read_demoset(pouring.demo_set(recs, "initial", [0, 1, 2], tmp_path / "three"))
     two = read_demoset(pouring.demo_set(recs, "initial", [0, 2], tmp_path / "two"))
     base, _, _ = init_gmm(two, "initial", rng=np.random.default_rng(0), components=3, hyper=hyper)
-    steps = starhmm.prepare(base, [three.demos[1]])
+    steps = starhmm.prepare(base, [three.demos[1]], scoring=True)  # a score: with the policies where scored
     (_, lp), = starhmm.viterbi(base.nodes, starhmm.fsa_structure(base), steps)
     np.testing.assert_allclose(rep["per_split"]["heldout"][1], lp / steps[0].N, rtol=1e-9)
     assert rep["heldout"] == np.mean(rep["per_split"]["heldout"])

@@ -13,9 +13,11 @@ from cli_helpers import itmcd
 from itmcd_cli import api
 from itmcd_cli.model.starhmm import DEFAULT_HYPER
 
-RECOMMENDED = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50, "initiation_followed": True}
+RECOMMENDED = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50, "initiation_followed": True,
+               "score_policy": True, "new_init": "time"}
 PAPER = {"ridge": 1e-6, "min_phase": 0.0, "anomaly_margin": 0.0, "anomaly_heldout": False, "drop_variants": False,
-         "likelihood": "dynamics", "initiation_followed": False, "merge_primitives": False}
+         "likelihood": "dynamics", "initiation_followed": False, "merge_primitives": False, "score_policy": False,
+         "new_init": "gmm"}
 TASK = Path(__file__).resolve().parents[1] / "data" / "blocksort" / "tasks" / "R.yaml"
 
 

@@ -32,7 +32,9 @@ from itmcd_cli.experiments import pouring, real, sametask, seeds
 # Laplace refit price and the followed-goal initiation positives: results/fresh3.json); round 4 (new data,
 # registered with the defaults as they stood after round 3's revert of the price: results/fresh4.json); round 5
 # (new data, registered after correct kept the model's scales: results/fresh5.json); round 6 (new data, the same
-# defaults as round 5, registered with the per-miss record of what the candidates could have given: fresh6.json)
+# defaults as round 5, registered with the per-miss record of what the candidates could have given: fresh6.json);
+# round 7 (new data, registered after policies joined the score and new nodes started in time order, 24:
+# fresh7.json)
 ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6],
               "sametask_seeds": list(range(100, 110)), "real_parts": list(real.DEFAULT_PARTS)},
           2: {"fig6_seeds": list(range(20, 30)), "pouring_data_seeds": [7, 8, 9],
@@ -44,7 +46,9 @@ ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6]
           5: {"fig6_seeds": list(range(50, 60)), "pouring_data_seeds": [16, 17, 18],
               "sametask_seeds": list(range(140, 150)), "real_parts": list(real.DEFAULT_PARTS)},
           6: {"fig6_seeds": list(range(60, 70)), "pouring_data_seeds": [19, 20, 21],
-              "sametask_seeds": list(range(150, 160)), "real_parts": list(real.DEFAULT_PARTS)}}
+              "sametask_seeds": list(range(150, 160)), "real_parts": list(real.DEFAULT_PARTS)},
+          7: {"fig6_seeds": list(range(70, 80)), "pouring_data_seeds": [22, 23, 24],
+              "sametask_seeds": list(range(160, 170)), "real_parts": list(real.DEFAULT_PARTS)}}
 FRESH = dict(ROUNDS[max(ROUNDS)])
 TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
            "sametask_new_subtask_share": 0.9}
