@@ -373,7 +373,7 @@ def test_segment_policy_drives_the_gripper_to_the_block():
         w = (P == q).astype(float)
         dyn = dy.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=0.01, offset=False, col_scale=scales.col_scale)
         nodes.append(Node(q, f"n{q}", np.zeros(12), np.zeros(12), dyn, None))
-    goal = starhmm.segment_policies(nodes, [0], steps, paths, scales, 0.01)[0].policy
+    goal = starhmm.segment_policies(nodes, [0], steps, paths, scales, {"ridge": 0.01})[0].policy
     plain = scales.policy(S, A, (P == 0).astype(float), 0.01)
 
     def final_distance(pol):

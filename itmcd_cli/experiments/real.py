@@ -337,6 +337,11 @@ def _jsonable(x):
 # ---------------------------------------------------------------- report
 
 
+def _error_row(r: dict, columns: int) -> str:
+    """A table row for a part the pipeline refused (its reason, not its numbers), ``columns`` wide."""
+    return f"| {r['task']} | **error**: {r['error']} |" + " |" * (columns - 2)
+
+
 def markdown(doc: dict) -> str:
     lines = ["# ITMCD on real robosuite demos", "",
              f"Pre-registered rules (itmcd_cli/experiments/real.py); tolerance {TOL} steps; run time "
@@ -347,8 +352,8 @@ def markdown(doc: dict) -> str:
     for r in doc["results"]:
         if r["part"] != "segmentation":
             continue
-        if r["verdict"] == "error":  # the pipeline refused these data: the reason, not a table row
-            lines.append(f"| {r['task']} | **error**: {r['error']} |" + " |" * 4)
+        if r["verdict"] == "error":
+            lines.append(_error_row(r, 6))
             continue
         for p in r["per_demo"]:
             ev = ", ".join(f"{e['gripper']} {e['kind']} {e['step']}: {e['distance']}" for e in p["events"])
@@ -361,8 +366,8 @@ def markdown(doc: dict) -> str:
     for r in doc["results"]:
         if r["part"] != "no_growth":
             continue
-        if r["verdict"] == "error":  # the pipeline refused these data: the reason, not a table row
-            lines.append(f"| {r['task']} | **error**: {r['error']} |" + " |" * 5)
+        if r["verdict"] == "error":
+            lines.append(_error_row(r, 7))
             continue
         for c in r["cases_detail"]:
             lines.append(f"| {r['task']} | {c['held_out']} | {c['initial_nodes']} | {c['selected']} | "
@@ -374,8 +379,8 @@ def markdown(doc: dict) -> str:
     for r in doc["results"]:
         if r["part"] != "missing_subtask":
             continue
-        if r["verdict"] == "error":  # the pipeline refused these data: the reason, not a table row
-            lines.append(f"| {r['task']} | **error**: {r['error']} |" + " |" * 5)
+        if r["verdict"] == "error":
+            lines.append(_error_row(r, 7))
             continue
         for p in r["per_demo"]:
             lines.append(f"| {r['task']} | {p['demo']} | {p['cut_step']} | {p['boundary_distance']} | "

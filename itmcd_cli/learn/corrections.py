@@ -230,8 +230,7 @@ def update_fsa(
     names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
     ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
     kept = list(nodes[:kappa])
-    fitted = starhmm.segment_policies(nodes, used_new, steps, paths, scales, hyper["ridge"],
-                                      controller=starhmm.scores_policy(hyper))
+    fitted = starhmm.segment_policies(nodes, used_new, steps, paths, scales, hyper)
     for rank, q in enumerate(used_new):
         ids[q] = first_id + rank
         kept.append(replace(fitted[q], id=first_id + rank, name=names[rank]))

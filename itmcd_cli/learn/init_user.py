@@ -130,8 +130,7 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
         init = classifiers.fit_pu(np.array(pos), Phi_all, l2=hyper["l2"], rng=rng) if pos else np.zeros(n + 1)
         nodes.append(Node(k, names[k], init, term, dyn, scales.policy(S, A, w, hyper["ridge"])))
     if not starhmm.is_joint(hyper):  # dynamics likelihood: the segments' controllers, as after EM
-        fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales,
-                                          hyper["ridge"], controller=starhmm.scores_policy(hyper))
+        fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales, hyper)
         nodes = [fitted[k] for k in range(K)]
     model = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
                   features=feats, nodes=tuple(nodes),
@@ -160,7 +159,5 @@ def _refit_policies(nodes, model: Model, demos, structure, scales) -> tuple[Node
     """Policies on the Viterbi segments after EM (:func:`starhmm.segment_policies`)."""
     steps = starhmm.prepare(model, demos)
     paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps)]
-    hyper = starhmm.hyper_of(model)
-    fitted = starhmm.segment_policies(nodes, range(len(nodes)), steps, paths, scales, hyper["ridge"],
-                                      controller=starhmm.scores_policy(hyper))
+    fitted = starhmm.segment_policies(nodes, range(len(nodes)), steps, paths, scales, starhmm.hyper_of(model))
     return tuple(fitted[i] for i in range(len(nodes)))

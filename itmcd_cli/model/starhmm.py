@@ -275,18 +275,18 @@ def m_step(
 
 
 def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequence[Steps],
-                     paths: Sequence[np.ndarray], scales: Scales, ridge: float, *,
-                     controller: bool = False) -> dict[int, Node]:
+                     paths: Sequence[np.ndarray], scales: Scales, hyper: dict) -> dict[int, Node]:
     """``{q: nodes[q]}`` for each phase q in ``phases``, with its policy fitted on the steps the Viterbi
     ``paths`` (N,) assign to q, as the paper does after EM (dynamics likelihood: EM does not learn
     policies): :func:`dynamics.fit_goal_policy`, a controller towards where q's segments end, each action
-    driving the state channel it moves most in every node (``nodes``: all of the model's). With
-    ``controller`` (``score_policy``: the policy is the action density EM's posteriors gave, which is
-    scored) the fit is the node's ``controller`` and its policy is kept. Under the joint likelihood EM
+    driving the state channel it moves most in every node (``nodes``: all of the model's; ``hyper``: the
+    ridge). Where the policies are scored (``score_policy``: the policy is the action density EM's
+    posteriors gave) the fit is the node's ``controller`` and its policy is kept. Under the joint likelihood EM
     learned the policies with everything else, and the nodes are returned unchanged; so is a node with too
     few steps."""
     if any(st.joint for st in steps):
         return {q: nodes[q] for q in phases}
+    ridge, controller = hyper["ridge"], scores_policy(hyper)
     S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
     flat = np.concatenate(paths)
     moves = np.min([dynamics.action_effect(nd.dynamics) for nd in nodes], axis=0)
