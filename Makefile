@@ -78,8 +78,10 @@ reproduce-rollouts: $(PLOTS)
 # calibration) -> results/rollouts-fresh3.*; round 4 (model seed 4, episodes 4000-4019, after correct kept the
 # model's scales) -> results/rollouts-fresh4.*; round 5 (model seed 5, episodes 5000-5019, after the tracker
 # kept the model's min_phase, docs/choices.md 23) -> results/rollouts-fresh5.*; round 6 (model seed 6, episodes
-# 6000-6019, the same configuration: a second sample of it) -> results/rollouts-fresh6.*.
-RROUND ?= 7
+# 6000-6019, the same configuration: a second sample of it) -> results/rollouts-fresh6.*; round 7 (model seed 7,
+# episodes 7000-7019, after policies joined the score, docs/choices.md 24) -> results/rollouts-fresh7.*; round 8
+# (model seed 8, episodes 8000-8019, after demos were tracked with the scored emission, 25) -> rollouts-fresh8.*.
+RROUND ?= 8
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2

@@ -630,8 +630,10 @@ def track(model: PathLike | Model, source: PathLike, *, mapping: PathLike | None
     demos = [d for d in ds.demos if d.steps >= 2]
     tracker = Tracker(m)
     tracks = [tracker.replay(d.states, d.actions) for d in demos]
-    # the model's segmentation: every phase at least min_phase long, as the tracker's paths
-    paths = viterbi(m.nodes, fsa_structure(m), prepare(m, demos), [tracker.filter.d] * len(demos)) if demos else []
+    # the model's segmentation of the demos (as `score`: the emission it scores them with), every phase at
+    # least min_phase long, as the tracker's paths
+    paths = viterbi(m.nodes, fsa_structure(m), prepare(m, demos, scoring=True), [tracker.filter.d] * len(demos)) \
+        if demos else []
     agree = [float(np.mean(tr.phase == p)) for tr, (p, _) in zip(tracks, paths, strict=True)]
     return TrackResult(m, demos, tracks, agree)
 

@@ -14,6 +14,7 @@ from test_kernels import GRAPHS, _path_logps, _random_model, brute_force
 from itmcd_cli.io.demoset import read_demoset
 from itmcd_cli.io.model_file import read_model
 from itmcd_cli.model import kernels, starhmm
+from itmcd_cli.model.task import scores_policy
 from itmcd_cli.model.tracking import PhaseFilter, Tracker
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -222,20 +223,29 @@ def test_impossible_step_makes_the_filter_lost():
     assert not f.lost and f.t == 0
 
 
-@pytest.mark.parametrize("which", ["example", "blocksort"])
-def test_tracker_on_a_real_model_equals_the_forward_pass(which, tmp_path):
+@pytest.mark.parametrize("which, demonstrated", [("example", True), ("blocksort", True), ("blocksort", False)])
+def test_tracker_on_a_real_model_equals_the_forward_pass(which, demonstrated, tmp_path):
+    """The forward pass of the emission the model scores demos with (the blocksort model scores its policies:
+    the actions' density too); of the dynamics alone for an executor's own actions (``demonstrated=False``)."""
     if which == "example":
         model = read_model(ROOT / "data" / "example" / "model.yaml")
         demos = read_demoset(ROOT / "data" / "example" / "demos").demos[:2]
     else:
         model, demos = blocksort_model(tmp_path)
+        assert scores_policy(model.hyper)  # the recommended default: the two emissions differ
     # the plain forward pass: no minimum phase (with one, test_tracker_keeps_the_models_min_phase)
     model = replace(model, hyper={**model.hyper, "min_phase": 0.0})
-    tracker = Tracker(model)
+    tracker = Tracker(model, demonstrated=demonstrated)
     structure = starhmm.fsa_structure(model)
     for d in demos:
-        st = starhmm.prepare(model, [d])[0]
+        st = starhmm.prepare(model, [d], scoring=demonstrated)[0]
+        other = starhmm.prepare(model, [d], scoring=not demonstrated)[0]
+        if which == "blocksort":
+            assert st.joint == demonstrated and other.joint != demonstrated
         want, ll = kernels.filtered(*starhmm.phase_inputs(model.nodes, st), *structure.kernel_args())
+        if which == "blocksort":
+            _, ll_other = kernels.filtered(*starhmm.phase_inputs(model.nodes, other), *structure.kernel_args())
+            assert abs(ll - ll_other) > 1.0  # the test tells the two emissions apart
         tracker.reset()
         got, lls = [], []
         for t in range(d.steps - 1):

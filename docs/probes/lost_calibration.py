@@ -55,7 +55,7 @@ for case in res["cases"]:
                   for k, t in (("in", t_in), ("held out", t_ho), ("min", min(t_in, t_ho)), ("none", -np.inf))}
             cell = f"{scen}: " + " ".join(f"{k} {v}" for k, v in ok.items())
             if mdl["role"] == "selected":
-                tracker = Tracker(m)
+                tracker = Tracker(m, demonstrated=False)  # the executor's emission: the lost threshold's
                 bests = [tracker.replay(e.states, e.actions).log_emit.max(axis=1)
                          for e in blocksort.generate(scen, 20, 777000 + hash(scen) % 1000)]
                 flags = [sum(flagged_at(b, t) is not None for b in bests) for t in (t_in, t_ho, min(t_in, t_ho))]

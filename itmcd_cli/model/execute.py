@@ -253,7 +253,7 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
                 lost_threshold: float = -np.inf, tracker: Tracker | None = None,
                 limits: ActionLimits | None = None) -> Episode:
     """One episode of ``scenario`` from ``env.reset(scenario, seed)`` (see the module docstring)."""
-    tracker = tracker or Tracker(model)
+    tracker = tracker or Tracker(model, demonstrated=False)
     tracker.reset()
     rng = np.random.default_rng([seed, 1]) if stochastic else None
     s = np.asarray(env.reset(scenario, seed), float)
@@ -307,6 +307,6 @@ def execute(model: Model, env, scenario: str, seeds, *, stochastic: bool = False
     missing = [nd.name for nd in model.nodes if nd.acting is None]
     if missing:
         raise ValueError(f"nodes without a policy cannot act: {', '.join(missing)}")
-    tracker = Tracker(model)
+    tracker = Tracker(model, demonstrated=False)
     return [run_episode(model, env, scenario, int(sd), stochastic=stochastic, lost_threshold=lost_threshold,
                         tracker=tracker, limits=limits) for sd in seeds]

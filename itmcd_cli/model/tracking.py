@@ -148,13 +148,14 @@ class Track:
     loglik: np.ndarray
 
 
-def step_inputs(model: Model, s: np.ndarray, a: np.ndarray, s_next: np.ndarray
+def step_inputs(model: Model, s: np.ndarray, a: np.ndarray, s_next: np.ndarray, *, demonstrated: bool = True
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(log_emit, init_logit, term_logit), each (K,), of the step ``s (n,)``, ``a (m,)`` -> ``s_next (n,)``,
-    through :func:`starhmm.prepare` and :func:`starhmm.phase_inputs` (the model's own emission)."""
+    through :func:`starhmm.prepare` and :func:`starhmm.phase_inputs` (the model's own emission; ``demonstrated``:
+    as the model scores a demo, :class:`Tracker`)."""
     a = np.asarray(a, float)
     demo = SimpleNamespace(states=np.vstack([s, s_next]).astype(float), actions=np.vstack([a, a]))
-    le, il, tl = starhmm.phase_inputs(model.nodes, starhmm.prepare(model, [demo])[0])
+    le, il, tl = starhmm.phase_inputs(model.nodes, starhmm.prepare(model, [demo], scoring=demonstrated)[0])
     return le[0], il[0], tl[0]
 
 
@@ -165,10 +166,16 @@ class Tracker:
 
     ``predict(s)`` -> predictive (K,) at the current state; ``update(s, a, s_next)`` -> :class:`TrackStep`;
     ``replay(states, actions)`` -> :class:`Track` of a recorded demo (the same steps, computed in one go).
+
+    ``demonstrated``: the actions are a demonstrator's, and each step's emission is the one the model scores
+    demos with (:func:`starhmm.prepare` with ``scoring``: under ``score_policy`` the policy density too, so
+    what the demonstrator does tells the phase, as in ``score``'s paths); False for an executor's own
+    actions, which its acting phase chose: conditioned on, as the dynamics likelihood does (docs/choices.md 25).
     """
 
-    def __init__(self, model: Model, structure: starhmm.Structure | None = None):
+    def __init__(self, model: Model, structure: starhmm.Structure | None = None, *, demonstrated: bool = True):
         self.model = model
+        self.demonstrated = demonstrated
         structure = structure if structure is not None else starhmm.fsa_structure(model)
         self.filter = PhaseFilter(*structure.kernel_args(), starhmm.model_min_steps(model))
         self.K = model.kappa
@@ -199,7 +206,7 @@ class Tracker:
 
     def update(self, s: np.ndarray, a: np.ndarray, s_next: np.ndarray) -> TrackStep:
         """Step t = (s_t, a_t) -> s_{t+1}."""
-        le, il, tl = step_inputs(self.model, s, a, s_next)
+        le, il, tl = step_inputs(self.model, s, a, s_next, demonstrated=self.demonstrated)
         t = self.filter.t
         pred, filt, inc = self.filter.step(le, il, tl)
         phase = int(np.argmax(filt)) if np.isfinite(inc) else -1
@@ -209,7 +216,8 @@ class Tracker:
         """The tracker over a recorded demo, ``states (T, n)``, ``actions (T, m)``: N = T - 1 steps (from
         a reset; the tracker's own state is left unchanged)."""
         states, actions = np.asarray(states, float), np.asarray(actions, float)
-        st = starhmm.prepare(self.model, [SimpleNamespace(states=states, actions=actions)])[0]
+        st = starhmm.prepare(self.model, [SimpleNamespace(states=states, actions=actions)],
+                             scoring=self.demonstrated)[0]
         le, il, tl = starhmm.phase_inputs(self.model.nodes, st)
         allowed = self.filter.W > 0
         pred, filt, inc = kernels.online_filter(le, il, tl, allowed, self.filter.W, self.filter.d)
