@@ -396,8 +396,9 @@ def track_cmd(
                                            "probabilities, loglik.")] = False,
 ) -> None:
     """Replay demos through the online phase tracker: one line per step with the most probable phase given the
-    data up to that step (the forward pass's filtered probability; for a model with min_phase, over the paths
-    whose phases last that long, as its segmentation), the phase predicted before the step's action, the
+    data up to that step (the forward pass's filtered probability of the emission `score` uses, the policy
+    density too under score_policy; for a model with min_phase, over the paths whose phases last that long, as
+    its segmentation), the phase predicted before the step's action, the
     current phase's termination probability and the step's log-likelihood; then, per demo, how often the
     filtered phase agrees with the offline Viterbi path (the same min_phase).
 
