@@ -175,8 +175,10 @@ reproduce-sametask: $(PLOTS)
 # round 3 (seeds 30-39, 10-12, 120-129), registered after the refit price and initiation changes -> fresh3.json;
 # round 4 (seeds 40-49, 13-15, 130-139), the defaults after round 3's revert, unchanged since -> fresh4.json;
 # round 5 (seeds 50-59, 16-18, 140-149), after correct kept the model's scales (docs/choices.md 22) -> fresh5.json;
-# round 6 (seeds 60-69, 19-21, 150-159), the same defaults, each miss with what its candidates could give -> fresh6.json.
-ROUND ?= 7
+# round 6 (seeds 60-69, 19-21, 150-159), the same defaults, each miss with what its candidates could give -> fresh6.json;
+# round 7 (seeds 70-79, 22-24, 160-169), after policies joined the score (docs/choices.md 24) -> fresh7.json;
+# round 8 (seeds 80-89, 25-27, 170-179), the same selection configuration: a second sample of it -> fresh8.json.
+ROUND ?= 8
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 

@@ -48,7 +48,9 @@ ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6]
           6: {"fig6_seeds": list(range(60, 70)), "pouring_data_seeds": [19, 20, 21],
               "sametask_seeds": list(range(150, 160)), "real_parts": list(real.DEFAULT_PARTS)},
           7: {"fig6_seeds": list(range(70, 80)), "pouring_data_seeds": [22, 23, 24],
-              "sametask_seeds": list(range(160, 170)), "real_parts": list(real.DEFAULT_PARTS)}}
+              "sametask_seeds": list(range(160, 170)), "real_parts": list(real.DEFAULT_PARTS)},
+          8: {"fig6_seeds": list(range(80, 90)), "pouring_data_seeds": [25, 26, 27],
+              "sametask_seeds": list(range(170, 180)), "real_parts": list(real.DEFAULT_PARTS)}}
 FRESH = dict(ROUNDS[max(ROUNDS)])
 TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
            "sametask_new_subtask_share": 0.9}
