@@ -113,6 +113,16 @@ def test_steps_in_order_and_long_enough(eps):
             assert 5.0 <= ep.t[-1] <= 30.0
 
 
+def test_a_fast_operators_short_step_is_held_to_the_minimum():
+    """bob's reach in demo set 178001 (push case 178's initial demos) came out 1.3 s long and the generator
+    raised; it now stands still until the step has lasted MIN_STEP_S (every other demo set is unchanged:
+    padding only where a step fell short)."""
+    for ep in reach.generate("bob", 4, 178001):
+        lab = np.array(ep.labels[:-1])
+        for step in ("reach", "push", "retract"):
+            assert np.sum(lab == step) * 0.1 >= reach.MIN_STEP_S - 1e-9, step
+
+
 def _speed(ep):
     """Mean gripper speed while moving (m/s)."""
     v = np.linalg.norm(ep.actions[:-1], axis=1) * reach.RATE_HZ

@@ -211,6 +211,14 @@ class _Script:
     def op_pause(self, label: str, scale: float = 1.0) -> None:
         self.pause(scale * self.rng.uniform(*self.op.pause), label)
 
+    def hold_until(self, label: str, seconds: float, *, final: bool = False) -> None:
+        """Stand still until step ``label`` has lasted ``seconds`` (the ``final`` step's last point starts no
+        step): a fast operator's short step is held, so that none is shorter than :data:`MIN_STEP_S`."""
+        have = sum(lab == label for lab in self.labels) - (1 if final else 0)
+        for _ in range(int(np.ceil(seconds * RATE_HZ - 1e-9)) - have):
+            self.points.append(self.here.copy())
+            self.labels.append(label)
+
     def finish(self) -> tuple[np.ndarray, list[str]]:
         """Add the operator's hand tremor; returns e (T, 2), labels (T,)."""
         e = np.array(self.points)
@@ -272,6 +280,7 @@ def simulate(scenario: str, rng: np.random.Generator) -> Episode:
     s.op_pause("reach", 0.5)
     s.aimed(o0 - standoff * u, "reach", base_s=1.9, precision=0.004)
     s.op_pause("reach")
+    s.hold_until("reach", MIN_STEP_S)
     # push: advance to contact (along the line to the object's centre), then carry it onto the goal
     to_obj = o0 - s.here
     contact_at = o0 - CONTACT * to_obj / np.linalg.norm(to_obj)
@@ -280,6 +289,7 @@ def simulate(scenario: str, rng: np.random.Generator) -> Episode:
     s.stroke(goal + offset, (1.6 + 2.5 * float(np.linalg.norm(goal - o0))) * pace * rng.uniform(0.92, 1.08),
              0.3 * op.bow + rng.normal(0.0, 0.01), "push")
     s.op_pause("push")
+    s.hold_until("push", MIN_STEP_S)
     if sc.subtask == "press":
         above = np.asarray(BUTTON) + np.array([rng.normal(0.0, 0.003), 0.012])
         s.aimed(above, "press", base_s=1.2, precision=0.002)
@@ -287,9 +297,11 @@ def simulate(scenario: str, rng: np.random.Generator) -> Episode:
         s.stroke(above - [0.0, 0.012 + PRESS_DEPTH], rng.uniform(0.8, 1.1) * pace, 0.0, "press")  # push in
         s.pause(rng.uniform(1.4, 1.7), "press")                            # hold it down
         s.stroke(above, rng.uniform(0.6, 0.8) * pace, 0.0, "press")        # let it back up
+        s.hold_until("press", MIN_STEP_S)
     s.aimed(_in_disc(HOME, 0.6 * HOME_RADIUS, rng), "retract", base_s=1.8, precision=0.005)
     s.op_pause("retract")
     s.pause(0.3, "retract")
+    s.hold_until("retract", MIN_STEP_S, final=True)
     e, labels = s.finish()
 
     o, contact, btn = physics(e, o0)
