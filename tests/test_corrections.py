@@ -322,6 +322,33 @@ def test_existing_nodes_fixed_without_node_modification(scenario, request):
     assert moved == sum(e["node_mod"] for _, e in res)  # the comparison can tell: every mod candidate moved
 
 
+def _policy_bytes(nd: Node) -> tuple:
+    return tuple(np.ascontiguousarray(p, dtype=np.float64).tobytes() for p in (nd.policy.K, nd.policy.k,
+                                                                                nd.policy.Sigma))
+
+
+def test_a_node_modification_acts_as_fitted_on_every_demo(new_primitive):
+    """`mod` (no edge, no new node): every node's executed policy is the segment fit on its Viterbi segments
+    of the prior and the corrective demos under the model's FSA, not the base model's (which the corrective
+    demos would not have moved); the candidates that change the structure keep EM's."""
+    base, prior, corr, res, _, _ = new_primitive
+    train = list(prior.demos) + list(corr.demos)
+    hyper = starhmm.hyper_of(base)
+    steps = starhmm.prepare(base, train)
+    scales = starhmm.Scales.of(steps[:len(prior.demos)], hyper)
+    mod = next(m for m, e in res if e["name"] == "mod")
+    paths = [p for p, _ in starhmm.viterbi(mod.nodes, starhmm.fsa_structure(mod), steps)]
+    assert all(p[0] >= 0 for p in paths)
+    want = starhmm.segment_policies(mod.nodes, range(mod.kappa), steps, paths, scales, hyper)
+    prior_only = starhmm.segment_policies(mod.nodes, range(mod.kappa), steps[:len(prior.demos)],
+                                          paths[:len(prior.demos)], scales, hyper)
+    for i, nd in enumerate(mod.nodes):
+        assert _policy_bytes(nd) == _policy_bytes(want[i]), nd.name
+        assert _policy_bytes(nd) != _policy_bytes(prior_only[i]), nd.name  # the corrective demos moved it
+    me = next(m for m, e in res if e["name"] == "mod+edge")
+    assert all(_policy_bytes(a) == _policy_bytes(b) for a, b in zip(me.nodes, base.nodes, strict=False))
+
+
 # ---------------------------------------------------------------- CLI: --jobs 1 / 2 / --dask local
 
 
