@@ -632,8 +632,8 @@ def track(model: PathLike | Model, source: PathLike, *, mapping: PathLike | None
     tracks = [tracker.replay(d.states, d.actions) for d in demos]
     # the model's segmentation of the demos (as `score`: the emission it scores them with), every phase at
     # least min_phase long, as the tracker's paths
-    paths = viterbi(m.nodes, fsa_structure(m), prepare(m, demos, scoring=True), [tracker.filter.d] * len(demos)) \
-        if demos else []
+    paths = viterbi(m.nodes, fsa_structure(m), prepare(m, demos, scoring=tracker.demonstrated),
+                    [tracker.filter.d] * len(demos)) if demos else []
     agree = [float(np.mean(tr.phase == p)) for tr, (p, _) in zip(tracks, paths, strict=True)]
     return TrackResult(m, demos, tracks, agree)
 

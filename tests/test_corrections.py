@@ -346,7 +346,7 @@ def test_a_node_modification_acts_as_fitted_on_every_demo(new_primitive):
         assert _policy_bytes(nd) == _policy_bytes(want[i]), nd.name
         assert _policy_bytes(nd) != _policy_bytes(prior_only[i]), nd.name  # the corrective demos moved it
     me = next(m for m, e in res if e["name"] == "mod+edge")
-    assert all(_policy_bytes(a) == _policy_bytes(b) for a, b in zip(me.nodes, base.nodes, strict=False))
+    assert all(_policy_bytes(a) == _policy_bytes(b) for a, b in zip(me.nodes, base.nodes, strict=True))
 
 
 # ---------------------------------------------------------------- CLI: --jobs 1 / 2 / --dask local

@@ -242,21 +242,6 @@ def update_fsa(
         int(q - kappa): model.nodes[i].name for q, i in variants.items()}
 
 
-def refit_controllers(model: Model, demos, scales: starhmm.Scales) -> Model:
-    """Every node's executed policy refitted (:func:`starhmm.segment_policies`) on its Viterbi segments of
-    ``demos`` under the model's FSA: after a node modification that changes no structure (`mod`), whose
-    refitted nodes would otherwise act as the model they came from did (docs/choices.md 26). A demo the
-    model gives zero likelihood is left out."""
-    hyper = starhmm.hyper_of(model)
-    steps = starhmm.prepare(model, demos)
-    paths = [p for p, _ in starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), steps,
-                                          starhmm.phase_steps(demos, hyper["min_phase"]))]
-    ok = [d for d, p in enumerate(paths) if p.size and p[0] >= 0]
-    fitted = starhmm.segment_policies(model.nodes, range(model.kappa), [steps[d] for d in ok],
-                                      [paths[d] for d in ok], scales, hyper)
-    return model.with_(nodes=tuple(fitted[i] for i in range(model.kappa)))
-
-
 def same_role(model: Model, nodes, steps, paths, new: list[int]) -> dict[int, int]:
     """New phases that are variants of existing nodes: ``{new phase: existing phase}``.
 
@@ -332,7 +317,11 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback, scales=scales)
         updated, sequences, variants = update_fsa(model, res.nodes, structure, corrective.demos, cand.name, scales)
         if cand.node_mod and not cand.edge_add and not cand.n_new:
-            updated = refit_controllers(updated, train, scales)
+            # `mod` changes no structure: its refitted nodes act as they now explain every training demo
+            # (their segments under the model's own FSA; docs/choices.md 26), not as the model they came from
+            updated = updated.with_(nodes=starhmm.viterbi_policies(
+                updated.nodes, starhmm.fsa_structure(updated), steps, scales, hyper,
+                starhmm.phase_steps(train, hyper["min_phase"])))
     if cand.n_new:
         notes["new_nodes_kept"] = updated.kappa - model.kappa  # the others no corrective path used
         if variants:  # new node (0-based among the candidate's new ones) -> the existing node it duplicates

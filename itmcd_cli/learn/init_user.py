@@ -149,15 +149,9 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
                 warnings.simplefilter("always")
                 res = starhmm.fit_em(model.nodes, structure, starhmm.prepare(model, covered), hyper)
             notes += [str(c.message) for c in caught]
-            model = model.with_(nodes=_refit_policies(res.nodes, model, covered, structure, scales))
+            # policies on the Viterbi segments after EM
+            model = model.with_(nodes=starhmm.viterbi_policies(res.nodes, structure, starhmm.prepare(model, covered),
+                                                                scales, starhmm.hyper_of(model)))
             summary = {"demos": [d.id for d in covered], "iterations": res.n_iter, "converged": res.converged,
                        "loglik_trace": res.loglik_history}
     return model, notes, summary
-
-
-def _refit_policies(nodes, model: Model, demos, structure, scales) -> tuple[Node, ...]:
-    """Policies on the Viterbi segments after EM (:func:`starhmm.segment_policies`)."""
-    steps = starhmm.prepare(model, demos)
-    paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps)]
-    fitted = starhmm.segment_policies(nodes, range(len(nodes)), steps, paths, scales, starhmm.hyper_of(model))
-    return tuple(fitted[i] for i in range(len(nodes)))

@@ -302,6 +302,18 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
     return out
 
 
+def viterbi_policies(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], scales: Scales,
+                     hyper: dict, min_steps: Sequence[int] | None = None) -> tuple[Node, ...]:
+    """Every node with its policy refitted (:func:`segment_policies`) on its segments of the Viterbi paths of
+    ``steps`` under ``structure`` (``min_steps``: as :func:`viterbi`); a demo given zero likelihood is left
+    out."""
+    paths = [p for p, _ in viterbi(nodes, structure, steps, min_steps)]
+    ok = [d for d, p in enumerate(paths) if p.size and p[0] >= 0]
+    fitted = segment_policies(nodes, range(len(nodes)), [steps[d] for d in ok], [paths[d] for d in ok], scales,
+                              hyper)
+    return tuple(fitted[i] for i in range(len(nodes)))
+
+
 def _segment_targets(node: Node, steps: Sequence[Steps], paths: Sequence[np.ndarray], q: int
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The phase-q segments of the Viterbi ``paths``: ``decel (N_total,)`` (all demos' steps stacked) 1 on each
