@@ -82,8 +82,9 @@ reproduce-rollouts: $(PLOTS)
 # episodes 7000-7019, after policies joined the score, docs/choices.md 24) -> results/rollouts-fresh7.*; round 8
 # (model seed 8, episodes 8000-8019, after demos were tracked with the scored emission, 25) -> rollouts-fresh8.*;
 # round 9 (model seed 9, episodes 9000-9019, the same configuration: a second sample of it) -> rollouts-fresh9.*;
-# round 10 (model seed 10, episodes 10000-10019, after `mod` refits its controllers, docs/choices.md 26).
-RROUND ?= 10
+# round 10 (model seed 10, episodes 10000-10019, after `mod` refits its controllers, docs/choices.md 26) -> rollouts-fresh10.*;
+# round 11 (model seed 11, episodes 11000-11019, the same configuration: a second sample of it).
+RROUND ?= 11
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
