@@ -83,8 +83,9 @@ reproduce-rollouts: $(PLOTS)
 # (model seed 8, episodes 8000-8019, after demos were tracked with the scored emission, 25) -> rollouts-fresh8.*;
 # round 9 (model seed 9, episodes 9000-9019, the same configuration: a second sample of it) -> rollouts-fresh9.*;
 # round 10 (model seed 10, episodes 10000-10019, after `mod` refits its controllers, docs/choices.md 26) -> rollouts-fresh10.*;
-# round 11 (model seed 11, episodes 11000-11019, the same configuration: a second sample of it).
-RROUND ?= 11
+# round 11 (model seed 11, episodes 11000-11019, the same configuration: a second sample of it) -> rollouts-fresh11.*;
+# round 12 (model seed 12, episodes 12000-12019, after the `lost` margin became 500 nats, docs/choices.md 27).
+RROUND ?= 12
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2

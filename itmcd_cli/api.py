@@ -32,6 +32,7 @@ from itmcd_cli.io.files import check_output, output_dir, provenance, sha256_file
 from itmcd_cli.io.model_file import model_to_dict, read_model, write_model
 from itmcd_cli.model import fsa
 from itmcd_cli.model.demos import Demo, DemoSet
+from itmcd_cli.model.execute import LOST_MARGIN
 from itmcd_cli.model.starhmm import objective_drop
 from itmcd_cli.model.task import Model, Node, check_likelihood
 from itmcd_cli.select.selection import CRITERIA, NO_UPDATE, PENALTIES
@@ -661,7 +662,7 @@ def _phase_runs(m: Model, phase: np.ndarray) -> list[dict]:
 
 def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike, sim: str = "blocksort",
             stochastic: bool = False, time_limit_s: float = 40.0, demos: PathLike | None = None,
-            lost_margin: float = 50.0, raw_actions: bool = False, pictures: bool = True, force: bool = False,
+            lost_margin: float = LOST_MARGIN, raw_actions: bool = False, pictures: bool = True, force: bool = False,
             command: str | None = None) -> RolloutResult:
     """Execute a model in a simulated environment ``n`` times (episode seeds ``seed .. seed + n - 1``): each step the
     tracker's predictive phase acts with its node's controller (its policy unless it has one of its own; its mean;

@@ -462,5 +462,13 @@ def test_rollout_threshold_is_the_calibration_minus_the_margin(model_file, tmp_p
     demos = api.ingest(sorted(Path(ds).glob("*.csv")), mapping=Path(ds) / "mapping.yaml", out=tmp_path / "d").out
     res = api.rollout(model_file, scenario="red", n=1, seed=0, out=tmp_path / "ro", demos=demos, pictures=False,
                       lost_margin=7.0)
-    expected = lost_calibration(read_model(model_file), [d for d in read_demoset(demos).demos if d.steps >= 2]) - 7.0
-    assert res.report["lost_threshold"] == pytest.approx(expected)
+    calibration = lost_calibration(read_model(model_file), [d for d in read_demoset(demos).demos if d.steps >= 2])
+    assert res.report["lost_threshold"] == pytest.approx(calibration - 7.0)
+    # the default margin, in the API and the CLI alike (docs/choices.md 27)
+    res = api.rollout(model_file, scenario="red", n=1, seed=0, out=tmp_path / "ro2", demos=demos, pictures=False)
+    assert res.report["lost_threshold"] == pytest.approx(calibration - 500.0)
+    r = run("rollout", "--model", model_file, "--scenario", "red", "--n", "1", "--demos", demos, "--out",
+            tmp_path / "ro3")
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "ro3" / "report.json").read_text())
+    assert report["lost_threshold"] == pytest.approx(calibration - 500.0)

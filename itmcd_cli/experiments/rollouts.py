@@ -203,8 +203,8 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
                        "controller has converged, then hands over to the FSA child maximising W sigma_init "
                        "beta_term(its end); actions slowed to the demos' top speed and "
                        "change, and k steps into a movement to the demos' fastest k steps after standing still, "
-                       "clipped to their range, binary channels thresholded at 0.5; lost: 2 steps in a row 50 "
-                       "nats below the worst training step",
+                       "clipped to their range, binary channels thresholded at 0.5; lost: 2 steps in a row "
+                       f"{api.LOST_MARGIN:g} nats below the worst training step",
            "seconds": {"build": round(t_build, 1), "total": round(time.perf_counter() - t0, 1)}, "cases": cases,
            "tracking": track}
     out.mkdir(parents=True, exist_ok=True)

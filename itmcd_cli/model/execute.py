@@ -43,6 +43,12 @@ LOST_STEPS = 2
 """Consecutive unexplained steps that make an episode ``lost``: one can be a discrete event the linear dynamics
 do not model (a released block snapping into its bin, docs/choices.md 19); two in a row is the model losing
 track."""
+LOST_MARGIN = 500.0
+"""Nats below :func:`lost_calibration` at which a step is unexplained (the default of ``rollout``). The model's
+own executions are explained worse than its demos (the executor moves at the demonstrator's top speed, and
+the linear dynamics of distance channels extrapolate): with the stop switched off, successful episodes of the
+Fig. 6 models went down to 483 nats below the calibration, and a 50-nat margin stopped 233 of 5,902 of them
+(docs/choices.md 27)."""
 
 
 @dataclass
@@ -245,7 +251,8 @@ def lost_calibration(model: Model, demos) -> float:
     :func:`lowest_best_emission` and :func:`heldout_lowest_best_emission` (nats). Minus a 50-nat margin, the
     in-sample minimum alone flagged 12 of 220 new demonstrator demos as lost (2 consecutive steps below it;
     the selected models of `make reproduce-rollouts`), this 5; a model corrected from one demo gained most:
-    leaving that demo out shows how little of it the other demos explain (docs/choices.md 19 d)."""
+    leaving that demo out shows how little of it the other demos explain (docs/choices.md 19 d). The
+    executor's margin is :data:`LOST_MARGIN`."""
     return min(lowest_best_emission(model, demos), heldout_lowest_best_emission(model, demos))
 
 
