@@ -111,6 +111,7 @@ def test_rollout_report_matches_its_schema(model_file, tmp_path):
     assert doc["success_rate"] == 1.0 == res.success_rate
     assert [e["seed"] for e in doc["episodes"]] == [5, 6, 7]
     assert {"tool", "version", "command", "inputs"} <= set(doc["provenance"])
+    assert doc["provenance"]["libraries"]["numpy"] == np.__version__
     for e in doc["episodes"]:
         assert (tmp_path / "ro" / e["timeline"]).stat().st_size > 0
         z = np.load(tmp_path / "ro" / f"episode_{e['seed']}.npz")

@@ -76,6 +76,21 @@ def _logistic_reference(X, pos, neg, l2, w0):
     return minimize(negobj, w0, jac=True, method="BFGS", options={"gtol": 1e-11, "maxiter": 10_000}).x
 
 
+def test_a_constant_state_column_gets_scale_one_and_the_fits_stay_finite():
+    """A block's colour is constant within a demo; numpy's std of such a column can be round-off (3e-16 for
+    52 copies of 0.8), which as a scale made the standardised Gram matrix singular (``init`` on one demo)."""
+    rng = np.random.default_rng(0)
+    N, n, m = 52, 3, 2
+    S = np.hstack([rng.normal(size=(N, 2)), np.full((N, 1), 0.8)])
+    A = rng.normal(size=(N, m))
+    S1 = S + A @ rng.normal(size=(m, n)) * [1.0, 1.0, 0.0] + 0.01 * rng.normal(size=(N, n)) * [1, 1, 0]
+    cs = dynamics.regressor_scale(S, A, True)
+    assert cs[2] == 1.0 and np.all(cs[:2] != 1.0)
+    dyns, pols = dynamics.fit_dynamics_nodes(S, A, S1, np.ones((N, 1)), floor=np.full(n, 1e-8), ridge=0.01,
+                                             offset=True, col_scale=cs, action_floor=np.full(m, 1e-8))
+    assert np.all(np.isfinite(dyns[0].A)) and np.all(np.isfinite(pols[0].K))
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_termination_fits_of_all_nodes_reach_the_reference_optimum(seed):
     rng = np.random.default_rng(seed)

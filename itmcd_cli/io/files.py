@@ -270,10 +270,28 @@ def sha256_tree(path: Path) -> str:
     return h.hexdigest()
 
 
+NUMERIC_LIBRARIES = ("numpy", "scipy", "scikit-learn", "numba")  # their versions can move the last digits
+
+
+@cache
+def library_versions() -> dict[str, str]:
+    """The installed versions of the numeric libraries the results depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in NUMERIC_LIBRARIES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
 def provenance(inputs: list[Path] | None = None, *, command: str | None = None, **params) -> dict:
     """Tool version, the command that made the output (given by the caller: the command line, or the
-    API call), the inputs' sha256, and any parameters (seed, ...)."""
-    out = {"tool": "itmcd", "version": __version__, "command": command or "itmcd (Python API)"}
+    API call), the inputs' sha256, the numeric libraries' versions, and any parameters (seed, ...)."""
+    out = {"tool": "itmcd", "version": __version__, "command": command or "itmcd (Python API)",
+           "libraries": library_versions()}
     if inputs:
         out["inputs"] = [{"path": str(p), "sha256": sha256_tree(p)} for p in inputs]
     out.update({k: v for k, v in params.items() if v is not None})

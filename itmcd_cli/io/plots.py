@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from itmcd_cli.errors import ItmcdError
+from itmcd_cli.model.task import column_scale
 
 try:
     import matplotlib
@@ -74,8 +75,8 @@ def timeline(model, demo, path_ids: list[int], out: Path, title: str, *, label_n
         ax.plot(t, z[:, j], linewidth=0.8, label=nm)
     acts = np.asarray(demo.actions, float)  # the commands (gripper, velocities), dashed, each standardised
     if acts.size:
-        sd = acts.std(axis=0)
-        za = (acts - acts.mean(axis=0)) / np.where(sd > 0, sd, 1.0)
+        mean, sd = column_scale(acts)
+        za = (acts - mean) / sd
         for j, nm in enumerate(model.action_names):
             ax.plot(t, za[:, j], linewidth=0.8, linestyle="--", label=f"{nm} (action)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=colour[i], alpha=0.4) for i in sorted(names)]

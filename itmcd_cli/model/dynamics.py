@@ -16,7 +16,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from itmcd_cli.model.task import Dynamics, Policy
+from itmcd_cli.model.task import Dynamics, Policy, column_scale
 
 LOG_2PI = float(np.log(2 * np.pi))
 CONSTANT_RATIO = 1e-6  # a channel that never moves: its floor relative to the least-moving channel's
@@ -343,9 +343,7 @@ def policy_ridge_penalty(pol: Policy, col_scale: np.ndarray, lam: float) -> floa
 
 
 def regressor_scale(S: np.ndarray, A: np.ndarray, offset: bool) -> np.ndarray:
-    X = _design(S, A, offset)
-    sc = X.std(axis=0)
-    return np.where(sc > 0, sc, 1.0)
+    return column_scale(_design(S, A, offset))[1]
 
 
 ROW_BLOCK = 8192  # rows per product in log_normals: bounds the whitened (rows, K q) block's memory

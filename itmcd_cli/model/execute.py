@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from itmcd_cli.model import dynamics, starhmm
-from itmcd_cli.model.task import Model
+from itmcd_cli.model.task import Model, column_scale
 from itmcd_cli.model.tracking import Tracker
 
 ENDS = ("success", "timeout", "lost")
@@ -111,8 +111,7 @@ class ActionLimits:
         if A.shape[0] == 0:
             raise ValueError("no training actions to derive action limits from")
         binary = np.all((A == 0.0) | (A == 1.0), axis=0)
-        sd = A.std(axis=0)
-        scale = np.where(sd > 0, sd, 1.0)
+        scale = column_scale(A)[1]
         speed = float(np.linalg.norm(np.where(binary, 0.0, A / scale), axis=1).max())
         D = np.vstack([np.diff(a, axis=0) for a in actions])
         change = float(np.linalg.norm(np.where(binary, 0.0, D / scale), axis=1).max()) if len(D) else np.inf

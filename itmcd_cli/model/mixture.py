@@ -11,7 +11,7 @@ import numpy as np
 from scipy.special import logsumexp
 from sklearn.mixture import GaussianMixture
 
-from itmcd_cli.model.task import GMM
+from itmcd_cli.model.task import GMM, column_scale
 
 REG_COVAR = 1e-4     # added to the diagonal of every component's covariance (standardised units)
 ANOMALY_QUANTILE = 0.01  # a corrective point is anomalous when it scores below this quantile of training points
@@ -23,9 +23,7 @@ def points(demos) -> np.ndarray:
 
 
 def standardiser(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    center = X.mean(axis=0)
-    scale = X.std(axis=0)
-    return center, np.where(scale > 0, scale, 1.0)
+    return column_scale(X)
 
 
 def fit_gmm(X: np.ndarray, n_components: int, rng: np.random.Generator, *, center=None, scale=None) -> GMM:

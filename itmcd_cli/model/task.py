@@ -56,10 +56,15 @@ class Features:
     @staticmethod
     def fit(states: np.ndarray) -> Features:
         """Mean and standard deviation of ``states (T, n)``; constant columns get scale 1."""
-        mean = states.mean(axis=0)
-        scale = states.std(axis=0)
-        scale = np.where(scale > 1e-12 * np.maximum(1.0, np.abs(mean)), scale, 1.0)
-        return Features(mean, scale)
+        return Features(*column_scale(states))
+
+
+def column_scale(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation of the columns of ``X (N, p)``; a column whose spread is round-off
+    (<= 1e-12 of its magnitude: numpy's std of a constant column need not be 0) gets scale 1."""
+    mean = X.mean(axis=0)
+    scale = X.std(axis=0)
+    return mean, np.where(scale > 1e-12 * np.maximum(1.0, np.abs(mean)), scale, 1.0)
 
 
 @dataclass(frozen=True)
