@@ -84,8 +84,10 @@ reproduce-rollouts: $(PLOTS)
 # round 9 (model seed 9, episodes 9000-9019, the same configuration: a second sample of it) -> rollouts-fresh9.*;
 # round 10 (model seed 10, episodes 10000-10019, after `mod` refits its controllers, docs/choices.md 26) -> rollouts-fresh10.*;
 # round 11 (model seed 11, episodes 11000-11019, the same configuration: a second sample of it) -> rollouts-fresh11.*;
-# round 12 (model seed 12, episodes 12000-12019, after the `lost` margin became 500 nats, docs/choices.md 27).
-RROUND ?= 12
+# round 12 (model seed 12, episodes 12000-12019, after the `lost` margin became 500 nats, docs/choices.md 27) ->
+# rollouts-fresh12.*; round 13 (model seed 13, episodes 13000-13019, after a fixed node that gains a parent refits
+# its initiation, docs/choices.md 28).
+RROUND ?= 13
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -181,8 +183,9 @@ reproduce-sametask: $(PLOTS)
 # round 5 (seeds 50-59, 16-18, 140-149), after correct kept the model's scales (docs/choices.md 22) -> fresh5.json;
 # round 6 (seeds 60-69, 19-21, 150-159), the same defaults, each miss with what its candidates could give -> fresh6.json;
 # round 7 (seeds 70-79, 22-24, 160-169), after policies joined the score (docs/choices.md 24) -> fresh7.json;
-# round 8 (seeds 80-89, 25-27, 170-179), the same selection configuration: a second sample of it -> fresh8.json.
-ROUND ?= 8
+# round 8 (seeds 80-89, 25-27, 170-179), the same selection configuration: a second sample of it -> fresh8.json;
+# round 9 (seeds 90-99, 28-30, 180-189), after a fixed node that gains a parent refits its initiation (choices 28).
+ROUND ?= 9
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 

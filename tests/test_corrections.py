@@ -660,3 +660,52 @@ def test_a_correction_fits_new_nodes_under_the_models_floors(tmp_path):
     cand, _ = corrections.run_candidate(model, prior, corrective, corrections.Candidate(False, False, 1), 1, base)
     assert cand.kappa == model.kappa + 1
     assert all(dynamics.above_floor(nd.dynamics.Sigma, floor) for nd in cand.nodes)
+
+
+# ---------------------------------------------------------------- a fixed node that gains a parent
+
+
+def test_gained_parents_are_the_fixed_nodes_with_a_new_way_in():
+    base = small_model([0, 1, 2], [(0, 1), (1, 2)], [0])
+    grown = small_model([0, 1, 2, 3], [(0, 1), (1, 2), (0, 2), (3, 1), (2, 2)], [0, 2])
+    # 1: from the new node 3; 2: from 0 and from START; 0 nothing new; the new node 3 is not a fixed node
+    assert corrections.gained_parents(base, grown).tolist() == [False, True, True, False]
+    assert not corrections.gained_parents(base, base).any()
+
+
+def test_a_fixed_node_that_gains_a_parent_refits_its_initiation(new_edge):
+    """The `edge` candidate of the new-edge scenario adds right -> left; with ``initiation_gained`` only
+    left's initiation moves, to the optimum of EM's initiation M-step on the updated model's posteriors over
+    every training demo (where the plain candidate's, learned without the new parent, is not)."""
+    from itmcd_cli.model import classifiers
+
+    base, prior, corr, res, _, _ = new_edge
+    gained = base.with_(hyper={**base.hyper, "initiation_gained": True})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out, _ = corrections.correct(gained, prior, corr, 0, seed=0, jobs=1)
+    plain = next(m for m, e in res if e["name"] == "edge")
+    refit = next(m for m, e in out if e["name"] == "edge")
+    assert set(refit.edges) == set(plain.edges) == {(RIGHT, UP), (UP, LEFT), (RIGHT, LEFT)}
+    moved = [i for i in range(3) if _node_bytes(refit.nodes[i]) != _node_bytes(plain.nodes[i])]
+    assert moved == [2]
+    assert np.array_equal(refit.nodes[2].term, plain.nodes[2].term)
+    # the M-step objective of the transitions, as EM's initiation M-step states it
+    st = starhmm.fsa_structure(plain)
+    steps = starhmm.prepare(plain, list(prior.demos) + list(corr.demos))
+    posts = starhmm.e_step(plain.nodes, st, steps)
+    K = plain.kappa
+    Phi = np.vstack([x.Phi for x in steps])
+    enter = np.vstack([q.enter_post for q in posts])
+    rows = np.zeros((len(Phi), K + 1))
+    rows[:, :K] = np.vstack([q.term_post for q in posts])
+    rows[np.cumsum([0] + [x.N for x in steps[:-1]]), K] = 1.0
+    free = np.array([False, False, True])
+    l2 = starhmm.hyper_of(plain)["l2"]
+
+    def objective(m):
+        Wt = np.array([nd.init for nd in m.nodes])
+        return classifiers.initiation_objective(Wt, Phi, enter, rows, st.W, l2, free)
+
+    (J0, _), (J1, g1) = objective(plain), objective(refit)
+    assert J1 > J0 + 1e-3 and np.abs(g1[2]).max() < 1e-5, (J0, J1, g1[2])

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import yaml
+
 from itmcd_cli.experiments import sametask
 
 
@@ -39,8 +41,10 @@ def test_one_case_json_and_the_new_subtask_grows(tmp_path):
 
 def test_the_new_subtask_decision_does_not_depend_on_the_buttons_unit(tmp_path):
     """bob's short press (seed 1's base operator), the button channel in metres and in millimetres: the same
-    candidate wins (with the floor's old fallback of 1 for a channel that never moved, metres gave `mod`
-    and millimetres `add1`)."""
+    decision, the selected model's FSA (with the floor's old fallback of 1 for a channel that never moved,
+    metres gave `mod` and millimetres `add1`). Candidates that end in the same FSA (`add1`, `edge+add1`) are
+    the same decision; which of them scores higher can move with the unit of a channel the prior demos never
+    moved (its standardisation has no scale: docs/choices.md 28)."""
     from dataclasses import replace
 
     from itmcd_cli import api
@@ -71,5 +75,8 @@ def test_the_new_subtask_decision_does_not_depend_on_the_buttons_unit(tmp_path):
         m = api.init(sets["init"], out=root / "model", method="user", task=spec, name="b", seed=1)
         c = api.correct(m.path, prior=sets["init"], corrective=sets["new"], out=root / "c", max_new=1, jobs=2,
                         seed=1)
-        chosen[unit] = api.select(sets["new"], out=root / "s", candidates=c.out).selected
+        api.select(sets["new"], out=root / "s", candidates=c.out)
+        sel = yaml.safe_load((root / "s" / "selected" / "model.yaml").read_text())
+        chosen[unit] = ([nd["name"] for nd in sel["nodes"]], sorted(map(tuple, sel["edges"])), sel["start"])
     assert chosen["m"] == chosen["mm"], chosen
+    assert len(chosen["m"][0]) == 4  # the press is a new node

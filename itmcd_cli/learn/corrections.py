@@ -242,6 +242,39 @@ def update_fsa(
         int(q - kappa): model.nodes[i].name for q, i in variants.items()}
 
 
+def gained_parents(model: Model, updated: Model) -> np.ndarray:
+    """``(updated.kappa,)``: which of ``model``'s nodes (the first ``model.kappa`` of ``updated``) can be entered
+    in ``updated`` from a node, or from START, that could not enter them in ``model``."""
+    k0, k1 = model.kappa, updated.kappa
+    before = fsa.allowed_fsa([nd.id for nd in model.nodes], model.edges, model.start)
+    after = fsa.allowed_fsa([nd.id for nd in updated.nodes], updated.edges, updated.start).copy()
+    after[np.arange(k1), np.arange(k1)] = False  # staying is no parent
+    after[:k0, :k0] &= ~before[:k0]
+    after[k1, :k0] &= ~before[k0]
+    out = np.zeros(k1, bool)
+    out[:k0] = after[:, :k0].any(axis=0)
+    return out
+
+
+def refit_gained_initiations(model: Model, updated: Model, demos) -> Model:
+    """With the hyper-parameter ``initiation_gained``, for a candidate that keeps the model's nodes fixed: the
+    initiations of the fixed nodes the FSA update gave a new parent (:func:`gained_parents`), refitted by
+    EM's initiation M-step (:func:`starhmm.fit_initiations`) on ``updated``'s posteriors over ``demos`` (every
+    training demo). A node's initiation is learned from the states its parents leave it in (paper §IV); an
+    edge the corrections added is such a parent, and a node that never saw it would refuse it when executed.
+    The other nodes, and the new ones (which EM fitted), are unchanged."""
+    free = gained_parents(model, updated)
+    if not free.any():
+        return updated
+    st = starhmm.fsa_structure(updated)
+    steps = starhmm.prepare(updated, demos)
+    posts = starhmm.e_step(updated.nodes, st, steps)
+    if not all(np.isfinite(p.loglik) for p in posts):
+        return updated
+    return updated.with_(nodes=starhmm.fit_initiations(updated.nodes, replace(st, free=free), steps, posts,
+                                                       starhmm.hyper_of(updated)))
+
+
 def same_role(model: Model, nodes, steps, paths, new: list[int]) -> dict[int, int]:
     """New phases that are variants of existing nodes: ``{new phase: existing phase}``.
 
@@ -316,6 +349,8 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
             nodes0 = nodes0 + tuple(new_nodes)
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback, scales=scales)
         updated, sequences, variants = update_fsa(model, res.nodes, structure, corrective.demos, cand.name, scales)
+        if hyper["initiation_gained"] and not cand.node_mod:
+            updated = refit_gained_initiations(model, updated, train)
         if cand.node_mod and not cand.edge_add and not cand.n_new:
             # `mod` changes no structure: its refitted nodes act as they now explain every training demo
             # (their segments under the model's own FSA; docs/choices.md 26), not as the model they came from

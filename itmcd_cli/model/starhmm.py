@@ -43,6 +43,7 @@ DEFAULT_HYPER = {
     "merge_primitives": False,  # GMM init: merge segment types one node's emission explains (BIC)
     "score_policy": False,  # score (select) demos' actions too, under policies fitted on EM's last posteriors
     "new_init": "gmm",  # correct: new nodes start from a GMM over the anomalous (s, a), or "time": in time order
+    "initiation_gained": False,  # correct: a fixed node the FSA update gives a new parent refits its initiation
 }
 
 
@@ -235,15 +236,8 @@ def m_step(
     """
     free = np.asarray(structure.free, bool)
     joint = _joint(steps, hyper)
-    kappa = len(nodes)
     S, A, S1 = stacked(steps)
-    Phi = np.vstack([st.Phi for st in steps])
     gamma = np.vstack([p.gamma for p in posts])
-    enter = np.vstack([p.enter_post for p in posts])
-    rows = np.zeros((len(Phi), kappa + 1))
-    rows[:, :kappa] = np.vstack([p.term_post for p in posts])
-    firsts = np.cumsum([0] + [st.N for st in steps[:-1]])
-    rows[firsts, kappa] = 1.0
     # termination pairs: features phi(s_t), t >= 1, label eps_{t-1} for phase rho_{t-1}
     tX = np.vstack([st.Phi[1:] for st in steps])
     tpos = np.vstack([p.term_post[1:] for p in posts])
@@ -264,14 +258,28 @@ def m_step(
             nd = nodes[i]
             new[i] = replace(nd, dynamics=dyns[j] if dyns[j] is not None else nd.dynamics, term=terms[j],
                              policy=pols[j] if pols[j] is not None else nd.policy)
-    Wt0 = np.array([nd.init for nd in new])
+    return fit_initiations(new, structure, steps, posts, hyper)
+
+
+def fit_initiations(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
+                    posts: Sequence[kernels.Posterior], hyper: dict) -> tuple[Node, ...]:
+    """The initiation part of the M-step: the free nodes' initiations (``structure.free (kappa,)``) maximising
+    the expected log-probability of the transitions the posteriors ``posts`` (one per demo) make under
+    ``structure``, each transition's target normalised over its source's allowed children."""
+    free = np.asarray(structure.free, bool)
+    kappa = len(nodes)
+    Phi = np.vstack([st.Phi for st in steps])
+    enter = np.vstack([p.enter_post for p in posts])
+    rows = np.zeros((len(Phi), kappa + 1))
+    rows[:, :kappa] = np.vstack([p.term_post for p in posts])
+    rows[np.cumsum([0] + [st.N for st in steps[:-1]]), kappa] = 1.0  # each demo's first step: from START
     on = (enter.sum(axis=1) + rows.sum(axis=1)) > NEGLIGIBLE  # steps where an initiation may happen
-    fit = classifiers.fit_initiation(Wt0, Phi[on], enter[on], rows[on], structure.W, l2=hyper["l2"], free=free)
+    fit = classifiers.fit_initiation(np.array([nd.init for nd in nodes]), Phi[on], enter[on], rows[on], structure.W,
+                                     l2=hyper["l2"], free=free)
     if not fit.converged:
         warnings.warn(f"EM M-step: the initiation fit stopped after {fit.iterations} Newton steps with "
                       f"max |gradient| {fit.grad_max:.3g} (not converged)", stacklevel=2)
-    Wt = fit.Wt
-    return tuple(replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(new))
+    return tuple(replace(nd, init=fit.Wt[i]) if free[i] else nd for i, nd in enumerate(nodes))
 
 
 def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequence[Steps],
