@@ -76,3 +76,32 @@ def test_followed_positives_choose_the_sort_of_the_block_colour(monkeypatch, red
         z = model.features.phi(np.array(states)) @ W.T
         sig = 1 / (1 + np.exp(-z))
         assert np.all(sig[:, idx[sort]] > sig[:, idx[other]]), (sort, sig[:, [idx[sort], idx[other]]])
+
+
+def test_handover_initiations_learn_the_choice_among_children():
+    """A parent (0) with two children (1, 2) and a chain node (3, the only child of 2): the hand-overs say
+    child 1 follows where x > 0, child 2 where x < 0, which the priors (the positive-unlabeled fits, here
+    indifferent) do not. Only the children move; each then wins where the labels put it, and the fit is the
+    prior-centred M-step optimum."""
+    from itmcd_cli.model.task import Dynamics, Node
+
+    K, d = 4, 2
+    dyn = Dynamics(np.eye(1), np.zeros((1, 1)), np.eye(1))
+    prior = np.array([[0.3, 0.1], [1.0, 0.0], [1.0, 0.0], [-0.5, 0.2]])
+    nodes = [Node(i, f"n{i}", prior[i], np.zeros(d), dyn) for i in range(K)]
+    allowed = np.zeros((K + 1, K), bool)
+    allowed[np.arange(K), np.arange(K)] = True
+    allowed[0, [1, 2]] = allowed[1, 3] = allowed[2, 3] = allowed[K, 0] = True
+    x = np.linspace(-2, 2, 40)
+    Phi = np.column_stack([np.ones_like(x), x])
+    enter = np.eye(K)[np.where(x > 0, 1, 2)]
+    rows = np.eye(K + 1)[np.zeros(len(x), int)]
+    out = iu.handover_initiations(nodes, allowed, (Phi, enter, rows), l2=1.0)
+    moved = [i for i in range(K) if not np.array_equal(out[i].init, nodes[i].init)]
+    assert moved == [1, 2]
+    Wt = np.array([nd.init for nd in out])
+    s = 1 / (1 + np.exp(-(Phi @ Wt.T)))
+    assert np.all((s[:, 1] > s[:, 2]) == (x > 0))
+    _, g = classifiers.initiation_objective(Wt, Phi, enter, rows, allowed.astype(float), 1.0,
+                                            np.array([False, True, True, False]), prior)
+    assert np.abs(g).max() < 1e-5

@@ -152,3 +152,27 @@ def test_initiation_objective_is_minus_infinity_where_an_initiation_has_nowhere_
     rows[7, 1] = 0.3  # ... but the data say it did once
     J, g = classifiers.initiation_objective(Wt, Phi, enter, rows, W, 0.5, free)
     assert J == -np.inf and np.all(np.isfinite(g))
+
+
+def test_an_initiation_fit_with_a_prior_mean_is_the_shifted_penalty_optimum():
+    """``prior``: the L2 penalty acts on Wt - prior. The fit is stationary for that objective (checked against
+    BFGS on it), a prior of zeros is no prior, and under a very strong penalty the fit stays at the prior."""
+    from scipy.optimize import minimize
+
+    Wt, Phi, enter, rows, W = dense_init_problem(7)
+    free = np.ones(len(Wt), bool)
+    prior = np.random.default_rng(8).normal(size=Wt.shape)
+
+    def neg(x):
+        J, g = classifiers.initiation_objective(x.reshape(Wt.shape), Phi, enter, rows, W, 0.5, free, prior)
+        return -J, -g.ravel()
+
+    ref = minimize(neg, Wt.ravel(), jac=True, method="BFGS", options={"gtol": 1e-10, "maxiter": 20_000})
+    fit = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=0.5, free=free, prior=prior)
+    assert fit.converged and abs(-neg(fit.Wt.ravel())[0] - (-ref.fun)) <= 1e-6
+    zero = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=0.5, free=free, prior=np.zeros_like(Wt))
+    plain = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=0.5, free=free)
+    np.testing.assert_allclose(zero.Wt, plain.Wt, atol=1e-10)
+    assert not np.allclose(fit.Wt, plain.Wt, atol=1e-3)
+    stiff = classifiers.fit_initiation(Wt, Phi, enter, rows, W, l2=1e9, free=free, prior=prior)
+    np.testing.assert_allclose(stiff.Wt[:, 1:], prior[:, 1:], atol=1e-5)

@@ -17,13 +17,14 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.files import read_validated
-from itmcd_cli.model import classifiers, dynamics, starhmm
+from itmcd_cli.model import classifiers, dynamics, fsa, starhmm
 from itmcd_cli.model.task import Features, Model, Node
 
 START_RADIUS = 0.5  # standardised-state distance to a segment's first state that counts as a start state
@@ -82,6 +83,45 @@ def _segments(steps: np.ndarray) -> list[tuple[int, int, int]]:
     return out
 
 
+def _handovers(segs, ds, feats: Features, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hand-overs the labels show, as the initiation M-step takes them: ``(Phi (H, d), enter (H, K),
+    rows (H, K+1))``, one row per segment ``(demo, node, a, b)`` entered straight from the one before it
+    (``rows``: that parent) or beginning its demo (START), at the segment's first state."""
+    X, ent, src = [], [], []
+    for j, (di, k, a, _b) in enumerate(segs):
+        if a == 0:
+            src.append(K)
+        elif j and segs[j - 1][0] == di and segs[j - 1][3] + 1 == a:
+            src.append(segs[j - 1][1])
+        else:
+            continue
+        X.append(ds.demos[di].states[a])
+        ent.append(k)
+    eye = np.eye(K + 1)
+    return feats.phi(np.array(X).reshape(len(X), -1)), eye[ent, :K], eye[src]
+
+
+def handover_initiations(nodes: list[Node], allowed: np.ndarray, handovers: tuple, l2: float) -> list[Node]:
+    """The initiations of the children of every parent with several (``allowed (K+1, K)``, the task's FSA),
+    refitted by the initiation M-step (:func:`classifiers.fit_initiation`) on the labelled ``handovers``
+    (:func:`_handovers`), its L2 prior centred at their positive-unlabeled fits (docs/choices.md 29). The
+    positive-unlabeled fit learns where a node begins against every step, where a sibling's beginnings (the
+    same gripper state, another block colour) count as likely positives; which child follows a parent is a
+    choice among the children, and only the hand-overs, normalised over them, carry it."""
+    K = len(nodes)
+    free = np.zeros(K, bool)
+    for i in range(K):
+        children = np.flatnonzero(allowed[i] & (np.arange(K) != i))
+        if len(children) > 1:
+            free[children] = True
+    Phi, enter, rows = handovers
+    if not free.any() or not len(Phi):
+        return nodes
+    Wt0 = np.array([nd.init for nd in nodes])
+    fit = classifiers.fit_initiation(Wt0, Phi, enter, rows, allowed.astype(float), l2=l2, free=free, prior=Wt0)
+    return [replace(nd, init=fit.Wt[i]) if free[i] else nd for i, nd in enumerate(nodes)]
+
+
 def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dict | None = None,
               refine: bool = True, where: str = "demos") -> tuple[Model, list[str], dict]:
     """Build the model; returns it, warnings, and an EM summary (empty without refinement)."""
@@ -129,6 +169,10 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
             pos += list(Phi_all[near]) + list(F)
         init = classifiers.fit_pu(np.array(pos), Phi_all, l2=hyper["l2"], rng=rng) if pos else np.zeros(n + 1)
         nodes.append(Node(k, names[k], init, term, dyn, scales.policy(S, A, w, hyper["ridge"])))
+    if hyper["initiation_followed"]:
+        nodes = handover_initiations(nodes, fsa.allowed_fsa(list(range(K)), [
+            (names.index(a), names.index(b)) for a, b in task["edges"]], start), _handovers(segs, ds, feats, K),
+            hyper["l2"])
     if not starhmm.is_joint(hyper):  # dynamics likelihood: the segments' controllers, as after EM
         fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales, hyper)
         nodes = [fitted[k] for k in range(K)]

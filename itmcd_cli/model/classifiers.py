@@ -225,8 +225,9 @@ class _InitiationWork:
     """
 
     def __init__(self, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray, l2: float,
-                 free: np.ndarray):
+                 free: np.ndarray, prior: np.ndarray | None = None):
         f64 = np.float64
+        self.prior = None if prior is None else np.asarray(prior, f64)
         self.Phi = np.ascontiguousarray(Phi, f64)
         self.PhiT = np.ascontiguousarray(self.Phi.T)
         self.enterT = np.ascontiguousarray(np.asarray(enter, f64).T)
@@ -273,7 +274,7 @@ class _InitiationWork:
         np.matmul(self.W.T, self.ratio, out=self.Cc)
         _logit_gradients(self.enterT, self.st, self.om, self.Cc, self.som, self.gz)
         grad = self.gz @ self.Phi
-        Wf = Wt * self.free[:, None]
+        Wf = (Wt if self.prior is None else Wt - self.prior) * self.free[:, None]
         J -= 0.5 * float(np.sum(self.pen * Wf * Wf))
         grad -= self.pen * Wf
         grad[~self.free] = 0.0
@@ -311,7 +312,7 @@ def _penalty_diag(d: int, l2: float) -> np.ndarray:
 
 def initiation_objective(
     Wt: np.ndarray, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray, l2: float,
-    free: np.ndarray,
+    free: np.ndarray, prior: np.ndarray | None = None,
 ) -> tuple[float, np.ndarray]:
     """The normalised-sigmoid initiation objective and its gradient (DESIGN §4).
 
@@ -320,9 +321,10 @@ def initiation_objective(
 
     Wt : (kappa, d) init weights; Phi : (N, d); enter : (N, kappa) expected entries into j;
     rows : (N, kappa+1) expected initiations from i (last column START); W : (kappa+1, kappa) allowed*pi;
-    free : (kappa,) bool, the nodes whose weights move. Returns (J, dJ/dWt (kappa, d), zero for fixed rows).
+    free : (kappa,) bool, the nodes whose weights move; prior : (kappa, d) where the penalty is centred (Wt
+    - prior in place of Wt; None: at 0). Returns (J, dJ/dWt (kappa, d), zero for fixed rows).
     """
-    return _InitiationWork(Phi, enter, rows, W, l2, free).evaluate(Wt)
+    return _InitiationWork(Phi, enter, rows, W, l2, free, prior).evaluate(Wt)
 
 
 def initiation_penalty(Wt: np.ndarray, l2: float) -> float:
@@ -366,9 +368,10 @@ class InitiationFit:
 
 def fit_initiation(
     Wt0: np.ndarray, Phi: np.ndarray, enter: np.ndarray, rows: np.ndarray, W: np.ndarray, *, l2: float,
-    free: np.ndarray, max_iter: int = 100, gtol: float = 1e-7,
+    free: np.ndarray, max_iter: int = 100, gtol: float = 1e-7, prior: np.ndarray | None = None,
 ) -> InitiationFit:
-    """Maximise :func:`initiation_objective` jointly over the free rows of ``Wt0`` (warm start).
+    """Maximise :func:`initiation_objective` (penalty centred at ``prior``, default 0) jointly over the free
+    rows of ``Wt0`` (warm start).
 
     Damped Newton (Levenberg-Marquardt): the step solves (-H + lam I) delta = g with the analytic Hessian H;
     a step that does not raise J is refused and lam grows, a good one shrinks it. After a step whose gain
@@ -380,7 +383,7 @@ def fit_initiation(
     free = np.asarray(free, bool)
     if not free.any():
         return InitiationFit(Wt0, True, 0, 0.0)
-    work = _InitiationWork(Phi, enter, rows, W, l2, free)
+    work = _InitiationWork(Phi, enter, rows, W, l2, free, prior)
     fi = work.fi
     F, d = work.F, work.d
     eye = np.eye(F * d)
