@@ -36,7 +36,8 @@ from itmcd_cli.experiments import pouring, real, sametask, seeds
 # round 7 (new data, registered after policies joined the score and new nodes started in time order, 24:
 # fresh7.json); round 8 (new data, the same configuration: fresh8.json); round 9 (new data, registered after a
 # fixed node that gains a parent refits its initiation, docs/choices.md 28: fresh9.json); round 10 (new data,
-# registered after the children's initiations are fitted on the hand-overs, 29: fresh10.json)
+# registered after the children's initiations are fitted on the hand-overs, 29: fresh10.json); round 11 (new
+# data, the same configuration: fresh11.json)
 ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6],
               "sametask_seeds": list(range(100, 110)), "real_parts": list(real.DEFAULT_PARTS)},
           2: {"fig6_seeds": list(range(20, 30)), "pouring_data_seeds": [7, 8, 9],
@@ -56,7 +57,9 @@ ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6]
           9: {"fig6_seeds": list(range(90, 100)), "pouring_data_seeds": [28, 29, 30],
               "sametask_seeds": list(range(180, 190)), "real_parts": list(real.DEFAULT_PARTS)},
           10: {"fig6_seeds": list(range(100, 110)), "pouring_data_seeds": [31, 32, 33],
-               "sametask_seeds": list(range(190, 200)), "real_parts": list(real.DEFAULT_PARTS)}}
+               "sametask_seeds": list(range(190, 200)), "real_parts": list(real.DEFAULT_PARTS)},
+          11: {"fig6_seeds": list(range(110, 120)), "pouring_data_seeds": [34, 35, 36],
+               "sametask_seeds": list(range(200, 210)), "real_parts": list(real.DEFAULT_PARTS)}}
 FRESH = dict(ROUNDS[max(ROUNDS)])
 TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
            "sametask_new_subtask_share": 0.9}
