@@ -38,28 +38,15 @@ from itmcd_cli.experiments import pouring, real, sametask, seeds
 # fixed node that gains a parent refits its initiation, docs/choices.md 28: fresh9.json); round 10 (new data,
 # registered after the children's initiations are fitted on the hand-overs, 29: fresh10.json); round 11 (new
 # data, the same configuration: fresh11.json)
-ROUNDS = {1: {"fig6_seeds": list(range(10, 20)), "pouring_data_seeds": [4, 5, 6],
-              "sametask_seeds": list(range(100, 110)), "real_parts": list(real.DEFAULT_PARTS)},
-          2: {"fig6_seeds": list(range(20, 30)), "pouring_data_seeds": [7, 8, 9],
-              "sametask_seeds": list(range(110, 120)), "real_parts": list(real.DEFAULT_PARTS)},
-          3: {"fig6_seeds": list(range(30, 40)), "pouring_data_seeds": [10, 11, 12],
-              "sametask_seeds": list(range(120, 130)), "real_parts": list(real.DEFAULT_PARTS)},
-          4: {"fig6_seeds": list(range(40, 50)), "pouring_data_seeds": [13, 14, 15],
-              "sametask_seeds": list(range(130, 140)), "real_parts": list(real.DEFAULT_PARTS)},
-          5: {"fig6_seeds": list(range(50, 60)), "pouring_data_seeds": [16, 17, 18],
-              "sametask_seeds": list(range(140, 150)), "real_parts": list(real.DEFAULT_PARTS)},
-          6: {"fig6_seeds": list(range(60, 70)), "pouring_data_seeds": [19, 20, 21],
-              "sametask_seeds": list(range(150, 160)), "real_parts": list(real.DEFAULT_PARTS)},
-          7: {"fig6_seeds": list(range(70, 80)), "pouring_data_seeds": [22, 23, 24],
-              "sametask_seeds": list(range(160, 170)), "real_parts": list(real.DEFAULT_PARTS)},
-          8: {"fig6_seeds": list(range(80, 90)), "pouring_data_seeds": [25, 26, 27],
-              "sametask_seeds": list(range(170, 180)), "real_parts": list(real.DEFAULT_PARTS)},
-          9: {"fig6_seeds": list(range(90, 100)), "pouring_data_seeds": [28, 29, 30],
-              "sametask_seeds": list(range(180, 190)), "real_parts": list(real.DEFAULT_PARTS)},
-          10: {"fig6_seeds": list(range(100, 110)), "pouring_data_seeds": [31, 32, 33],
-               "sametask_seeds": list(range(190, 200)), "real_parts": list(real.DEFAULT_PARTS)},
-          11: {"fig6_seeds": list(range(110, 120)), "pouring_data_seeds": [34, 35, 36],
-               "sametask_seeds": list(range(200, 210)), "real_parts": list(real.DEFAULT_PARTS)}}
+
+
+def _round(r: int) -> dict:
+    """Round r's data: Fig. 6 seeds 10r .. 10r+9, pouring data seeds 3r+1 .. 3r+3, push cases 90+10r .. 99+10r."""
+    return {"fig6_seeds": list(range(10 * r, 10 * r + 10)), "pouring_data_seeds": [3 * r + 1, 3 * r + 2, 3 * r + 3],
+            "sametask_seeds": list(range(90 + 10 * r, 100 + 10 * r)), "real_parts": list(real.DEFAULT_PARTS)}
+
+
+ROUNDS = {r: _round(r) for r in range(1, 12)}
 FRESH = dict(ROUNDS[max(ROUNDS)])
 TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
            "sametask_new_subtask_share": 0.9}

@@ -169,16 +169,16 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
             pos += list(Phi_all[near]) + list(F)
         init = classifiers.fit_pu(np.array(pos), Phi_all, l2=hyper["l2"], rng=rng) if pos else np.zeros(n + 1)
         nodes.append(Node(k, names[k], init, term, dyn, scales.policy(S, A, w, hyper["ridge"])))
+    edges = tuple(sorted((names.index(a), names.index(b)) for a, b in task["edges"]))
     if hyper["initiation_followed"]:
-        nodes = handover_initiations(nodes, fsa.allowed_fsa(list(range(K)), [
-            (names.index(a), names.index(b)) for a, b in task["edges"]], start), _handovers(segs, ds, feats, K),
-            hyper["l2"])
+        nodes = handover_initiations(nodes, fsa.allowed_fsa(list(range(K)), edges, start),
+                                     _handovers(segs, ds, feats, K), hyper["l2"])
     if not starhmm.is_joint(hyper):  # dynamics likelihood: the segments' controllers, as after EM
         fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales, hyper)
         nodes = [fitted[k] for k in range(K)]
     model = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
                   features=feats, nodes=tuple(nodes),
-                  edges=tuple(sorted((names.index(a), names.index(b)) for a, b in task["edges"])),
+                  edges=edges,
                   start=tuple(sorted(start)), trained_on=(ds.ref(),) if ds.path else (), rate_hz=float(ds.rate_hz),
                   hyper=dict(hyper))
     summary: dict = {}

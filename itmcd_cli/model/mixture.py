@@ -22,14 +22,10 @@ def points(demos) -> np.ndarray:
     return np.vstack([np.hstack([d.states[:-1], d.actions[:-1]]) for d in demos])
 
 
-def standardiser(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return column_scale(X)
-
-
 def fit_gmm(X: np.ndarray, n_components: int, rng: np.random.Generator, *, center=None, scale=None) -> GMM:
     """GMM with ``n_components`` over the rows of ``X (P, n+m)`` (standardised by center/scale)."""
     if center is None:
-        center, scale = standardiser(X)
+        center, scale = column_scale(X)
     Z = (X - center) / scale
     gm = GaussianMixture(n_components=n_components, covariance_type="full", reg_covar=REG_COVAR,
                          n_init=3, random_state=int(rng.integers(2**31 - 1)))
@@ -39,7 +35,7 @@ def fit_gmm(X: np.ndarray, n_components: int, rng: np.random.Generator, *, cente
 
 def fit_gmm_bic(X: np.ndarray, components: range, rng: np.random.Generator) -> GMM:
     """The GMM whose component count (from ``components``) has the lowest BIC."""
-    center, scale = standardiser(X)
+    center, scale = column_scale(X)
     Z = (X - center) / scale
     best, best_bic = None, np.inf
     for c in components:
