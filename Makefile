@@ -88,8 +88,9 @@ reproduce-rollouts: $(PLOTS)
 # rollouts-fresh12.*; round 13 (model seed 13, episodes 13000-13019, after a fixed node that gains a parent refits
 # its initiation, docs/choices.md 28) -> rollouts-fresh13.*; round 14 (model seed 14, episodes 14000-14019, after the
 # choice among a parent's children is fitted on the hand-overs, docs/choices.md 29) -> rollouts-fresh14.*; round 15
-# (model seed 15, episodes 15000-15019, the same configuration: a second sample of it).
-RROUND ?= 15
+# (model seed 15, episodes 15000-15019, the same configuration: a second sample of it); round 16 (model seed 16,
+# episodes 16000-16019, the same configuration: a third sample of it).
+RROUND ?= 16
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -188,8 +189,10 @@ reproduce-sametask: $(PLOTS)
 # round 8 (seeds 80-89, 25-27, 170-179), the same selection configuration: a second sample of it -> fresh8.json;
 # round 9 (seeds 90-99, 28-30, 180-189), after a fixed node that gains a parent refits its initiation (choices 28)
 # -> fresh9.json; round 10 (seeds 100-109, 31-33, 190-199), after the children's initiations are fitted on the
-# hand-overs (choices 29) -> fresh10.json; round 11 (seeds 110-119, 34-36, 200-209), the same configuration.
-ROUND ?= 11
+# hand-overs (choices 29) -> fresh10.json; round 11 (seeds 110-119, 34-36, 200-209), the same configuration;
+# round 12 (seeds 120-129, 37-39, 210-219), the same method, the pouring classifier's chain may enter the
+# original's start nodes (docs/results.md, round 12).
+ROUND ?= 12
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 

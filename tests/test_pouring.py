@@ -61,6 +61,17 @@ def test_original_must_be_kept():
     assert not is_correct(ORIG, up)
 
 
+def test_a_chain_may_enter_every_start_node_of_the_original():
+    orig = Graph.make([0, 1, 2], [(0, 1), (1, 2)], [0, 1])  # the original is entered at 0 or at 1
+    seqs = [[3, 0, 1, 2], [3, 1, 2]]
+    assert classify(orig, merged(orig, seqs), seqs) == (CORRECT, None)
+    # into two nodes of which one is no start node of the original: one demo enters the chain late
+    assert classify(ORIG, _update(seqs), seqs)[0] == PARTIAL
+    # the end's children are start nodes, but a new node has an old parent
+    seqs = [[3, 0, 1, 2], [3, 1, 2, 3]]
+    assert not is_correct(orig, merged(orig, seqs))
+
+
 def test_loopy_original_kept_is_fine():
     orig = Graph.make([0, 1], [(0, 1), (1, 0)], [0])
     seqs = [[2, 0, 1, 0, 1]] * 2

@@ -14,7 +14,8 @@
    - **correct**: the original FSA is kept (its nodes, the edges among them and its start nodes are
      unchanged: nothing was added between old nodes) and the new nodes form one chain without loops
      from START into it: START -> n1 -> ... -> nk -> o, every new node with exactly one parent and one
-     child, o an original node, no edge from an original node to a new one;
+     child, o an original node (or nk -> each of several original nodes that are all the original's
+     start nodes), no edge from an original node to a new one;
    - **partial**: not correct, but merging all corrective sequences except one into the original FSA
      (:func:`itmcd_cli.model.fsa.merge`, new nodes no sequence uses dropped) gives a correct FSA;
    - **incorrect**: otherwise (loops from primitive confusion or repetition, or no new node at all).
@@ -76,7 +77,11 @@ class Graph:
 
 
 def is_correct(original: Graph, updated: Graph) -> bool:
-    """The original FSA kept, and one loop-free chain of new nodes leading from START into it."""
+    """The original FSA kept, and one loop-free chain of new nodes leading from START into it.
+
+    The chain's last node leads into one original node, or into several that are all the original's start
+    nodes: an original FSA entered at either of two start nodes is entered the same way after the chain
+    (the paper's "chain of new primitives" at "the beginning of the chain"; docs/results.md, round 12)."""
     old = set(original.nodes)
     if not old <= set(updated.nodes):
         return False
@@ -108,6 +113,8 @@ def is_correct(original: Graph, updated: Graph) -> bool:
         if (node == new_starts[0] and parents) or (node != new_starts[0] and len(parents) != 1):
             return False
         nxt = succ.get(node, [])
+        if len(nxt) > 1 and set(nxt) <= set(original.start):
+            return seen == new  # the chain's end enters the original at its start nodes
         if len(nxt) != 1:
             return False
         node = nxt[0]
