@@ -337,6 +337,42 @@ def test_goal_regression_rarely_lets_a_chance_column_in():
         assert spurious / 300 <= most, (n, spurious)
 
 
+def test_goal_regression_keeps_chance_columns_out_of_every_goal_of_a_model_but_not_a_tracked_channel():
+    """A sort primitive's 5 segments end where the demonstrator dropped the block (the bin's centre +- 3 cm),
+    next to 3 colour channels of one colour. One regression at 5% (Bonferroni over its columns) lets a shade in
+    now and then; a model executes 6 such goals (3 nodes x 2 moving actions), and one chance column in any of
+    them sends the gripper beside the bin (rollout rounds 14 and 16). With ``family=6`` a model holds one about
+    as rarely as one goal did. A goal that tracks a channel (a grasp ends at the block's y, coefficient 1) keeps
+    the one-goal level: weak evidence from 4 segments lets it in as often as before, where the same evidence
+    for another coefficient (-1.5) now rarely suffices."""
+    from itmcd_cli.model.dynamics import goal_regression
+
+    rng = np.random.default_rng(3)
+    models, per_goal = [0, 0], 0
+    for _ in range(300):
+        hit = [False, False]
+        for _goal in range(6):
+            X = 0.85 + rng.normal(0, 0.05, (5, 3))
+            y = 0.6 + rng.uniform(-0.03, 0.03, 5)
+            for f, family in enumerate((1, 6)):
+                coef, _c0 = goal_regression(X, y, family)
+                hit[f] |= bool(np.any(coef != 0.0))
+                per_goal += f == 0 and bool(np.any(coef != 0.0))
+        models = [m + h for m, h in zip(models, hit)]
+    assert per_goal / 1800 <= 0.08
+    assert models[0] / 300 > 0.12          # at one goal's level, a model holds a chance column often
+    assert models[1] / 300 <= 0.08         # at the model's level, as rarely as one goal did
+    entered = {1.0: [0, 0], -1.5: [0, 0]}
+    for _ in range(300):
+        X = np.c_[rng.uniform(0.2, 0.4, 4), 0.85 + rng.normal(0, 0.05, (4, 3))]
+        for slope, counts in entered.items():
+            y = slope * X[:, 0] + rng.normal(0, 0.02, 4)
+            for f, family in enumerate((1, 6)):
+                counts[f] += goal_regression(X, y, family)[0][0] != 0.0
+    assert entered[1.0][1] >= 0.9 * entered[1.0][0] > 0      # a tracked channel: as often at the model's level
+    assert entered[-1.5][1] <= 0.5 * entered[-1.5][0]        # another coefficient needs the model's level
+
+
 def test_goal_regression_selects_the_context_channel_that_predicts_the_end():
     """4 segments, 5 context channels: where the gripper ends is the block's x (plus landing noise); forward
     selection finds it, and a goal that does not depend on the context stays a constant (a full

@@ -214,7 +214,8 @@ def _policy_from_gram(M: np.ndarray, n: int, m: int, cs: np.ndarray, weight: flo
 
 ENTER_LEVEL = 0.05
 """Significance level at which :func:`goal_regression` lets a context column enter (Bonferroni-corrected for
-the columns it chose among): the conventional 5%."""
+the columns it chose among, and, for a column the goal does not track, for the model's goal regressions): the
+conventional 5%."""
 
 
 def _rss(Z: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
@@ -224,18 +225,24 @@ def _rss(Z: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
     return float(r @ r), coef
 
 
-def goal_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
+def goal_regression(X: np.ndarray, y: np.ndarray, family: int = 1) -> tuple[np.ndarray, float]:
     """Where a segment ends, ``y (N,)`` (one row per segment), as an affine function of the context ``X (N, c)``
     at its start: forward stepwise selection from the constant. The column that most lowers the residual sum of
     squares enters while its partial F test (1 and N - p residual degrees of freedom, p the coefficients with
-    it) is significant at :data:`ENTER_LEVEL` after a Bonferroni correction for the columns it was chosen
-    among, with at least 2 residual degrees of freedom (a variance estimated from one residual has no
-    precision: its 90% interval spans a factor of ~1000, from two ~60). A handful of segments cannot fit many
+    it) is significant after a Bonferroni correction for the columns it was chosen among, with at least 2
+    residual degrees of freedom (a variance estimated from one residual has no precision: its 90% interval
+    spans a factor of ~1000, from two ~60). The level is :data:`ENTER_LEVEL` for a column the end *tracks*
+    (its coefficient consistent with 1 by a two-sided 5% t test: the segment ends where that channel is, a
+    gripper at a block's x), and :data:`ENTER_LEVEL` / ``family`` for any other, ``family`` the number of goal
+    regressions of the model (docs/choices.md 30): a model executes every goal, and one chance column in any of
+    them sends the gripper beside a bin (rollout rounds 14 and 16: a shade of red entered with 5 segments at
+    Bonferroni p 0.026 and 0.042, coefficients -1.4 and -0.28). A handful of segments cannot fit many
     columns: with 4 segments the leave-one-segment-out criterion used before let the red channel (which
     varies by +-0.05 within red blocks) enter a grasp's goal next to the block's x, its left-out error 7
     times lower by chance, so the gripper stopped up to 5 cm beside red blocks of other shades and sorted
     nothing (node modification, right model: 5 of 20 dev episodes). Returns ``(coef (c,), intercept)``."""
     from scipy.stats import f as f_dist  # here: scipy.stats costs ~0.3 s at import, and only init needs it
+    from scipy.stats import t as t_dist
 
     N, c = X.shape
     chosen: list[int] = []
@@ -250,7 +257,10 @@ def goal_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
         if not gain > 1e-12 * max(rss, float(y @ y), 1e-300):
             break
         p = 0.0 if rss1 <= 0 else float(f_dist.sf(gain / (rss1 / dof), 1, dof))
-        if p * len(trials) >= ENTER_LEVEL:
+        Z = np.hstack([X[:, chosen + [j]], np.ones((N, 1))])
+        se = np.sqrt(rss1 / dof * np.linalg.pinv(Z.T @ Z)[len(chosen), len(chosen)])
+        tracks = abs(cf[len(chosen)] - 1.0) <= se * t_dist.ppf(0.975, dof)
+        if p * len(trials) * (1 if tracks else family) >= ENTER_LEVEL:
             break
         rss, coef = rss1, cf
         chosen.append(j)
@@ -262,6 +272,7 @@ def goal_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
 def fit_goal_policy(
     S: np.ndarray, A: np.ndarray, w: np.ndarray, w_gain: np.ndarray, starts: np.ndarray, ends: np.ndarray,
     dyn: Dynamics, moves: np.ndarray, *, floor: np.ndarray, ridge: float, col_scale: np.ndarray | None = None,
+    family: int = 1,
 ) -> Policy | None:
     """A policy a = K s + k that drives the state towards the end of the node's segments (docs/choices.md 19).
 
@@ -276,7 +287,8 @@ def fit_goal_policy(
        *context* is the state channels none of its actions moves under ``dyn`` (a block on the table while
        reaching for it; its colour).
     2. Where a target channel ends is regressed on the context at the segment's start
-       (:func:`goal_regression`, forward selection by partial F tests): the goal g_i(s).
+       (:func:`goal_regression`, forward selection by partial F tests, one of ``family`` goal regressions of
+       the model): the goal g_i(s).
     3. An acting channel is a proportional controller, a_j = gamma_j (g_i(s) - s_i) / B_ij (i = i(j)),
        gamma_j fitted through the origin on ``w_gain``: its closed loop stops where the target channel
        reaches the goal. A binary (0/1) channel, a command such as a gripper's, is the node's mean command
@@ -298,7 +310,7 @@ def fit_goal_policy(
     for j in np.flatnonzero(moves.max(axis=0) * astd > 1.0):
         i = int(np.argmax(moves[:, j]))
         Gi = np.zeros(n)
-        Gi[ctx], g0 = goal_regression(starts[:, ctx], ends[:, i])
+        Gi[ctx], g0 = goal_regression(starts[:, ctx], ends[:, i], family)
         Gi[i] -= 1.0                                               # g_i(s) - s_i = Gi s + g0
         u = (S @ Gi + g0) / dyn.B[i, j]                            # the action that closes the gap in one step
         den = float(np.sum(w_gain * u * u))

@@ -298,11 +298,14 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
     S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
     flat = np.concatenate(paths)
     moves = np.min([dynamics.action_effect(nd.dynamics) for nd in nodes], axis=0)
+    # the model's goal regressions: one per node and non-binary action channel (a family-wise level)
+    family = len(nodes) * int(np.sum(~np.all((A == 0.0) | (A == 1.0), axis=0)))
     out = {}
     for q in phases:
         decel, starts, ends = _segment_targets(nodes[q], steps, paths, q)
         pol = dynamics.fit_goal_policy(S, A, (flat == q).astype(float), decel, starts, ends, nodes[q].dynamics,
-                                       moves, floor=scales.action_floor, ridge=ridge, col_scale=scales.col_scale)
+                                       moves, floor=scales.action_floor, ridge=ridge, col_scale=scales.col_scale,
+                                       family=max(family, 1))
         if controller:
             out[q] = replace(nodes[q], controller=pol) if pol is not None else nodes[q]
         else:
