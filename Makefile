@@ -89,8 +89,10 @@ reproduce-rollouts: $(PLOTS)
 # its initiation, docs/choices.md 28) -> rollouts-fresh13.*; round 14 (model seed 14, episodes 14000-14019, after the
 # choice among a parent's children is fitted on the hand-overs, docs/choices.md 29) -> rollouts-fresh14.*; round 15
 # (model seed 15, episodes 15000-15019, the same configuration: a second sample of it); round 16 (model seed 16,
-# episodes 16000-16019, the same configuration: a third sample of it).
-RROUND ?= 16
+# episodes 16000-16019, the same configuration: a third sample of it); rounds 17, 18, 19 (model seeds 17-19,
+# episodes 17000-17019 .. 19000-19019, after a goal's untracked context columns are tested at the model's level,
+# docs/choices.md 30), registered together, each run once.
+RROUND ?= 17
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
