@@ -358,7 +358,7 @@ def test_goal_regression_keeps_chance_columns_out_of_every_goal_of_a_model_but_n
                 coef, _c0 = goal_regression(X, y, family)
                 hit[f] |= bool(np.any(coef != 0.0))
                 per_goal += f == 0 and bool(np.any(coef != 0.0))
-        models = [m + h for m, h in zip(models, hit)]
+        models = [m + h for m, h in zip(models, hit, strict=True)]
     assert per_goal / 1800 <= 0.08
     assert models[0] / 300 > 0.12          # at one goal's level, a model holds a chance column often
     assert models[1] / 300 <= 0.08         # at the model's level, as rarely as one goal did
