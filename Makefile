@@ -91,8 +91,9 @@ reproduce-rollouts: $(PLOTS)
 # (model seed 15, episodes 15000-15019, the same configuration: a second sample of it); round 16 (model seed 16,
 # episodes 16000-16019, the same configuration: a third sample of it); rounds 17, 18, 19 (model seeds 17-19,
 # episodes 17000-17019 .. 19000-19019, after a goal's untracked context columns are tested at the model's level,
-# docs/choices.md 30), registered together, each run once.
-RROUND ?= 17
+# docs/choices.md 30), registered together, each run once; round 20 (model seed 20, episodes 20000-20019, the same
+# configuration: a fourth sample of it).
+RROUND ?= 20
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -193,8 +194,9 @@ reproduce-sametask: $(PLOTS)
 # -> fresh9.json; round 10 (seeds 100-109, 31-33, 190-199), after the children's initiations are fitted on the
 # hand-overs (choices 29) -> fresh10.json; round 11 (seeds 110-119, 34-36, 200-209), the same configuration;
 # round 12 (seeds 120-129, 37-39, 210-219), the same method, the pouring classifier's chain may enter the
-# original's start nodes (docs/results.md, round 12).
-ROUND ?= 12
+# original's start nodes (docs/results.md, round 12); round 13 (seeds 130-139, 40-42, 220-229), the same
+# selection configuration (a goal's context columns, docs/choices.md 30, change only the executed controllers).
+ROUND ?= 13
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
