@@ -78,6 +78,36 @@ def test_followed_positives_choose_the_sort_of_the_block_colour(monkeypatch, red
         assert np.all(sig[:, idx[sort]] > sig[:, idx[other]]), (sort, sig[:, [idx[sort], idx[other]]])
 
 
+def test_the_choice_among_children_ignores_what_the_hand_overs_do_not_tell_apart():
+    """Two children of node 0 (1: red blocks, 2: others), 4 hand-overs each; the features are the bias, the
+    colour (1 or 0, +-0.05) and the block's x, which the 8 hand-overs do not tell apart (drawn alike for both),
+    but in which the priors (the positive-unlabeled fits) carry a chance preference (child 1 to the right).
+    The colour is the one feature chosen (:func:`choice_features`); on x the children share their mean weight,
+    so a red block goes to child 1 and another to child 2 wherever it lies (centring on each child's own prior,
+    as before, sent far-left red blocks to child 2)."""
+    from itmcd_cli.model.task import Dynamics, Node
+
+    K = 3
+    rng = np.random.default_rng(4)
+    dyn = Dynamics(np.eye(1), np.zeros((1, 1)), np.eye(1))
+    prior = np.array([[0.0, 0.0, 0.0], [-1.0, 1.0, 1.2], [0.0, -1.0, -1.2]])
+    nodes = [Node(i, f"n{i}", prior[i], np.zeros(3), dyn) for i in range(K)]
+    allowed = np.zeros((K + 1, K), bool)
+    allowed[np.arange(K), np.arange(K)] = True
+    allowed[0, [1, 2]] = allowed[K, 0] = True
+    red = np.repeat([1.0, 0.0], 4)
+    Phi = np.column_stack([np.ones(8), red + rng.normal(0, 0.05, 8), rng.uniform(-1, 1, 8)])
+    enter = np.eye(K)[np.where(red > 0, 1, 2)]
+    rows = np.eye(K + 1)[np.zeros(8, int)]
+    assert iu.choice_features(Phi, np.argmax(enter, axis=1)).tolist() == [True, True, False]
+    Wt = np.array([nd.init for nd in iu.handover_initiations(nodes, allowed, (Phi, enter, rows), l2=1.0)])
+    assert Wt[1, 2] == Wt[2, 2] == 0.0
+    x = np.linspace(-3, 3, 61)
+    for colour, child in ((1.0, 1), (0.0, 2)):
+        logit = np.column_stack([np.ones_like(x), np.full_like(x, colour), x]) @ Wt.T
+        assert np.all(np.argmax(logit[:, 1:], axis=1) + 1 == child), colour
+
+
 def test_handover_initiations_learn_the_choice_among_children():
     """A parent (0) with two children (1, 2) and a chain node (3, the only child of 2): the hand-overs say
     child 1 follows where x > 0, child 2 where x < 0, which the priors (the positive-unlabeled fits, here

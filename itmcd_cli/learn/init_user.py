@@ -101,25 +101,62 @@ def _handovers(segs, ds, feats: Features, K: int) -> tuple[np.ndarray, np.ndarra
     return feats.phi(np.array(X).reshape(len(X), -1)), eye[ent, :K], eye[src]
 
 
+CHOICE_LEVEL = 0.05
+"""Level at which a feature's hand-over values must differ among a parent's children to enter their choice
+(:func:`choice_features`; Bonferroni over the features)."""
+
+
+def choice_features(X: np.ndarray, child: np.ndarray) -> np.ndarray:
+    """``(d,)`` bool: the features (columns of ``X (H, d)``, column 0 the bias, always kept) whose values at the
+    hand-overs differ among the children entered (``child (H,)``): a one-way analysis of variance across the
+    children, significant at :data:`CHOICE_LEVEL` after a Bonferroni correction for the d - 1 features."""
+    from scipy.stats import f as f_dist  # here: scipy.stats costs ~0.3 s at import
+
+    d = X.shape[1]
+    keep = np.zeros(d, bool)
+    keep[0] = True
+    groups = [X[child == c] for c in np.unique(child)]
+    H, g = len(X), len(groups)
+    if g < 2 or H <= g:
+        return keep
+    for f in range(1, d):
+        between = sum(len(G) * (G[:, f].mean() - X[:, f].mean()) ** 2 for G in groups) / (g - 1)
+        within = sum(float(((G[:, f] - G[:, f].mean()) ** 2).sum()) for G in groups) / (H - g)
+        p = 0.0 if within <= 0 < between else 1.0 if within <= 0 else float(f_dist.sf(between / within, g - 1, H - g))
+        keep[f] = p * (d - 1) < CHOICE_LEVEL
+    return keep
+
+
 def handover_initiations(nodes: list[Node], allowed: np.ndarray, handovers: tuple, l2: float) -> list[Node]:
     """The initiations of the children of every parent with several (``allowed (K+1, K)``, the task's FSA),
-    refitted by the initiation M-step (:func:`classifiers.fit_initiation`) on the labelled ``handovers``
-    (:func:`_handovers`), its L2 prior centred at their positive-unlabeled fits (docs/choices.md 29). The
-    positive-unlabeled fit learns where a node begins against every step, where a sibling's beginnings (the
-    same gripper state, another block colour) count as likely positives; which child follows a parent is a
-    choice among the children, and only the hand-overs, normalised over them, carry it."""
+    refitted on the labelled ``handovers`` (:func:`_handovers`; docs/choices.md 29, 31). The positive-unlabeled
+    fit learns where a node begins against every step, where a sibling's beginnings (the same gripper state,
+    another block colour) count as likely positives; which child follows a parent is a choice among the
+    children, and only the parent's hand-overs, normalised over them, carry it. Per parent: the features its
+    hand-overs tell the children apart by (:func:`choice_features`: a block's colour, not where 4 demos per
+    colour happened to put the blocks) are refitted by the initiation M-step (:func:`classifiers.fit_initiation`)
+    with the L2 prior centred at the positive-unlabeled weights; on every other feature the children share their
+    mean weight, which cancels in the normalised choice."""
     K = len(nodes)
-    free = np.zeros(K, bool)
+    Phi, enter, rows = handovers
+    Wt = np.array([nd.init for nd in nodes])
+    Wt0, free = Wt.copy(), np.zeros(K, bool)
     for i in range(K):
         children = np.flatnonzero(allowed[i] & (np.arange(K) != i))
-        if len(children) > 1:
-            free[children] = True
-    Phi, enter, rows = handovers
-    if not free.any() or not len(Phi):
-        return nodes
-    Wt0 = np.array([nd.init for nd in nodes])
-    fit = classifiers.fit_initiation(Wt0, Phi, enter, rows, allowed.astype(float), l2=l2, free=free, prior=Wt0)
-    return [replace(nd, init=fit.Wt[i]) if free[i] else nd for i, nd in enumerate(nodes)]
+        on = rows[:, i] > 0 if len(Phi) else np.zeros(0, bool)
+        if len(children) < 2 or not on.any():
+            continue
+        keep = choice_features(Phi[on], np.argmax(enter[on], axis=1))
+        shared = np.ix_(children, np.flatnonzero(~keep))
+        prior = Wt.copy()
+        prior[shared] = Wt0[shared].mean(axis=0)
+        mine = np.zeros(K, bool)
+        mine[children] = True
+        fit = classifiers.fit_initiation(prior, np.where(keep, Phi[on], 0.0), enter[on], rows[on],
+                                         allowed.astype(float), l2=l2, free=mine, prior=prior)
+        Wt[children] = fit.Wt[children]
+        free |= mine
+    return [replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(nodes)]
 
 
 def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dict | None = None,
