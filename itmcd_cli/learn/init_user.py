@@ -143,7 +143,7 @@ def handover_initiations(nodes: list[Node], allowed: np.ndarray, handovers: tupl
     Wt0, free = Wt.copy(), np.zeros(K, bool)
     for i in range(K):
         children = np.flatnonzero(allowed[i] & (np.arange(K) != i))
-        on = rows[:, i] > 0 if len(Phi) else np.zeros(0, bool)
+        on = rows[:, i] > 0
         if len(children) < 2 or not on.any():
             continue
         keep = choice_features(Phi[on], np.argmax(enter[on], axis=1))
