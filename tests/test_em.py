@@ -223,6 +223,24 @@ def test_initiation_gradient_with_large_logits():
     assert grad[0, 1] == pytest.approx(fd, rel=1e-4, abs=1e-5)
 
 
+def test_initiation_objective_refuses_a_point_whose_arithmetic_overflows():
+    """One step from START, where only node 0 may begin, with node 0's logit -720 and node 1's 0: node 0's
+    scaled sigmoid is a denormal (~e^-720), 1 / it overflows, and the gradient is not finite. The value is
+    -inf there (no Newton step accepts the point) and no RuntimeWarning escapes; 30 nats less extreme, both
+    are finite."""
+    import warnings
+
+    Phi, enter = np.ones((1, 1)), np.array([[1.0, 0.0]])
+    rows, W = np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 0.0]])
+    free = np.ones(2, bool)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        J, _g = classifiers.initiation_objective(np.array([[-720.0], [0.0]]), Phi, enter, rows, W, 1.0, free)
+        assert J == -np.inf
+        J, g = classifiers.initiation_objective(np.array([[-690.0], [0.0]]), Phi, enter, rows, W, 1.0, free)
+        assert np.isfinite(J) and np.all(np.isfinite(g))
+
+
 def test_fit_initiation_improves_and_keeps_fixed_rows():
     Wt, Phi, enter, rows, W = init_problem(3)
     free = np.array([False, True, True])

@@ -251,7 +251,16 @@ class _InitiationWork:
         self.ZT, self.LZ, self.ratio = np.empty((R, N)), np.empty((R, N)), np.empty((R, N))
 
     def evaluate(self, Wt: np.ndarray) -> tuple[float, np.ndarray]:
-        """(J, dJ/dWt (kappa, d), zero in fixed rows) of :func:`initiation_objective` at ``Wt (kappa, d)``."""
+        """(J, dJ/dWt (kappa, d), zero in fixed rows) of :func:`initiation_objective` at ``Wt (kappa, d)``.
+
+        Where the arithmetic overflows (a step whose allowed sigmoids sum to a denormal fraction of its largest
+        one, ~e^-710: a Newton trial step far out) the gradient is not finite; J is returned as -inf there, a
+        point no step may accept (before, such trial points raised RuntimeWarnings and were refused on J)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            J, grad = self._evaluate(Wt)
+        return (J if np.all(np.isfinite(grad)) else -np.inf), grad
+
+    def _evaluate(self, Wt: np.ndarray) -> tuple[float, np.ndarray]:
         Wt = np.ascontiguousarray(Wt, np.float64)
         Z, E = self.Z, self.E
         np.matmul(Wt, self.PhiT, out=Z)
