@@ -94,8 +94,9 @@ reproduce-rollouts: $(PLOTS)
 # docs/choices.md 30), registered together, each run once; round 20 (model seed 20, episodes 20000-20019, the same
 # configuration: a fourth sample of it); rounds 21, 22, 23 (model seeds 21-23, episodes 21000-21019 .. 23000-23019,
 # after the choice among a parent's children uses only the features its hand-overs tell apart, docs/choices.md
-# 31), registered together, each run once.
-RROUND ?= 21
+# 31), registered together, each run once; rounds 24, 25, 26 (model seeds 24-26, the same configuration with the
+# initiation fit's overflow guard), registered together, each run once.
+RROUND ?= 24
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -198,8 +199,9 @@ reproduce-sametask: $(PLOTS)
 # round 12 (seeds 120-129, 37-39, 210-219), the same method, the pouring classifier's chain may enter the
 # original's start nodes (docs/results.md, round 12); round 13 (seeds 130-139, 40-42, 220-229), the same
 # selection configuration (a goal's context columns, docs/choices.md 30, change only the executed controllers);
-# round 14 (seeds 140-149, 43-45, 230-239), after the choice among children by the hand-overs' features (31).
-ROUND ?= 14
+# round 14 (seeds 140-149, 43-45, 230-239), after the choice among children by the hand-overs' features (31);
+# round 15 (seeds 150-159, 46-48, 240-249), the same with the initiation fit's overflow guard.
+ROUND ?= 15
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
