@@ -140,7 +140,7 @@ def handover_initiations(nodes: list[Node], allowed: np.ndarray, handovers: tupl
     K = len(nodes)
     Phi, enter, rows = handovers
     Wt = np.array([nd.init for nd in nodes])
-    Wt0, free = Wt.copy(), np.zeros(K, bool)
+    Wt0, free, W = Wt.copy(), np.zeros(K, bool), allowed.astype(float)
     for i in range(K):
         children = np.flatnonzero(allowed[i] & (np.arange(K) != i))
         on = rows[:, i] > 0
@@ -153,7 +153,7 @@ def handover_initiations(nodes: list[Node], allowed: np.ndarray, handovers: tupl
         mine = np.zeros(K, bool)
         mine[children] = True
         fit = classifiers.fit_initiation(prior, np.where(keep, Phi[on], 0.0), enter[on], rows[on],
-                                         allowed.astype(float), l2=l2, free=mine, prior=prior)
+                                         W, l2=l2, free=mine, prior=prior)
         Wt[children] = fit.Wt[children]
         free |= mine
     return [replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(nodes)]

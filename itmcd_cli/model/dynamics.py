@@ -212,6 +212,11 @@ def _policy_from_gram(M: np.ndarray, n: int, m: int, cs: np.ndarray, weight: flo
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig * np.outer(cs[n:], cs[n:]), floor))
 
 
+def binary_channels(A: np.ndarray) -> np.ndarray:
+    """``(m,)`` bool: the action channels of ``A (N, m)`` that only ever take 0 or 1 (a gripper command)."""
+    return np.all((A == 0.0) | (A == 1.0), axis=0)
+
+
 ENTER_LEVEL = 0.05
 """Significance level at which :func:`goal_regression` lets a context column enter (Bonferroni-corrected for
 the columns it chose among, and, for a column the goal does not track, for the model's goal regressions): the
@@ -245,10 +250,11 @@ def goal_regression(X: np.ndarray, y: np.ndarray, family: int = 1) -> tuple[np.n
     from scipy.stats import t as t_dist
 
     N, c = X.shape
+    design = lambda cols: np.hstack([X[:, cols], np.ones((N, 1))])  # noqa: E731
     chosen: list[int] = []
-    rss, coef = _rss(np.ones((N, 1)), y)
+    rss, coef = _rss(design([]), y)
     while len(chosen) + 4 <= N:
-        trials = [(_rss(np.hstack([X[:, chosen + [j]], np.ones((N, 1))]), y), j) for j in range(c) if j not in chosen]
+        trials = [(_rss(design(chosen + [j]), y), j) for j in range(c) if j not in chosen]
         if not trials:
             break
         (rss1, cf), j = min(trials, key=lambda t: t[0][0])
@@ -257,7 +263,7 @@ def goal_regression(X: np.ndarray, y: np.ndarray, family: int = 1) -> tuple[np.n
         if not gain > 1e-12 * max(rss, float(y @ y), 1e-300):
             break
         p = 0.0 if rss1 <= 0 else float(f_dist.sf(gain / (rss1 / dof), 1, dof))
-        Z = np.hstack([X[:, chosen + [j]], np.ones((N, 1))])
+        Z = design(chosen + [j])
         se = np.sqrt(rss1 / dof * np.linalg.pinv(Z.T @ Z)[len(chosen), len(chosen)])
         tracks = abs(cf[len(chosen)] - 1.0) <= se * t_dist.ppf(0.975, dof)
         if p * len(trials) * (1 if tracks else family) >= ENTER_LEVEL:
@@ -305,7 +311,7 @@ def fit_goal_policy(
     astd = A[on].std(axis=0)
     ctx = np.flatnonzero((action_effect(dyn) * astd).max(axis=1) <= 1.0)
     K, k = base.K.copy(), base.k.copy()
-    binary = np.all((A[on] == 0.0) | (A[on] == 1.0), axis=0)
+    binary = binary_channels(A[on])
     K[binary], k[binary] = 0.0, (w[on] @ A[on][:, binary]) / float(w[on].sum())
     for j in np.flatnonzero(moves.max(axis=0) * astd > 1.0):
         i = int(np.argmax(moves[:, j]))

@@ -110,7 +110,7 @@ class ActionLimits:
         A = np.vstack(actions)
         if A.shape[0] == 0:
             raise ValueError("no training actions to derive action limits from")
-        binary = np.all((A == 0.0) | (A == 1.0), axis=0)
+        binary = dynamics.binary_channels(A)
         scale = column_scale(A)[1]
         speed = float(np.linalg.norm(np.where(binary, 0.0, A / scale), axis=1).max())
         D = np.vstack([np.diff(a, axis=0) for a in actions])

@@ -299,13 +299,13 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
     flat = np.concatenate(paths)
     moves = np.min([dynamics.action_effect(nd.dynamics) for nd in nodes], axis=0)
     # the model's goal regressions: one per node and non-binary action channel (a family-wise level)
-    family = len(nodes) * int(np.sum(~np.all((A == 0.0) | (A == 1.0), axis=0)))
+    family = max(1, len(nodes) * int(np.sum(~dynamics.binary_channels(A))))
     out = {}
     for q in phases:
         decel, starts, ends = _segment_targets(nodes[q], steps, paths, q)
         pol = dynamics.fit_goal_policy(S, A, (flat == q).astype(float), decel, starts, ends, nodes[q].dynamics,
                                        moves, floor=scales.action_floor, ridge=ridge, col_scale=scales.col_scale,
-                                       family=max(family, 1))
+                                       family=family)
         if controller:
             out[q] = replace(nodes[q], controller=pol) if pol is not None else nodes[q]
         else:
