@@ -95,8 +95,9 @@ reproduce-rollouts: $(PLOTS)
 # configuration: a fourth sample of it); rounds 21, 22, 23 (model seeds 21-23, episodes 21000-21019 .. 23000-23019,
 # after the choice among a parent's children uses only the features its hand-overs tell apart, docs/choices.md
 # 31), registered together, each run once; rounds 24, 25, 26 (model seeds 24-26, the same configuration with the
-# initiation fit's overflow guard), registered together, each run once.
-RROUND ?= 24
+# initiation fit's overflow guard), registered together, each run once; rounds 27, 28 (model seeds 27-28, episodes
+# 27000-27019, 28000-28019, the same configuration: further samples of it), registered together, each run once.
+RROUND ?= 27
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -200,8 +201,9 @@ reproduce-sametask: $(PLOTS)
 # original's start nodes (docs/results.md, round 12); round 13 (seeds 130-139, 40-42, 220-229), the same
 # selection configuration (a goal's context columns, docs/choices.md 30, change only the executed controllers);
 # round 14 (seeds 140-149, 43-45, 230-239), after the choice among children by the hand-overs' features (31);
-# round 15 (seeds 150-159, 46-48, 240-249), the same with the initiation fit's overflow guard.
-ROUND ?= 15
+# round 15 (seeds 150-159, 46-48, 240-249), the same with the initiation fit's overflow guard; round 16 (seeds
+# 160-169, 49-51, 250-259), the same configuration: a second sample of it.
+ROUND ?= 16
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
