@@ -477,3 +477,80 @@ def fit_pu(X_pos: np.ndarray, X_unl: np.ndarray, *, l2: float, rng: np.random.Ge
     pos = np.r_[np.ones(P), w_u]
     neg = np.r_[np.zeros(P), 1 - w_u]
     return fit_logistic(X2, pos, neg, l2=l2)
+
+
+# ---------------------------------------------------------------- the choice among a parent's children
+
+
+def handover_rows(segs, states, phi, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hand-overs as the initiation M-step takes them: ``(Phi (H, d), enter (H, K), rows (H, K+1))``, one row per
+    segment ``(demo, node, a, b)`` (``b`` its last step) entered straight from the one before it (``rows``: that
+    parent) or beginning its demo (START, row K), at the segment's first state; ``states``: each demo's
+    ``(T, n)``, ``phi``: the feature map."""
+    X, ent, src = [], [], []
+    for j, (di, k, a, _b) in enumerate(segs):
+        if a == 0:
+            src.append(K)
+        elif j and segs[j - 1][0] == di and segs[j - 1][3] + 1 == a:
+            src.append(segs[j - 1][1])
+        else:
+            continue
+        X.append(states[di][a])
+        ent.append(k)
+    eye = np.eye(K + 1)
+    return phi(np.array(X).reshape(len(X), -1)), eye[ent, :K], eye[src]
+
+
+CHOICE_LEVEL = 0.05
+"""Level at which a feature's hand-over values must differ among a parent's children to enter their choice
+(:func:`choice_features`; Bonferroni over the features)."""
+
+
+def choice_features(X: np.ndarray, child: np.ndarray) -> np.ndarray:
+    """``(d,)`` bool: the features (columns of ``X (H, d)``, column 0 the bias, always kept) whose values at the
+    hand-overs differ among the children entered (``child (H,)``): a one-way analysis of variance across the
+    children, significant at :data:`CHOICE_LEVEL` after a Bonferroni correction for the d - 1 features."""
+    from scipy.stats import f as f_dist  # here: scipy.stats costs ~0.3 s at import
+
+    d = X.shape[1]
+    keep = np.zeros(d, bool)
+    keep[0] = True
+    groups = [X[child == c] for c in np.unique(child)]
+    H, g = len(X), len(groups)
+    if g < 2 or H <= g:
+        return keep
+    for f in range(1, d):
+        between = sum(len(G) * (G[:, f].mean() - X[:, f].mean()) ** 2 for G in groups) / (g - 1)
+        within = sum(float(((G[:, f] - G[:, f].mean()) ** 2).sum()) for G in groups) / (H - g)
+        p = 0.0 if within <= 0 < between else 1.0 if within <= 0 else float(f_dist.sf(between / within, g - 1, H - g))
+        keep[f] = p * (d - 1) < CHOICE_LEVEL
+    return keep
+
+
+def parent_choice(Wt: np.ndarray, i: int, allowed: np.ndarray, handovers: tuple, l2: float,
+                  Wt0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """The choice among parent ``i``'s children (``allowed (K+1, K)``) refitted on its ``handovers``
+    (:func:`handover_rows`): ``(Wt (K, d) with the children's initiation rows refitted, the children)``, or
+    None when ``i`` has fewer than two children or no hand-over. The features the hand-overs tell the
+    children apart by (:func:`choice_features`: a block's colour, not where 4 demos per colour happened to put
+    the blocks) are refitted by the initiation M-step (:func:`fit_initiation`) with the L2 prior centred at
+    ``Wt``; on every other feature the children share their mean weight in ``Wt0`` (default ``Wt``), which
+    cancels in the normalised choice (docs/choices.md 29, 31)."""
+    K = Wt.shape[0]
+    Wt0 = Wt if Wt0 is None else Wt0
+    Phi, enter, rows = handovers
+    children = np.flatnonzero(allowed[i] & (np.arange(K) != i))
+    on = rows[:, i] > 0
+    if len(children) < 2 or not on.any():
+        return None
+    keep = choice_features(Phi[on], np.argmax(enter[on], axis=1))
+    shared = np.ix_(children, np.flatnonzero(~keep))
+    prior = Wt.copy()
+    prior[shared] = Wt0[shared].mean(axis=0)
+    mine = np.zeros(K, bool)
+    mine[children] = True
+    fit = fit_initiation(prior, np.where(keep, Phi[on], 0.0), enter[on], rows[on], allowed.astype(float), l2=l2,
+                         free=mine, prior=prior)
+    out = Wt.copy()
+    out[children] = fit.Wt[children]
+    return out, children
