@@ -97,8 +97,8 @@ reproduce-rollouts: $(PLOTS)
 # 31), registered together, each run once; rounds 24, 25, 26 (model seeds 24-26, the same configuration with the
 # initiation fit's overflow guard), registered together, each run once; rounds 27, 28 (model seeds 27-28, episodes
 # 27000-27019, 28000-28019, the same configuration: further samples of it), registered together, each run once;
-# rounds 29, 30, 31 (model seeds 29-31, after a corrected model chooses its successor as its segmentation hands
-# over, docs/choices.md 32), registered together, each run once.
+# rounds 29, 30, 31 (model seeds 29-31, with a corrected model choosing its successor as its segmentation hands
+# over, a6ec39a; not kept after them: docs/results.md), registered together, each run once; next: round 32.
 RROUND ?= 29
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \

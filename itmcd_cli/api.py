@@ -677,7 +677,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
     policy's output as it is). Writes ``out/report.json`` (schemas/rollout.schema.json), per episode
     ``episode_<seed>.npz`` (states, actions, phase) and ``timeline_<seed>.png``."""
     from itmcd_cli.io.files import validate
-    from itmcd_cli.model.execute import ActionLimits, execute, handover_choices, lost_calibration
+    from itmcd_cli.model.execute import ActionLimits, execute, lost_calibration
     from itmcd_cli.model.task import check_demos
     from itmcd_cli.sim.env import ENVIRONMENTS
 
@@ -712,7 +712,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
         sets = [Path(demos)]
     else:
         sets = [Path(t["path"]) for t in m.trained_on if t.get("path") and (Path(t["path"]) / "manifest.yaml").exists()]
-    threshold, limits, choices = -np.inf, None, None
+    threshold, limits = -np.inf, None
     if sets:
         train = []
         for p in sets:
@@ -720,8 +720,6 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
             check_demos(m, ds, f"{p}/manifest.yaml")
             train += [d for d in ds.demos if d.steps >= 2]
         threshold = lost_calibration(m, train) - float(lost_margin)
-        if m.refit:  # EM moved its nodes' initiations, or it gained nodes: choose as its segmentation hands over
-            choices = handover_choices(m, train)
         if not raw_actions:
             limits = ActionLimits.of((d.actions for d in train), m)
     else:
@@ -729,8 +727,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
                      "episode as lost" + ("" if raw_actions else ", and actions are executed unclipped and "
                                           "unthresholded"))
     seeds = list(range(int(seed), int(seed) + int(n)))
-    eps = execute(m, env, scenario, seeds, stochastic=stochastic, lost_threshold=threshold, limits=limits,
-                  choices=choices)
+    eps = execute(m, env, scenario, seeds, stochastic=stochastic, lost_threshold=threshold, limits=limits)
     episodes = []
     for ep in eps:
         entry = {"seed": ep.seed, "success": ep.success, "steps": ep.steps, "end": ep.end, "lost_at": ep.lost_at,
@@ -744,8 +741,7 @@ def rollout(model: PathLike, *, scenario: str, n: int, seed: int, out: PathLike,
               "model": {"name": m.name, "path": str(mpath), "sha256": sha256_file(mpath)}, "sim": sim,
               "scenario": scenario, "stochastic": bool(stochastic), "time_limit_s": float(time_limit_s),
               "lost_threshold": float(threshold) if np.isfinite(threshold) else None,
-              "action_limits": limits.to_dict(m.action_names) if limits is not None else None,
-              "successor_choice": "initiations" if choices is None else "hand-overs", "ends": ends,
+              "action_limits": limits.to_dict(m.action_names) if limits is not None else None, "ends": ends,
               "episodes": episodes, "provenance": prov}
     validate(report, "rollout", "report.json")
     with output_dir(Path(out), force=force) as tmp:

@@ -110,7 +110,6 @@ def test_rollout_report_matches_its_schema(model_file, tmp_path):
     jsonschema.Draft202012Validator(schema).validate(doc)
     assert doc["success_rate"] == 1.0 == res.success_rate
     assert [e["seed"] for e in doc["episodes"]] == [5, 6, 7]
-    assert doc["successor_choice"] == "initiations"  # no training demos: the model's own initiations
     assert {"tool", "version", "command", "inputs"} <= set(doc["provenance"])
     assert doc["provenance"]["libraries"]["numpy"] == np.__version__
     for e in doc["episodes"]:
@@ -510,44 +509,3 @@ def test_rollout_threshold_is_the_calibration_minus_the_margin(model_file, tmp_p
     assert r.returncode == 0, r.stderr
     report = json.loads((tmp_path / "ro3" / "report.json").read_text())
     assert report["lost_threshold"] == pytest.approx(calibration - 500.0)
-
-
-def _sorting_by_position():
-    """grasp -> sort_red | sort_blue whose initiations choose by where the block lies (sort_red left of x = 0.5,
-    sort_blue right of it: what EM can learn from few demos whose blocks happened to lie so), terminations at
-    their bins (the colour is in neither)."""
-    g = go_to(None, 0.0, follow_block=True)
-    nodes = (
-        Node(0, "grasp", weights(-5.0), weights(12.0, d_block=-2000.0), dynamics(False), g),
-        Node(1, "sort_red", weights(-10.0, b_x=-5.0, e_x=-5.0), weights(12.0, d_red=-2000.0), dynamics(True),
-             go_to(bs.BIN_CENTRES["red"], 1.0)),
-        Node(2, "sort_blue", weights(-15.0, b_x=5.0, e_x=5.0), weights(12.0, d_blue=-2000.0), dynamics(True),
-             go_to(bs.BIN_CENTRES["blue"], 1.0)),
-        Node(3, "return", weights(5.0), weights(-20.0), dynamics(False), go_to(bs.START_CENTRE, 0.0)),
-    )
-    feats = Features(np.zeros(len(NAMES)), np.ones(len(NAMES)))
-    return Model("by_position", NAMES, bs.ACTION_NAMES, feats, nodes, ((0, 1), (0, 2), (1, 3), (2, 3)), (0,),
-                 rate_hz=bs.RATE_HZ)
-
-
-def test_a_corrected_model_chooses_its_successor_as_its_segmentation_of_the_demos_hands_over():
-    """The demos sort red and blue blocks lying anywhere; the model's own segmentation of them hands over from
-    grasp to sort_red at red blocks and to sort_blue at blue ones, so the choice refitted on those hand-overs
-    (docs/choices.md 32) goes by the colour, which the hand-overs tell apart, and not by the position: a red
-    block on the right and a blue one on the left are handed to the sort of their colour, where the
-    initiations alone hand each to the other sort."""
-    from itmcd_cli.model.execute import handover_choices, successor
-    from itmcd_cli.model.tracking import Tracker
-
-    m = _sorting_by_position()
-    demos = bs.generate("red", 4, 1) + bs.generate("blue", 4, 2)
-    choices = handover_choices(m, demos)
-    assert sorted(choices) == [0] and sorted(choices[0]) == [1, 2]  # only grasp has several children
-    # the successor rule with the goal tests left out (equal terminations): the choice alone decides
-    even = replace(m, nodes=tuple(replace(nd, term=weights(0.0)) if nd.id in (1, 2) else nd for nd in m.nodes))
-    W = Tracker(even).filter.W
-    for colour, side, want in (("red", 0.85, 1), ("blue", 0.15, 2)):
-        s = BlockSortEnv().reset(colour, 0).copy()
-        s[:4] = [side, 0.3, side, 0.3]  # the gripper on the block
-        assert successor(even, W, 0, s) == 3 - want  # by the initiations: the sort of the other colour
-        assert successor(even, W, 0, s, choices=choices) == want

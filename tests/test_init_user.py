@@ -99,7 +99,7 @@ def test_the_choice_among_children_ignores_what_the_hand_overs_do_not_tell_apart
     Phi = np.column_stack([np.ones(8), red + rng.normal(0, 0.05, 8), rng.uniform(-1, 1, 8)])
     enter = np.eye(K)[np.where(red > 0, 1, 2)]
     rows = np.eye(K + 1)[np.zeros(8, int)]
-    assert classifiers.choice_features(Phi, np.argmax(enter, axis=1)).tolist() == [True, True, False]
+    assert iu.choice_features(Phi, np.argmax(enter, axis=1)).tolist() == [True, True, False]
     Wt = np.array([nd.init for nd in iu.handover_initiations(nodes, allowed, (Phi, enter, rows), l2=1.0)])
     assert Wt[1, 2] == Wt[2, 2] == 0.0
     x = np.linspace(-3, 3, 61)

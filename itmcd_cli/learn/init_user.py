@@ -83,20 +83,79 @@ def _segments(steps: np.ndarray) -> list[tuple[int, int, int]]:
     return out
 
 
+def _handovers(segs, ds, feats: Features, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hand-overs the labels show, as the initiation M-step takes them: ``(Phi (H, d), enter (H, K),
+    rows (H, K+1))``, one row per segment ``(demo, node, a, b)`` entered straight from the one before it
+    (``rows``: that parent) or beginning its demo (START), at the segment's first state."""
+    X, ent, src = [], [], []
+    for j, (di, k, a, _b) in enumerate(segs):
+        if a == 0:
+            src.append(K)
+        elif j and segs[j - 1][0] == di and segs[j - 1][3] + 1 == a:
+            src.append(segs[j - 1][1])
+        else:
+            continue
+        X.append(ds.demos[di].states[a])
+        ent.append(k)
+    eye = np.eye(K + 1)
+    return feats.phi(np.array(X).reshape(len(X), -1)), eye[ent, :K], eye[src]
+
+
+CHOICE_LEVEL = 0.05
+"""Level at which a feature's hand-over values must differ among a parent's children to enter their choice
+(:func:`choice_features`; Bonferroni over the features)."""
+
+
+def choice_features(X: np.ndarray, child: np.ndarray) -> np.ndarray:
+    """``(d,)`` bool: the features (columns of ``X (H, d)``, column 0 the bias, always kept) whose values at the
+    hand-overs differ among the children entered (``child (H,)``): a one-way analysis of variance across the
+    children, significant at :data:`CHOICE_LEVEL` after a Bonferroni correction for the d - 1 features."""
+    from scipy.stats import f as f_dist  # here: scipy.stats costs ~0.3 s at import
+
+    d = X.shape[1]
+    keep = np.zeros(d, bool)
+    keep[0] = True
+    groups = [X[child == c] for c in np.unique(child)]
+    H, g = len(X), len(groups)
+    if g < 2 or H <= g:
+        return keep
+    for f in range(1, d):
+        between = sum(len(G) * (G[:, f].mean() - X[:, f].mean()) ** 2 for G in groups) / (g - 1)
+        within = sum(float(((G[:, f] - G[:, f].mean()) ** 2).sum()) for G in groups) / (H - g)
+        p = 0.0 if within <= 0 < between else 1.0 if within <= 0 else float(f_dist.sf(between / within, g - 1, H - g))
+        keep[f] = p * (d - 1) < CHOICE_LEVEL
+    return keep
+
+
 def handover_initiations(nodes: list[Node], allowed: np.ndarray, handovers: tuple, l2: float) -> list[Node]:
     """The initiations of the children of every parent with several (``allowed (K+1, K)``, the task's FSA),
-    refitted on the labelled ``handovers`` (:func:`classifiers.handover_rows`; docs/choices.md 29, 31), parent
-    after parent (:func:`classifiers.parent_choice`). The positive-unlabeled fit learns where a node begins
-    against every step, where a sibling's beginnings (the same gripper state, another block colour) count as
-    likely positives; which child follows a parent is a choice among the children, and only the parent's
-    hand-overs, normalised over them, carry it."""
-    Wt0 = np.array([nd.init for nd in nodes])
-    Wt, free = Wt0.copy(), np.zeros(len(nodes), bool)
-    for i in range(len(nodes)):
-        fit = classifiers.parent_choice(Wt, i, allowed, handovers, l2, Wt0)
-        if fit is not None:
-            Wt, children = fit
-            free[children] = True
+    refitted on the labelled ``handovers`` (:func:`_handovers`; docs/choices.md 29, 31). The positive-unlabeled
+    fit learns where a node begins against every step, where a sibling's beginnings (the same gripper state,
+    another block colour) count as likely positives; which child follows a parent is a choice among the
+    children, and only the parent's hand-overs, normalised over them, carry it. Per parent: the features its
+    hand-overs tell the children apart by (:func:`choice_features`: a block's colour, not where 4 demos per
+    colour happened to put the blocks) are refitted by the initiation M-step (:func:`classifiers.fit_initiation`)
+    with the L2 prior centred at the positive-unlabeled weights; on every other feature the children share their
+    mean weight, which cancels in the normalised choice."""
+    K = len(nodes)
+    Phi, enter, rows = handovers
+    Wt = np.array([nd.init for nd in nodes])
+    Wt0, free, W = Wt.copy(), np.zeros(K, bool), allowed.astype(float)
+    for i in range(K):
+        children = np.flatnonzero(allowed[i] & (np.arange(K) != i))
+        on = rows[:, i] > 0
+        if len(children) < 2 or not on.any():
+            continue
+        keep = choice_features(Phi[on], np.argmax(enter[on], axis=1))
+        shared = np.ix_(children, np.flatnonzero(~keep))
+        prior = Wt.copy()
+        prior[shared] = Wt0[shared].mean(axis=0)
+        mine = np.zeros(K, bool)
+        mine[children] = True
+        fit = classifiers.fit_initiation(prior, np.where(keep, Phi[on], 0.0), enter[on], rows[on],
+                                         W, l2=l2, free=mine, prior=prior)
+        Wt[children] = fit.Wt[children]
+        free |= mine
     return [replace(nd, init=Wt[i]) if free[i] else nd for i, nd in enumerate(nodes)]
 
 
@@ -150,8 +209,7 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
     edges = tuple(sorted((names.index(a), names.index(b)) for a, b in task["edges"]))
     if hyper["initiation_followed"]:
         nodes = handover_initiations(nodes, fsa.allowed_fsa(list(range(K)), edges, start),
-                                     classifiers.handover_rows(segs, [d.states for d in ds.demos], feats.phi, K),
-                                     hyper["l2"])
+                                     _handovers(segs, ds, feats, K), hyper["l2"])
     if not starhmm.is_joint(hyper):  # dynamics likelihood: the segments' controllers, as after EM
         fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales, hyper)
         nodes = [fitted[k] for k in range(K)]

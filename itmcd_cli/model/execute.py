@@ -7,9 +7,7 @@ Per step t, at state s_t:
    (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
    state change its action commands, B a, is within one noise std of its dynamics), then hands over to
    :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t) beta_j(s_j), its initiation here
-   times its termination where its own controller stops (:func:`predicted_end`, in the model; for a corrected
-   model the initiations are those of the choice its own segmentation of the training demos shows,
-   :func:`handover_choices`, docs/choices.md 32). A primitive
+   times its termination where its own controller stops (:func:`predicted_end`, in the model). A primitive
    ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
    before the goal, so they choose the successor but do not time the switch). It is also left when the
    tracker rules it out (predictive probability 0), for the predictive's argmax;
@@ -36,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from itmcd_cli.model import classifiers, dynamics, fsa, starhmm
+from itmcd_cli.model import dynamics, starhmm
 from itmcd_cli.model.task import Model, column_scale
 from itmcd_cli.model.tracking import Tracker
 
@@ -196,51 +194,19 @@ def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | No
     return np.asarray(s, float) + Ba @ u
 
 
-Choices = dict[int, dict[int, np.ndarray]]
-"""Per parent i (node index), each child's initiation weights ``(d,)`` for the choice at i
-(:func:`handover_choices`)."""
-
-
-def handover_choices(model: Model, demos) -> Choices:
-    """The choice among each parent's children as the model's own segmentation of ``demos`` (its training
-    demos: objects with ``states (T, n)``, ``actions``, ``t``) hands over: the Viterbi paths under the model's
-    FSA (phases at least ``min_phase`` long), their hand-overs (:func:`classifiers.handover_rows`), and per
-    parent with several children :func:`classifiers.parent_choice` from the model's initiations -- the rule a
-    user-defined init fits its choices by (docs/choices.md 31, 32). ``{}`` when no demo has a path."""
-    hyper = starhmm.hyper_of(model)
-    st = starhmm.fsa_structure(model)
-    steps = starhmm.prepare(model, demos)
-    paths = [p for p, _ in starhmm.viterbi(model.nodes, st, steps, starhmm.phase_steps(demos, hyper["min_phase"]))]
-    segs = [(d, v, a, b - 1) for d, p in enumerate(paths) if p.size and p[0] >= 0 for v, a, b in fsa.runs(p)]
-    if not segs:
-        return {}
-    K = model.kappa
-    rows = classifiers.handover_rows(segs, [np.asarray(d.states, float) for d in demos], model.features.phi, K)
-    Wt = np.array([nd.init for nd in model.nodes])
-    out: Choices = {}
-    for i in range(K):
-        fit = classifiers.parent_choice(Wt, i, st.allowed, rows, hyper["l2"])
-        if fit is not None:
-            out[i] = {int(j): fit[0][j] for j in fit[1]}
-    return out
-
-
-def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: ActionLimits | None = None,
-              choices: Choices | None = None) -> int:
+def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> int:
     """The node that follows node ``i`` once it has converged at ``s``: among its children j in the FSA
     (``W (K+1, K)``, the tracker's transition weights), the one maximising W_ij sigma_j(s) beta_j(s_j):
-    the chance of entering j here (j's initiation, or its weights in ``choices[i]``) times the chance that
-    j's own goal test accepts where j's controller leads (:func:`predicted_end`). ``i`` itself when it has
-    no children."""
+    the model's chance of entering j here (initiation) times the chance that j's own goal test accepts
+    where j's controller leads (:func:`predicted_end`). ``i`` itself when it has no children."""
     phi = model.features.phi
-    mine = (choices or {}).get(i, {})
     best, score = i, -np.inf
     for j in np.flatnonzero(W[i] > 0):
         if j == i:
             continue
         nd = model.nodes[j]
         end = predicted_end(model, j, s, limits)
-        sc = np.log(W[i, j]) - np.logaddexp(0.0, -mine.get(int(j), nd.init) @ phi(s[None])[0]) \
+        sc = np.log(W[i, j]) - np.logaddexp(0.0, -nd.init @ phi(s[None])[0]) \
             - np.logaddexp(0.0, -nd.term @ phi(end[None])[0])
         if sc > score:
             best, score = int(j), sc
@@ -291,9 +257,8 @@ def lost_calibration(model: Model, demos) -> float:
 
 def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool = False,
                 lost_threshold: float = -np.inf, tracker: Tracker | None = None,
-                limits: ActionLimits | None = None, choices: Choices | None = None) -> Episode:
-    """One episode of ``scenario`` from ``env.reset(scenario, seed)`` (see the module docstring; ``choices``:
-    :func:`successor`'s)."""
+                limits: ActionLimits | None = None) -> Episode:
+    """One episode of ``scenario`` from ``env.reset(scenario, seed)`` (see the module docstring)."""
     tracker = tracker or Tracker(model, demonstrated=False)
     tracker.reset()
     rng = np.random.default_rng([seed, 1]) if stochastic else None
@@ -310,7 +275,7 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         if i < 0 or pred[i] == 0.0:
             i = int(np.argmax(pred))
         elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
-            i = successor(model, tracker.filter.W, i, s, limits, choices)
+            i = successor(model, tracker.filter.W, i, s, limits)
         # a movement's age: 0 at a hand-over or after a step that stood still (as the ramp counts it)
         if i != was or (actions and move_norm(model, i, actions[-1], limits.binary if limits else None) <= 1.0):
             age = 0
@@ -342,13 +307,12 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
 
 
 def execute(model: Model, env, scenario: str, seeds, *, stochastic: bool = False,
-            lost_threshold: float = -np.inf, limits: ActionLimits | None = None,
-            choices: Choices | None = None) -> list[Episode]:
+            lost_threshold: float = -np.inf, limits: ActionLimits | None = None) -> list[Episode]:
     """One :func:`run_episode` per seed. Every node needs a policy; ``limits`` (None: the raw policy output)
-    clip and threshold every executed action; ``choices``: :func:`successor`'s."""
+    clip and threshold every executed action."""
     missing = [nd.name for nd in model.nodes if nd.acting is None]
     if missing:
         raise ValueError(f"nodes without a policy cannot act: {', '.join(missing)}")
     tracker = Tracker(model, demonstrated=False)
     return [run_episode(model, env, scenario, int(sd), stochastic=stochastic, lost_threshold=lost_threshold,
-                        tracker=tracker, limits=limits, choices=choices) for sd in seeds]
+                        tracker=tracker, limits=limits) for sd in seeds]
