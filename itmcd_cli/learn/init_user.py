@@ -120,7 +120,8 @@ def choice_features(X: np.ndarray, child: np.ndarray) -> np.ndarray:
     if g < 2 or H <= g:
         return keep
     for f in range(1, d):
-        between = sum(len(G) * (G[:, f].mean() - X[:, f].mean()) ** 2 for G in groups) / (g - 1)
+        mean = X[:, f].mean()
+        between = sum(len(G) * (G[:, f].mean() - mean) ** 2 for G in groups) / (g - 1)
         within = sum(float(((G[:, f] - G[:, f].mean()) ** 2).sum()) for G in groups) / (H - g)
         p = 0.0 if within <= 0 < between else 1.0 if within <= 0 else float(f_dist.sf(between / within, g - 1, H - g))
         keep[f] = p * (d - 1) < CHOICE_LEVEL

@@ -250,7 +250,10 @@ def goal_regression(X: np.ndarray, y: np.ndarray, family: int = 1) -> tuple[np.n
     from scipy.stats import t as t_dist
 
     N, c = X.shape
-    design = lambda cols: np.hstack([X[:, cols], np.ones((N, 1))])  # noqa: E731
+
+    def design(cols: list[int]) -> np.ndarray:
+        return np.hstack([X[:, cols], np.ones((N, 1))])
+
     chosen: list[int] = []
     rss, coef = _rss(design([]), y)
     while len(chosen) + 4 <= N:
