@@ -39,6 +39,8 @@ def model_to_dict(model: Model) -> dict:
     }
     if model.rate_hz is not None:
         doc["rate_hz"] = float(model.rate_hz)
+    if model.pace is not None:
+        doc["pace"] = [float(v) for v in model.pace]
     doc |= {
         "features": {"mean": _arr(model.features.mean), "scale": _arr(model.features.scale)},
         "nodes": nodes,
@@ -150,6 +152,7 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
         gmm=gmm,
         trained_on=tuple(dict(t) for t in doc.get("trained_on", [])),
         rate_hz=float(doc["rate_hz"]) if "rate_hz" in doc else None,
+        pace=(float(doc["pace"][0]), float(doc["pace"][1])) if "pace" in doc else None,
         hyper=dict(doc.get("hyper") or {}),
         refit=_refit(doc, ids, where),
         provenance=dict(doc.get("provenance") or {}),

@@ -296,7 +296,7 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
     base = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
                  features=feats, nodes=(), edges=(), start=(),
                  gmm=gmm, trained_on=(ds.ref(),) if ds.path else (), rate_hz=float(ds.rate_hz),
-                 hyper=dict(hyper))
+                 pace=dynamics.pace_span(d.actions[:-1] for d in demos), hyper=dict(hyper))
     steps = starhmm.prepare(base, demos)
     scales = starhmm.Scales.of(steps, hyper)
     mins = starhmm.phase_steps(demos, hyper["min_phase"])

@@ -218,7 +218,7 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
                   features=feats, nodes=tuple(nodes),
                   edges=edges,
                   start=tuple(sorted(start)), trained_on=(ds.ref(),) if ds.path else (), rate_hz=float(ds.rate_hz),
-                  hyper=dict(hyper))
+                  pace=dynamics.pace_span(st.A for st in pool), hyper=dict(hyper))
     summary: dict = {}
     if refine:
         covered = [d for d, st in zip(ds.demos, per_demo, strict=True) if np.all(st >= 0)]

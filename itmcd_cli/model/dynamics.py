@@ -217,6 +217,44 @@ def binary_channels(A: np.ndarray) -> np.ndarray:
     return np.all((A == 0.0) | (A == 1.0), axis=0)
 
 
+PACE_QUANTILE = 0.9
+"""Which quantile of the steps' speed :func:`pace` reads: a demonstrator's fast strokes (the median falls in
+the slow starts, stops and pauses, which vary between demos of one demonstrator)."""
+
+
+def pace(A: np.ndarray) -> float:
+    """How fast ``A (N, m)`` moves: the :data:`PACE_QUANTILE` quantile over the steps of the norm of the
+    non-binary action channels (:func:`binary_channels`: commands such as a gripper's are not movement),
+    in action units; 0 without such a channel."""
+    move = ~binary_channels(A)
+    if not move.any() or not len(A):
+        return 0.0
+    return float(np.quantile(np.linalg.norm(A[:, move], axis=1), PACE_QUANTILE))
+
+
+def pace_span(actions) -> tuple[float, float]:
+    """(slowest, fastest) :func:`pace` of the demos' actions ``(T_d, m)`` (each without its last step)."""
+    paces = [pace(np.asarray(a, float)) for a in actions]
+    return float(min(paces)), float(max(paces))
+
+
+def pace_factor(A: np.ndarray, span: tuple[float, float] | None) -> float:
+    """How much faster than the demos of ``span`` (:func:`pace_span`) a demo with actions ``A (N, m)`` moves:
+    1 within the span (the paces a model's demos already vary by), else its :func:`pace` over the nearer end
+    of the span; 1 without a span or with a span that does not move."""
+    if span is None or span[0] <= 0:
+        return 1.0
+    p = pace(A)
+    return p / span[0] if p < span[0] else p / span[1] if p > span[1] else 1.0
+
+
+def paced(pol: Policy, factor: float, move: np.ndarray) -> Policy:
+    """``pol`` for a demonstrator ``factor`` times as fast: the mean of the ``move (m,)`` channels scaled,
+    a -> N(D (K s + k), Sigma) with D = diag(factor on ``move``, 1 elsewhere); Sigma unchanged."""
+    f = np.where(move, float(factor), 1.0)
+    return Policy(pol.K * f[:, None], pol.k * f, pol.Sigma)
+
+
 ENTER_LEVEL = 0.05
 """Significance level at which :func:`goal_regression` lets a context column enter (Bonferroni-corrected for
 the columns it chose among, and, for a column the goal does not track, for the model's goal regressions): the

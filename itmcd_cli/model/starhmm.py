@@ -62,13 +62,16 @@ def is_joint(hyper: dict) -> bool:
 @dataclass(frozen=True)
 class Steps:
     """One demo prepared for inference: ``S (N, n)``, ``A (N, m)``, ``S1 (N, n)``, ``Phi (N, d)``; ``joint``:
-    the actions are emitted (each node's policy density is part of the emission) rather than given."""
+    the actions are emitted (each node's policy density is part of the emission) rather than given; ``pace``:
+    how fast the demo moves relative to the model's training demos (the policies' means of the moving
+    channels are scaled by it, :func:`dynamics.paced`; docs/choices.md 32)."""
 
     S: np.ndarray
     A: np.ndarray
     S1: np.ndarray
     Phi: np.ndarray
     joint: bool = False
+    pace: float = 1.0
 
     @property
     def N(self) -> int:
@@ -82,7 +85,8 @@ def stacked(steps: Sequence[Steps]) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 def prepare(model: Model, demos, *, scoring: bool = False) -> list[Steps]:
     """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2, under the model's
-    likelihood setting; ``scoring``: for a score, which includes the actions under ``score_policy`` too."""
+    likelihood setting; ``scoring``: for a score, which includes the actions under ``score_policy`` too (at
+    the model's pace: :func:`paced` sets a whole demo's own)."""
     hyper = hyper_of(model)
     joint = is_joint(hyper) or (scoring and scores_policy(hyper))
     out = []
@@ -90,6 +94,12 @@ def prepare(model: Model, demos, *, scoring: bool = False) -> list[Steps]:
         s, a = np.asarray(d.states, float), np.asarray(d.actions, float)
         out.append(Steps(s[:-1], a[:-1], s[1:], model.features.phi(s[:-1]), joint))
     return out
+
+
+def paced(model: Model, steps: Sequence[Steps]) -> list[Steps]:
+    """Whole demos' ``steps`` each at its own pace where their actions are scored (``joint``):
+    :func:`dynamics.pace_factor` against the span of the model's training demos' paces (``model.pace``)."""
+    return [replace(st, pace=dynamics.pace_factor(st.A, model.pace)) if st.joint else st for st in steps]
 
 
 @dataclass(frozen=True)
@@ -130,8 +140,13 @@ def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarr
         missing = [nd.name for nd in nodes if nd.policy is None]
         if missing:
             raise ValueError(f"the joint likelihood needs every node's policy; {missing[0]!r} has none")
-    log_emit = log_emissions([nd.dynamics for nd in nodes], [nd.policy for nd in nodes] if st.joint else None,
-                             st.S, st.A, st.S1)
+    pols = None
+    if st.joint:
+        pols = [nd.policy for nd in nodes]
+        if st.pace != 1.0:
+            move = ~dynamics.binary_channels(st.A)
+            pols = [dynamics.paced(p, st.pace, move) for p in pols]
+    log_emit = log_emissions([nd.dynamics for nd in nodes], pols, st.S, st.A, st.S1)
     init_logit = st.Phi @ np.array([nd.init for nd in nodes]).T
     term_logit = st.Phi @ np.array([nd.term for nd in nodes]).T
     return log_emit, init_logit, term_logit

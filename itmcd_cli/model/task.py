@@ -147,6 +147,8 @@ class Model:
     gmm: GMM | None = None
     trained_on: tuple[dict, ...] = ()
     rate_hz: float | None = None  # sampling rate of the demos it was trained on (None: a file from before)
+    # the span (slowest, fastest) of its training demos' paces (dynamics.pace; None: a file from before)
+    pace: tuple[float, float] | None = None
     hyper: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     # {"demos": {path, sha256}, "share": {node id: float}, "new": [node id]}: what ``correct`` learned from them
