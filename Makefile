@@ -99,8 +99,9 @@ reproduce-rollouts: $(PLOTS)
 # 27000-27019, 28000-28019, the same configuration: further samples of it), registered together, each run once;
 # rounds 29, 30, 31 (model seeds 29-31, with a corrected model choosing its successor as its segmentation hands
 # over, a6ec39a; not kept after them: docs/results.md), registered together, each run once; round 32 (model seed
-# 32, episodes 32000-32019, with a demo scored at its own pace, docs/choices.md 32), registered, run once.
-RROUND ?= 32
+# 32, episodes 32000-32019, with a demo scored at its own pace, docs/choices.md 32), registered, run once; round
+# 33 (model seed 33, episodes 33000-33019, the same configuration: a second sample of it), registered, run once.
+RROUND ?= 33
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -206,8 +207,9 @@ reproduce-sametask: $(PLOTS)
 # round 14 (seeds 140-149, 43-45, 230-239), after the choice among children by the hand-overs' features (31);
 # round 15 (seeds 150-159, 46-48, 240-249), the same with the initiation fit's overflow guard; round 16 (seeds
 # 160-169, 49-51, 250-259), the same configuration: a second sample of it; round 17 (seeds 170-179, 52-54,
-# 260-269), with a demo scored at its own pace (docs/choices.md 32).
-ROUND ?= 17
+# 260-269), with a demo scored at its own pace (docs/choices.md 32); round 18 (seeds 180-189, 55-57, 270-279),
+# the same configuration: a second sample of it.
+ROUND ?= 18
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
