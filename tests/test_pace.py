@@ -60,11 +60,11 @@ def test_a_demo_outside_the_span_is_scored_with_paced_policies_and_only_when_sco
     fast = dynamics.pace(actions[:-1])
     model = _scored_chain().with_(pace=(2 * fast, 3 * fast))        # the demo moves at half the slowest pace
     demo = Demo("d", np.arange(40) * 0.1, states, actions)
-    (st,) = starhmm.paced(model, starhmm.prepare(model, [demo], scoring=True))
+    (st,) = starhmm.at_own_pace(model, starhmm.prepare(model, [demo], scoring=True))
     assert st.joint and st.pace == pytest.approx(0.5, rel=1e-12)
-    (train,) = starhmm.paced(model, starhmm.prepare(model, [demo]))  # actions given, not scored: no pace
+    (train,) = starhmm.at_own_pace(model, starhmm.prepare(model, [demo]))  # actions given, not scored: no pace
     assert train.pace == 1.0
-    (plain,) = starhmm.paced(model.with_(pace=None), starhmm.prepare(model, [demo], scoring=True))
+    (plain,) = starhmm.at_own_pace(model.with_(pace=None), starhmm.prepare(model, [demo], scoring=True))
     assert plain.pace == 1.0 and starhmm.prepare(model, [demo], scoring=True)[0].pace == 1.0
     emit = starhmm.phase_inputs(model.nodes, st)[0]
     dyn = starhmm.phase_inputs(model.nodes, train)[0]
@@ -72,7 +72,8 @@ def test_a_demo_outside_the_span_is_scored_with_paced_policies_and_only_when_sco
         mean = 0.5 * (states[:-1] @ nd.policy.K.T + nd.policy.k)
         want = multivariate_normal(np.zeros(2), nd.policy.Sigma).logpdf(actions[:-1] - mean)
         np.testing.assert_allclose(emit[:, i] - dyn[:, i], want, rtol=1e-10, atol=1e-10)
-    inside = starhmm.paced(model.with_(pace=(0.5 * fast, 2 * fast)), starhmm.prepare(model, [demo], scoring=True))[0]
+    (inside,) = starhmm.at_own_pace(model.with_(pace=(0.5 * fast, 2 * fast)),
+                                    starhmm.prepare(model, [demo], scoring=True))
     np.testing.assert_array_equal(starhmm.phase_inputs(model.nodes, inside)[0],
                                   starhmm.phase_inputs(model.with_(pace=None).nodes, plain)[0])
 

@@ -86,7 +86,7 @@ def stacked(steps: Sequence[Steps]) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 def prepare(model: Model, demos, *, scoring: bool = False) -> list[Steps]:
     """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2, under the model's
     likelihood setting; ``scoring``: for a score, which includes the actions under ``score_policy`` too (at
-    the model's pace: :func:`paced` sets a whole demo's own)."""
+    the model's pace: :func:`at_own_pace` sets a whole demo's own)."""
     hyper = hyper_of(model)
     joint = is_joint(hyper) or (scoring and scores_policy(hyper))
     out = []
@@ -96,7 +96,7 @@ def prepare(model: Model, demos, *, scoring: bool = False) -> list[Steps]:
     return out
 
 
-def paced(model: Model, steps: Sequence[Steps]) -> list[Steps]:
+def at_own_pace(model: Model, steps: Sequence[Steps]) -> list[Steps]:
     """Whole demos' ``steps`` each at its own pace where their actions are scored (``joint``):
     :func:`dynamics.pace_factor` against the span of the model's training demos' paces (``model.pace``)."""
     return [replace(st, pace=dynamics.pace_factor(st.A, model.pace)) if st.joint else st for st in steps]

@@ -172,7 +172,7 @@ def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "")
     demo set's step labels, the segmentation's agreement with them."""
     check_demos(model, ds, f"{demos_path}/manifest.yaml" if demos_path else "demos")
     structure = starhmm.fsa_structure(model)
-    steps = starhmm.paced(model, starhmm.prepare(model, ds.demos, scoring=True))
+    steps = starhmm.at_own_pace(model, starhmm.prepare(model, ds.demos, scoring=True))
     ids = np.array([nd.id for nd in model.nodes])
     demos = []
     for d, (ll, path, vll) in zip(ds.demos, starhmm.score(model.nodes, structure, steps), strict=True):
