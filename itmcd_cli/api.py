@@ -66,7 +66,7 @@ def _presets() -> dict[str, Preset]:
         # validated on the project's experiments (docs/choices.md, docs/results.md): the default
         "recommended": Preset({**DEFAULT_HYPER, "ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50,
                                "initiation_followed": True, "score_policy": True, "new_init": "time",
-                               "initiation_gained": True},
+                               "initiation_gained": True, "prune_learned": True},
                               "mixed", "refit"),
         # the paper's exact settings, for faithful reproductions
         "paper": Preset(dict(DEFAULT_HYPER), "aic", "paper"),

@@ -21,7 +21,7 @@ from cli_helpers import itmcd, listing, one_error_line, refuses_existing_out, wr
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.model_file import write_model
 from itmcd_cli.learn import corrections
-from itmcd_cli.model import starhmm
+from itmcd_cli.model import fsa, starhmm
 from itmcd_cli.model.demos import Demo, DemoSet
 from itmcd_cli.model.sample import example_chain, sample_demo
 from itmcd_cli.model.task import Dynamics, Features, Model, Node
@@ -507,10 +507,10 @@ def test_min_phase_keeps_every_phase_of_the_fsa_update_that_long():
     assert min(min(_run_lengths(p)) for p in held) >= 5
     model = FULL.with_(hyper={**FULL.hyper, "min_phase": 0.25})
     scales = starhmm.Scales.of(steps, starhmm.hyper_of(FULL))
-    _, seqs, _ = corrections.update_fsa(model, model.nodes, st, demos, "x", scales)
+    _, seqs, _, _ = corrections.update_fsa(model, model.nodes, st, demos, "x", scales)
     ids = np.array([nd.id for nd in FULL.nodes])
     assert list(seqs.values()) == [_collapse(ids[p]) for p in held]
-    _, plain, _ = corrections.update_fsa(FULL, FULL.nodes, st, demos, "x", scales)
+    _, plain, _, _ = corrections.update_fsa(FULL, FULL.nodes, st, demos, "x", scales)
     assert list(plain.values()) == [_collapse(ids[p]) for p in free]
 
 
@@ -709,3 +709,48 @@ def test_a_fixed_node_that_gains_a_parent_refits_its_initiation(new_edge):
 
     (J0, _), (J1, g1) = objective(plain), objective(refit)
     assert J1 > J0 + 1e-3 and np.abs(g1[2]).max() < 1e-5, (J0, J1, g1[2])
+
+
+# ---------------------------------------------------------------- transitions one demo takes (prune_learned)
+
+
+def _three_drifts() -> Model:
+    """Nodes on a 1-D state, s' = s + b a with a = 1: p0 b = 1, p1 b = -1, p2 b = 0.8 (sigma 0.1); FSA p0 -> p1 -> p2.
+    Classifiers are flat (sigma(0) = 1/2 everywhere), so only the emissions tell the nodes apart."""
+    m = small_model([0, 1, 2], [(0, 1), (1, 2)], [0], n=1, m=1)
+    nodes = tuple(replace(nd, dynamics=Dynamics(np.eye(1), np.array([[b]]), np.array([[0.01]])))
+                  for nd, b in zip(m.nodes, (1.0, -1.0, 0.8), strict=True))
+    return m.with_(nodes=nodes)
+
+
+def _drift_demo(name: str, odd: int, rng) -> Demo:
+    """20 steps of +1 (p0) then 20 of -1 (p1), except ``odd`` steps of +0.8 (p2's) from step 5."""
+    inc = np.r_[np.ones(20), -np.ones(20)]
+    inc[5:5 + odd] = 0.8
+    s = np.r_[0.0, np.cumsum(inc + rng.normal(scale=0.02, size=inc.size))][:, None]
+    return Demo(name, np.arange(len(s)) * 0.05, s, np.ones((len(s), 1)))
+
+
+@pytest.mark.parametrize("odds, edges, pruned", [
+    # one demo of three takes p0 -> p2 -> p0 for 3 steps: it saves ~2 nats a step, less than the 4 classifier
+    # parameters of each extra parent at ln(#steps)/2 nats: both go, and that demo is p0 -> p1 like the others
+    ([0, 0, 3], {(0, 1), (1, 2)}, ["p0 -> p2", "p2 -> p0"]),
+    # for 30 steps the detour pays for itself
+    ([0, 0, 30], {(0, 1), (1, 2), (0, 2), (2, 1)}, []),
+    # two demos take the 3-step detour: corroborated, kept; and the only demo of a set is not second-guessed
+    ([3, 3], {(0, 1), (1, 2), (0, 2), (2, 0)}, []),
+    ([3], {(0, 1), (1, 2), (0, 2), (2, 0)}, []),
+])
+def test_a_transition_only_one_of_several_demos_takes_must_pay_for_itself(odds, edges, pruned):
+    rng = np.random.default_rng(0)
+    demos = tuple(_drift_demo(f"d{i}", o, rng) for i, o in enumerate(odds))
+    for prune in (False, True):
+        model = _three_drifts().with_(hyper={"prune_learned": prune})
+        st = corrections.candidate_structure(model, corrections.Candidate(False, True, 0))
+        scales = starhmm.Scales.of(starhmm.prepare(model, demos), starhmm.hyper_of(model))
+        updated, seqs, _, dropped = corrections.update_fsa(model, model.nodes, st, demos, "edge", scales)
+        if prune:
+            assert set(updated.edges) == edges and dropped == pruned, (updated.edges, seqs)
+            assert set(map(tuple, fsa.merge([0, 1, 2], model.edges, model.start, seqs.values())[1])) == edges
+        else:  # the paper's update keeps every transition a path takes
+            assert {(0, 2)} <= set(updated.edges) and dropped == [], updated.edges

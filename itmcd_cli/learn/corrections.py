@@ -226,6 +226,10 @@ def update_fsa(
             raise ItmcdError("a corrective demo has zero likelihood under the candidate without its variant "
                              "nodes", where=name)
         used_new = sorted({int(q) for p in paths for q in np.unique(p) if q >= kappa})
+    pruned: list[tuple] = []
+    if hyper["prune_learned"]:
+        paths, pruned = prune_learned(model, nodes, structure, steps, mins, paths)
+        used_new = sorted({int(q) for p in paths for q in np.unique(p) if q >= kappa})
     first_id = max(nd.id for nd in model.nodes) + 1
     names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
     ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
@@ -238,8 +242,88 @@ def update_fsa(
     node_ids, edges, start = fsa.merge([nd.id for nd in model.nodes], model.edges, model.start, sequences)
     assert set(node_ids) == {nd.id for nd in kept}
     updated = model.with_(name=name, nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
+    label = {q: nodes[q].name if q < kappa else (names[used_new.index(q)] if q in used_new else f"new {q - kappa + 1}")
+             for q in range(len(nodes))} | {fsa.START: fsa.START}
     return updated, {d.id: seq for d, seq in zip(corr_demos, sequences, strict=True)}, {
-        int(q - kappa): model.nodes[i].name for q, i in variants.items()}
+        int(q - kappa): model.nodes[i].name for q, i in variants.items()}, [f"{label[a]} -> {label[b]}" for a, b in pruned]
+
+
+def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Structure, steps, mins,
+                  paths: list[np.ndarray]) -> tuple[list[np.ndarray], list[tuple]]:
+    """The corrective ``paths`` (phase indices into ``nodes``: the model's, then the candidate's new ones) once
+    every transition that only one of several corrective demos takes pays for itself, and the learned
+    transitions the paths no longer take, ``(a, b)`` (``a`` may be ``fsa.START``).
+
+    A transition the FSA update would learn (one the paths take that ``model``'s FSA lacks) and that a single
+    demo's path takes is an idiosyncrasy of that demo unless it pays for its parameters: it is dropped when
+    removing it from the merged FSA lowers the demos' Viterbi log-likelihood (minimum phases ``mins``) by less
+    than the eta-weighted classifier parameters it adds (eqs. 12-13) at BIC's price, ln(#steps)/2 nats each.
+    The one that pays least goes first, then the paths are recomputed; a drop that would strand a node the
+    paths use is not tried. A transition two demos take, or the only demo of a set, is kept (docs/choices.md 33).
+    """
+    if len(paths) < 2:
+        return paths, []
+    tot = len(nodes)
+    index = {nd.id: k for k, nd in enumerate(model.nodes)}
+    base = {(index[a], index[b]) for a, b in model.edges} | {(fsa.START, index[s]) for s in model.start}
+    price = 0.5 * np.log(sum(len(p) for p in paths)) * 2 * (model.n + 1)  # nats per unit of sum_i eta_i
+
+    def learned(ps) -> list[set]:  # per path, the transitions it takes that the model's FSA lacks
+        return [set(_transitions(p)) - base for p in ps]
+
+    def k_eta(trans) -> int:
+        edges = [t for t in trans if t[0] != fsa.START]
+        return sum(fsa.etas(range(tot), edges, [b for a, b in trans if a == fsa.START]).values())
+
+    def viterbi(trans):
+        edges = [t for t in trans if t[0] != fsa.START]
+        allowed = fsa.allowed_fsa(range(tot), edges, [b for a, b in trans if a == fsa.START])
+        res = starhmm.viterbi(nodes, starhmm.Structure(allowed, structure.free, structure.pi), steps, mins)
+        return [p for p, _ in res], float(sum(v for _, v in res))
+
+    given = paths
+    first = set().union(*learned(paths))
+    trans = base | first
+    paths, ll = viterbi(trans)
+    dropped = False
+    while True:
+        per_path = learned(paths)
+        once = [t for t in set().union(*per_path) if sum(t in u for u in per_path) == 1]
+        used = {int(q) for p in paths for q in np.unique(p)}
+        best = None
+        for t in sorted(once, key=str):
+            trial = trans - {t}
+            if not used <= _reachable(trial):
+                continue
+            p2, ll2 = viterbi(trial)
+            if any(p.size and p[0] < 0 for p in p2):
+                continue
+            excess = (ll - ll2) - price * (k_eta(trans) - k_eta(trial))
+            if excess < 0 and (best is None or excess < best[0]):
+                best = (excess, t, p2, ll2)
+        if best is None:
+            return (paths, sorted(first - trans, key=str)) if dropped else (given, [])
+        _, t, paths, ll = best
+        dropped = True
+        trans = base | set().union(*learned(paths))
+
+
+def _transitions(path: np.ndarray) -> list[tuple]:
+    """The FSA transitions a phase path takes: ``(START, first)`` and each change ``(a, b)``."""
+    c = fsa.collapse(path)
+    return [(fsa.START, c[0]), *zip(c[:-1], c[1:], strict=False)] if c else []
+
+
+def _reachable(trans) -> set[int]:
+    """The nodes reachable from START over ``trans`` ((a, b) pairs, ``a`` possibly START)."""
+    seen, todo = set(), [fsa.START]
+    while todo:
+        a = todo.pop()
+        for x, b in trans:
+            if x == a and b not in seen:
+                seen.add(b)
+                todo.append(b)
+    return seen
 
 
 def gained_parents(model: Model, updated: Model) -> np.ndarray:
@@ -348,7 +432,8 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
                                                    scales, base)
             nodes0 = nodes0 + tuple(new_nodes)
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback, scales=scales)
-        updated, sequences, variants = update_fsa(model, res.nodes, structure, corrective.demos, cand.name, scales)
+        updated, sequences, variants, pruned = update_fsa(model, res.nodes, structure, corrective.demos, cand.name,
+                                                          scales)
         if hyper["initiation_gained"] and not cand.node_mod:
             updated = refit_gained_initiations(model, updated, train)
         if cand.node_mod and not cand.edge_add and not cand.n_new:
@@ -382,6 +467,7 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
         "corrective_sequences": sequences,
         "runtime_s": round(time.perf_counter() - t0, 3),
         **({"new_node_init": notes} if notes else {}),
+        **({"pruned": pruned} if pruned else {}),
     }
     return updated, entry
 
