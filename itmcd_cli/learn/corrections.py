@@ -244,8 +244,9 @@ def update_fsa(
     updated = model.with_(name=name, nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))
     label = {q: nodes[q].name if q < kappa else (names[used_new.index(q)] if q in used_new else f"new {q - kappa + 1}")
              for q in range(len(nodes))} | {fsa.START: fsa.START}
-    return updated, {d.id: seq for d, seq in zip(corr_demos, sequences, strict=True)}, {
-        int(q - kappa): model.nodes[i].name for q, i in variants.items()}, [f"{label[a]} -> {label[b]}" for a, b in pruned]
+    variant_names = {int(q - kappa): model.nodes[i].name for q, i in variants.items()}
+    return (updated, {d.id: seq for d, seq in zip(corr_demos, sequences, strict=True)}, variant_names,
+            [f"{label[a]} -> {label[b]}" for a, b in pruned])
 
 
 def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Structure, steps, mins,
