@@ -194,7 +194,7 @@ def _fresh_names(taken: set[str], count: int) -> list[str]:
 def update_fsa(
     model: Model, nodes: tuple[Node, ...], structure: starhmm.Structure, corr_demos, name: str,
     scales: starhmm.Scales,
-) -> tuple[Model, dict[str, list[int]], dict[int, str]]:
+) -> tuple[Model, dict[str, list[int]], dict[int, str], list[str]]:
     """Viterbi (the candidate's T) on each corrective demo, collapse, merge into the model's FSA.
 
     With the hyper-parameter ``min_phase > 0`` (seconds) the Viterbi paths are the most probable ones
@@ -205,8 +205,10 @@ def update_fsa(
     likelihood: :func:`starhmm.segment_policies`; ``scales`` are EM's).
     With ``drop_variants`` (hyper-parameter), new nodes that are variants of an existing node
     (:func:`same_role`) are not new primitives: the paths are recomputed without them.
-    Returns the updated model, each corrective demo's collapsed node-id sequence, and the variants
-    dropped (``{index among the new nodes: existing node's name}``).
+    With ``prune_learned``, a transition only one of several demos takes must pay for itself
+    (:func:`prune_learned`).
+    Returns the updated model, each corrective demo's collapsed node-id sequence, the variants
+    dropped (``{index among the new nodes: existing node's name}``) and the transitions pruned (``"a -> b"``).
     """
     kappa = model.kappa
     hyper = starhmm.hyper_of(model)
