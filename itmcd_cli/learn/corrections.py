@@ -264,6 +264,8 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
     The one that pays least goes first, then the paths are recomputed; a drop that would strand a node the
     paths use is not tried. A transition two demos take, or the only demo of a set, is kept (docs/choices.md 33).
     """
+    import networkx as nx
+
     if len(paths) < 2:
         return paths, []
     tot = len(nodes)
@@ -275,12 +277,10 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
         return [set(_transitions(p)) - base for p in ps]
 
     def k_eta(trans) -> int:
-        edges = [t for t in trans if t[0] != fsa.START]
-        return sum(fsa.etas(range(tot), edges, [b for a, b in trans if a == fsa.START]).values())
+        return sum(fsa.etas(range(tot), *_split(trans)).values())
 
     def viterbi(trans):
-        edges = [t for t in trans if t[0] != fsa.START]
-        allowed = fsa.allowed_fsa(range(tot), edges, [b for a, b in trans if a == fsa.START])
+        allowed = fsa.allowed_fsa(range(tot), *_split(trans))
         res = starhmm.viterbi(nodes, starhmm.Structure(allowed, structure.free, structure.pi), steps, mins)
         return [p for p, _ in res], float(sum(v for _, v in res))
 
@@ -296,7 +296,7 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
         best = None
         for t in sorted(once, key=str):
             trial = trans - {t}
-            if not used <= _reachable(trial):
+            if not used <= nx.descendants(fsa.graph(range(tot), *_split(trial)), fsa.START):
                 continue
             p2, ll2 = viterbi(trial)
             if any(p.size and p[0] < 0 for p in p2):
@@ -312,21 +312,14 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
 
 
 def _transitions(path: np.ndarray) -> list[tuple]:
-    """The FSA transitions a phase path takes: ``(START, first)`` and each change ``(a, b)``."""
-    c = fsa.collapse(path)
-    return [(fsa.START, c[0]), *zip(c[:-1], c[1:], strict=False)] if c else []
+    """The FSA transitions a phase path takes, ``(a, b)`` with ``a`` possibly START (:func:`fsa.merge`'s)."""
+    _, edges, start = fsa.merge([], [], [], [path])
+    return [(fsa.START, s) for s in start] + [tuple(e) for e in edges]
 
 
-def _reachable(trans) -> set[int]:
-    """The nodes reachable from START over ``trans`` ((a, b) pairs, ``a`` possibly START)."""
-    seen, todo = set(), [fsa.START]
-    while todo:
-        a = todo.pop()
-        for x, b in trans:
-            if x == a and b not in seen:
-                seen.add(b)
-                todo.append(b)
-    return seen
+def _split(trans) -> tuple[list[tuple[int, int]], list[int]]:
+    """``(edges, start)`` of a set of transitions ``(a, b)`` (``a`` START for a start node)."""
+    return [t for t in trans if t[0] != fsa.START], [b for a, b in trans if a == fsa.START]
 
 
 def gained_parents(model: Model, updated: Model) -> np.ndarray:
