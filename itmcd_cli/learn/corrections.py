@@ -288,12 +288,11 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
     first = set().union(*learned(paths))
     trans = base | first
     paths, ll = viterbi(trans)
-    dropped = False
     while True:
         per_path = learned(paths)
         once = [t for t in set().union(*per_path) if sum(t in u for u in per_path) == 1]
         used = {int(q) for p in paths for q in np.unique(p)}
-        best = None
+        k_now, best = k_eta(trans), None
         for t in sorted(once, key=str):
             trial = trans - {t}
             if not used <= nx.descendants(fsa.graph(range(tot), *_split(trial)), fsa.START):
@@ -301,13 +300,13 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
             p2, ll2 = viterbi(trial)
             if any(p.size and p[0] < 0 for p in p2):
                 continue
-            excess = (ll - ll2) - price * (k_eta(trans) - k_eta(trial))
+            excess = (ll - ll2) - price * (k_now - k_eta(trial))
             if excess < 0 and (best is None or excess < best[0]):
-                best = (excess, t, p2, ll2)
-        if best is None:
-            return (paths, sorted(first - trans, key=str)) if dropped else (given, [])
-        _, t, paths, ll = best
-        dropped = True
+                best = (excess, p2, ll2)
+        if best is None:  # nothing dropped: the update's own paths, unchanged
+            gone = sorted(first - trans, key=str)
+            return (paths, gone) if gone else (given, [])
+        _, paths, ll = best
         trans = base | set().union(*learned(paths))
 
 
