@@ -711,7 +711,7 @@ def test_a_fixed_node_that_gains_a_parent_refits_its_initiation(new_edge):
     assert J1 > J0 + 1e-3 and np.abs(g1[2]).max() < 1e-5, (J0, J1, g1[2])
 
 
-# ---------------------------------------------------------------- transitions one demo takes (prune_learned)
+# ---------------------------------------------------------------- learned transitions must pay (prune_learned)
 
 
 def _three_drifts() -> Model:
@@ -737,11 +737,13 @@ def _drift_demo(name: str, odd: int, rng) -> Demo:
     ([0, 0, 3], {(0, 1), (1, 2)}, ["p0 -> p2", "p2 -> p0"]),
     # for 30 steps the detour pays for itself
     ([0, 0, 30], {(0, 1), (1, 2), (0, 2), (2, 1)}, []),
-    # two demos take the 3-step detour: corroborated, kept; and the only demo of a set is not second-guessed
-    ([3, 3], {(0, 1), (1, 2), (0, 2), (2, 0)}, []),
+    # two demos taking the 3-step detour do not make it pay (docs/choices.md 34); the same detour 30 steps long
+    # in both pays; and the only demo of a set is not second-guessed
+    ([3, 3], {(0, 1), (1, 2)}, ["p0 -> p2", "p2 -> p0"]),
+    ([30, 30], {(0, 1), (1, 2), (0, 2), (2, 1)}, []),
     ([3], {(0, 1), (1, 2), (0, 2), (2, 0)}, []),
 ])
-def test_a_transition_only_one_of_several_demos_takes_must_pay_for_itself(odds, edges, pruned):
+def test_a_transition_several_demos_learn_must_pay_for_itself(odds, edges, pruned):
     rng = np.random.default_rng(0)
     demos = tuple(_drift_demo(f"d{i}", o, rng) for i, o in enumerate(odds))
     for prune in (False, True):

@@ -205,7 +205,7 @@ def update_fsa(
     likelihood: :func:`starhmm.segment_policies`; ``scales`` are EM's).
     With ``drop_variants`` (hyper-parameter), new nodes that are variants of an existing node
     (:func:`same_role`) are not new primitives: the paths are recomputed without them.
-    With ``prune_learned``, a transition only one of several demos takes must pay for itself
+    With ``prune_learned``, every transition several demos' paths learn must pay for itself
     (:func:`prune_learned`).
     Returns the updated model, each corrective demo's collapsed node-id sequence, the variants
     dropped (``{index among the new nodes: existing node's name}``) and the transitions pruned (``"a -> b"``).
@@ -254,15 +254,15 @@ def update_fsa(
 def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Structure, steps, mins,
                   paths: list[np.ndarray]) -> tuple[list[np.ndarray], list[tuple]]:
     """The corrective ``paths`` (phase indices into ``nodes``: the model's, then the candidate's new ones) once
-    every transition that only one of several corrective demos takes pays for itself, and the learned
-    transitions the paths no longer take, ``(a, b)`` (``a`` may be ``fsa.START``).
+    every transition they learn pays for itself, and the learned transitions the paths no longer take,
+    ``(a, b)`` (``a`` may be ``fsa.START``).
 
-    A transition the FSA update would learn (one the paths take that ``model``'s FSA lacks) and that a single
-    demo's path takes is an idiosyncrasy of that demo unless it pays for its parameters: it is dropped when
-    removing it from the merged FSA lowers the demos' Viterbi log-likelihood (minimum phases ``mins``) by less
-    than the eta-weighted classifier parameters it adds (eqs. 12-13) at BIC's price, ln(#steps)/2 nats each.
-    The one that pays least goes first, then the paths are recomputed; a drop that would strand a node the
-    paths use is not tried. A transition two demos take, or the only demo of a set, is kept (docs/choices.md 33).
+    With two or more demos, a transition the FSA update would learn (one the paths take that ``model``'s FSA
+    lacks) is dropped when removing it from the merged FSA lowers the demos' Viterbi log-likelihood (minimum
+    phases ``mins``) by less than the eta-weighted classifier parameters it adds (eqs. 12-13) at BIC's price,
+    ln(#steps)/2 nats each. The one that pays least goes first, then the paths are recomputed; a drop that
+    would strand a node the paths use is not tried. The only demo of a set is not second-guessed
+    (docs/choices.md 33, 34).
     """
     import networkx as nx
 
@@ -290,10 +290,10 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
     paths, ll = viterbi(trans)
     while True:
         per_path = learned(paths)
-        once = [t for t in set().union(*per_path) if sum(t in u for u in per_path) == 1]
+        learnt = set().union(*per_path)
         used = {int(q) for p in paths for q in np.unique(p)}
         k_now, best = k_eta(trans), None
-        for t in sorted(once, key=str):
+        for t in sorted(learnt, key=str):
             trial = trans - {t}
             if not used <= nx.descendants(fsa.graph(range(tot), *_split(trial)), fsa.START):
                 continue

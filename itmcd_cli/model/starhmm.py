@@ -44,7 +44,7 @@ DEFAULT_HYPER = {
     "score_policy": False,  # score (select) demos' actions too, under policies fitted on EM's last posteriors
     "new_init": "gmm",  # correct: new nodes start from a GMM over the anomalous (s, a), or "time": in time order
     "initiation_gained": False,  # correct: a fixed node the FSA update gives a new parent refits its initiation
-    "prune_learned": False,  # correct: a transition one of several corrective demos takes must pay for itself
+    "prune_learned": False,  # correct: a transition several corrective demos learn must pay for itself
 }
 
 
