@@ -289,8 +289,7 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
     trans = base | first
     paths, ll = viterbi(trans)
     while True:
-        per_path = learned(paths)
-        learnt = set().union(*per_path)
+        learnt = set().union(*learned(paths))
         used = {int(q) for p in paths for q in np.unique(p)}
         k_now, best = k_eta(trans), None
         for t in sorted(learnt, key=str):
