@@ -273,8 +273,8 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
     base = {(index[a], index[b]) for a, b in model.edges} | {(fsa.START, index[s]) for s in model.start}
     price = 0.5 * np.log(sum(len(p) for p in paths)) * 2 * (model.n + 1)  # nats per unit of sum_i eta_i
 
-    def learned(ps) -> list[set]:  # per path, the transitions it takes that the model's FSA lacks
-        return [set(_transitions(p)) - base for p in ps]
+    def learned(ps) -> set:  # the transitions the paths take that the model's FSA lacks
+        return set().union(*map(_transitions, ps)) - base
 
     def k_eta(trans) -> int:
         return sum(fsa.etas(range(tot), *_split(trans)).values())
@@ -285,14 +285,13 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
         return [p for p, _ in res], float(sum(v for _, v in res))
 
     given = paths
-    first = set().union(*learned(paths))
+    first = learned(paths)
     trans = base | first
     paths, ll = viterbi(trans)
     while True:
-        learnt = set().union(*learned(paths))
         used = {int(q) for p in paths for q in np.unique(p)}
         k_now, best = k_eta(trans), None
-        for t in sorted(learnt, key=str):
+        for t in sorted(learned(paths), key=str):
             trial = trans - {t}
             if not used <= nx.descendants(fsa.graph(range(tot), *_split(trial)), fsa.START):
                 continue
@@ -306,7 +305,7 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
             gone = sorted(first - trans, key=str)
             return (paths, gone) if gone else (given, [])
         _, paths, ll = best
-        trans = base | set().union(*learned(paths))
+        trans = base | learned(paths)
 
 
 def _transitions(path: np.ndarray) -> list[tuple]:
