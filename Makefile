@@ -102,8 +102,10 @@ reproduce-rollouts: $(PLOTS)
 # 32, episodes 32000-32019, with a demo scored at its own pace, docs/choices.md 32), registered, run once; round
 # 33 (model seed 33, episodes 33000-33019, the same configuration: a second sample of it), registered, run once;
 # round 34 (model seed 34, episodes 34000-34019, with docs/choices.md 33, which one corrective demo leaves idle);
-# round 35 (model seed 35, episodes 35000-35019, with docs/choices.md 34, idle there too: a further sample).
-RROUND ?= 35
+# round 35 (model seed 35, episodes 35000-35019, with docs/choices.md 34, idle there too: a further sample);
+# round 36 (model seed 36, episodes 36000-36019, with docs/choices.md 35: one demo's learned transitions priced,
+# a gained child's siblings refitted, the successor by initiation).
+RROUND ?= 36
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -212,8 +214,9 @@ reproduce-sametask: $(PLOTS)
 # 260-269), with a demo scored at its own pace (docs/choices.md 32); round 18 (seeds 180-189, 55-57, 270-279),
 # the same configuration: a second sample of it; round 19 (seeds 190-199, 58-60, 280-289), with a transition only
 # one of several corrective demos takes paying for itself (docs/choices.md 33); round 20 (seeds 200-209, 61-63,
-# 290-299), with every transition several corrective demos learn paying for itself (docs/choices.md 34).
-ROUND ?= 20
+# 290-299), with every transition several corrective demos learn paying for itself (docs/choices.md 34); round 21
+# (seeds 210-219, 64-66, 300-309), with docs/choices.md 35 (one corrective demo's transitions priced too).
+ROUND ?= 21
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 

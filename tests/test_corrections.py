@@ -674,25 +674,22 @@ def test_gained_parents_are_the_fixed_nodes_with_a_new_way_in():
 
 
 def test_a_fixed_node_that_gains_a_parent_refits_its_initiation(new_edge):
-    """The `edge` candidate of the new-edge scenario adds right -> left; with ``initiation_gained`` only
-    left's initiation moves, to the optimum of EM's initiation M-step on the updated model's posteriors over
-    every training demo (where the plain candidate's, learned without the new parent, is not)."""
+    """The `edge` candidate of the new-edge scenario adds right -> left; the refit of the nodes that gained a
+    parent moves only left's initiation, to the optimum of EM's initiation M-step on the updated model's
+    posteriors over every training demo (where the plain candidate's, learned without the new parent, is not)."""
     from itmcd_cli.model import classifiers
 
     base, prior, corr, res, _, _ = new_edge
-    gained = base.with_(hyper={**base.hyper, "initiation_gained": True})
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        out, _ = corrections.correct(gained, prior, corr, 0, seed=0, jobs=1)
+    train = list(prior.demos) + list(corr.demos)
     plain = next(m for m, e in res if e["name"] == "edge")
-    refit = next(m for m, e in out if e["name"] == "edge")
-    assert set(refit.edges) == set(plain.edges) == {(RIGHT, UP), (UP, LEFT), (RIGHT, LEFT)}
+    assert set(plain.edges) == {(RIGHT, UP), (UP, LEFT), (RIGHT, LEFT)}
+    refit = corrections.refit_gained_initiations(base, plain, train)
     moved = [i for i in range(3) if _node_bytes(refit.nodes[i]) != _node_bytes(plain.nodes[i])]
     assert moved == [2]
     assert np.array_equal(refit.nodes[2].term, plain.nodes[2].term)
     # the M-step objective of the transitions, as EM's initiation M-step states it
     st = starhmm.fsa_structure(plain)
-    steps = starhmm.prepare(plain, list(prior.demos) + list(corr.demos))
+    steps = starhmm.prepare(plain, train)
     posts = starhmm.e_step(plain.nodes, st, steps)
     K = plain.kappa
     Phi = np.vstack([x.Phi for x in steps])
@@ -709,6 +706,61 @@ def test_a_fixed_node_that_gains_a_parent_refits_its_initiation(new_edge):
 
     (J0, _), (J1, g1) = objective(plain), objective(refit)
     assert J1 > J0 + 1e-3 and np.abs(g1[2]).max() < 1e-5, (J0, J1, g1[2])
+
+
+def test_gained_children_are_the_nodes_with_a_new_child_among_several():
+    base = small_model([0, 1, 2], [(0, 1), (1, 2)], [0])
+    # 0 gains 2 beside 1; 1 keeps its one child; the new node 3 has two children; 2 has one (new) child
+    grown = small_model([0, 1, 2, 3], [(0, 1), (1, 2), (0, 2), (3, 1), (3, 2), (2, 2), (2, 3)], [0, 2])
+    assert corrections.gained_children(base, grown).tolist() == [True, False, False, True]
+    assert not corrections.gained_children(base, base).any()
+    assert not corrections.gained_children(grown, grown).any()
+
+
+def _choice(model: Model, parent: int, child: int, states: np.ndarray) -> np.ndarray:
+    """P(child | leaving parent) at ``states (H, n)``: sigma_child over the sum over the parent's children."""
+    from scipy.special import expit
+
+    ix = model.index()
+    Phi = model.features.phi(states)
+    kids = [ix[b] for a, b in model.edges if a == parent and b != a]
+    sig = {k: expit(Phi @ model.nodes[k].init) for k in kids}
+    return sig[ix[child]] / sum(sig.values())
+
+
+def test_a_node_that_gains_a_child_refits_the_choice_among_its_children(new_edge):
+    """right gained the child left beside up: the choice between them is refitted on the hand-overs of every
+    training demo (docs/choices.md 35): left more likely where the corrective demos leave right, up where the
+    prior ones do; right's own classifiers, and every other part, unchanged."""
+    base, prior, corr, res, _, _ = new_edge
+    train = list(prior.demos) + list(corr.demos)
+    plain = next(m for m, e in res if e["name"] == "edge")
+    refit = corrections.refit_gained_choices(base, plain, train)
+    moved = [i for i in range(3) if _node_bytes(refit.nodes[i]) != _node_bytes(plain.nodes[i])]
+    assert moved == [1, 2]  # up and left, the children of right
+    for i in moved:
+        assert np.array_equal(refit.nodes[i].term, plain.nodes[i].term)
+    st, steps = starhmm.fsa_structure(plain), starhmm.prepare(plain, train)
+    ix = plain.index()
+
+    def handover_states(demos, paths):  # where each demo leaves right
+        out = []
+        for d, (p, _) in zip(demos, paths, strict=True):
+            runs = fsa.runs(p)
+            out += [d.states[a] for (v0, _, _), (_, a, _) in zip(runs, runs[1:], strict=False)
+                    if v0 == ix[RIGHT]]
+        return np.array(out)
+
+    paths = starhmm.viterbi(plain.nodes, st, steps)
+    at_corr = handover_states(train[len(prior.demos):], paths[len(prior.demos):])
+    at_prior = handover_states(train[:len(prior.demos)], paths[:len(prior.demos)])
+    assert len(at_corr) == len(corr.demos) and len(at_prior) == len(prior.demos)
+    before, after = _choice(plain, RIGHT, LEFT, at_corr), _choice(refit, RIGHT, LEFT, at_corr)
+    assert np.all(after > before) and np.all(after > 0.5), (before, after)
+    before, after = _choice(plain, RIGHT, UP, at_prior), _choice(refit, RIGHT, UP, at_prior)
+    assert np.all(after > 0.5) and np.all(after >= before - 1e-9), (before, after)
+    # nothing gained, nothing moves
+    assert corrections.refit_gained_choices(base, base.with_(name="same"), train).nodes == base.nodes
 
 
 # ---------------------------------------------------------------- learned transitions must pay (prune_learned)
@@ -738,10 +790,11 @@ def _drift_demo(name: str, odd: int, rng) -> Demo:
     # for 30 steps the detour pays for itself
     ([0, 0, 30], {(0, 1), (1, 2), (0, 2), (2, 1)}, []),
     # two demos taking the 3-step detour do not make it pay (docs/choices.md 34); the same detour 30 steps long
-    # in both pays; and the only demo of a set is not second-guessed
+    # in both pays; and the only demo of a set is held to the same price (docs/choices.md 35)
     ([3, 3], {(0, 1), (1, 2)}, ["p0 -> p2", "p2 -> p0"]),
     ([30, 30], {(0, 1), (1, 2), (0, 2), (2, 1)}, []),
-    ([3], {(0, 1), (1, 2), (0, 2), (2, 0)}, []),
+    ([3], {(0, 1), (1, 2)}, ["p0 -> p2", "p2 -> p0"]),
+    ([30], {(0, 1), (1, 2), (0, 2), (2, 1)}, []),
 ])
 def test_a_transition_several_demos_learn_must_pay_for_itself(odds, edges, pruned):
     rng = np.random.default_rng(0)

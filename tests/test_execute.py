@@ -287,20 +287,22 @@ def test_a_node_hands_over_only_once_it_has_converged():
     assert ep.success and np.linalg.norm(ep.states[first_sort, :2] - ep.states[first_sort, 2:4]) < bs.GRASP_RADIUS
 
 
-def test_the_successor_is_the_child_whose_goal_its_controller_reaches():
-    """grasp -> sort_red | sort_blue with the same initiation: the colour is only in the sorts' termination
-    classifiers (the bin of the block's colour). The executor hands over to the sort whose goal test accepts
-    where its controller leads, so a red and a blue block both end in their bins; a choice by the
-    initiation alone (the predictive's argmax) would put both in the same bin."""
+def test_the_successor_is_the_child_the_model_most_probably_enters():
+    """grasp -> sort_red | sort_blue: the colour is in the sorts' initiations (as a correction's choice refit
+    learns it), their terminations are colour-blind and sort_blue's is unsure at its own bin (log sigma -3; on
+    block-sorting data the one the correction taught is). The executor hands over by the model's probability
+    of entering each child, W_ij sigma_j(s) (docs/choices.md 35), so a red and a blue block both end in their
+    bins; weighing in each child's termination where its controller leads (the rule before) would send the
+    blue block to the red bin."""
     from itmcd_cli.model.execute import successor
 
     g = go_to(None, 0.0, follow_block=True)
     nodes = (
         Node(0, "grasp", weights(-5.0), weights(12.0, d_block=-2000.0), dynamics(False), g),
-        Node(1, "sort_red", weights(-3.0), weights(-5.0, e_x=-60.0, r=40.0), dynamics(True),
-             go_to(bs.BIN_CENTRES["red"], 1.0)),        # red block, gripper at the left (red) bin
-        Node(2, "sort_blue", weights(-3.0), weights(-65.0, e_x=60.0, b=40.0), dynamics(True),
-             go_to(bs.BIN_CENTRES["blue"], 1.0)),       # blue block, gripper at the right (blue) bin
+        Node(1, "sort_red", weights(-1.4, r=2.0, b=-2.0), weights(31.0, e_x=-60.0), dynamics(True),
+             go_to(bs.BIN_CENTRES["red"], 1.0)),        # terminates at the left (red) bin
+        Node(2, "sort_blue", weights(-1.4, r=-2.0, b=2.0), weights(-51.0, e_x=60.0), dynamics(True),
+             go_to(bs.BIN_CENTRES["blue"], 1.0)),       # at the right (blue) bin, sigma 0.05
         Node(3, "return", weights(5.0), weights(-20.0), dynamics(False), go_to(bs.START_CENTRE, 0.0)),
     )
     feats = Features(np.zeros(len(NAMES)), np.ones(len(NAMES)))
@@ -314,6 +316,16 @@ def test_the_successor_is_the_child_whose_goal_its_controller_reaches():
         at_block = s.copy()
         at_block[:2] = s[2:4]
         assert successor(m, W, 0, at_block) == want
+        # the rule before: sigma_j(s) times j's termination at its bin
+
+        def before(j, at_block=at_block):
+            end = at_block.copy()
+            end[:2] = bs.BIN_CENTRES["red" if j == 1 else "blue"]
+            phi = m.features.phi
+            return -np.logaddexp(0, -nodes[j].init @ phi(at_block[None])[0]) - np.logaddexp(
+                0, -nodes[j].term @ phi(end[None])[0])
+
+        assert max((1, 2), key=before) == 1, colour  # red for both colours
         eps = execute(m, BlockSortEnv(), colour, range(3))
         assert [e.end for e in eps] == ["success"] * 3, colour
 

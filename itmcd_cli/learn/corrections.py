@@ -19,6 +19,7 @@ import numpy as np
 from scipy.special import expit
 
 from itmcd_cli.errors import ItmcdError
+from itmcd_cli.learn import init_user
 from itmcd_cli.model import classifiers, dynamics, fsa, mixture, starhmm
 from itmcd_cli.model.task import Model, Node
 from itmcd_cli.select.selection import NO_UPDATE
@@ -205,7 +206,7 @@ def update_fsa(
     likelihood: :func:`starhmm.segment_policies`; ``scales`` are EM's).
     With ``drop_variants`` (hyper-parameter), new nodes that are variants of an existing node
     (:func:`same_role`) are not new primitives: the paths are recomputed without them.
-    With ``prune_learned``, every transition several demos' paths learn must pay for itself
+    With ``prune_learned``, every transition the demos' paths learn must pay for itself
     (:func:`prune_learned`).
     Returns the updated model, each corrective demo's collapsed node-id sequence, the variants
     dropped (``{index among the new nodes: existing node's name}``) and the transitions pruned (``"a -> b"``).
@@ -257,16 +258,15 @@ def prune_learned(model: Model, nodes: Sequence[Node], structure: starhmm.Struct
     every transition they learn pays for itself, and the learned transitions the paths no longer take,
     ``(a, b)`` (``a`` may be ``fsa.START``).
 
-    With two or more demos, a transition the FSA update would learn (one the paths take that ``model``'s FSA
-    lacks) is dropped when removing it from the merged FSA lowers the demos' Viterbi log-likelihood (minimum
-    phases ``mins``) by less than the eta-weighted classifier parameters it adds (eqs. 12-13) at BIC's price,
-    ln(#steps)/2 nats each. The one that pays least goes first, then the paths are recomputed; a drop that
-    would strand a node the paths use is not tried. The only demo of a set is not second-guessed
-    (docs/choices.md 33, 34).
+    A transition the FSA update would learn (one the paths take that ``model``'s FSA lacks) is dropped when
+    removing it from the merged FSA lowers the demos' Viterbi log-likelihood (minimum phases ``mins``) by less
+    than the eta-weighted classifier parameters it adds (eqs. 12-13) at BIC's price, ln(#steps)/2 nats each.
+    The one that pays least goes first, then the paths are recomputed; a drop that would strand a node the
+    paths use is not tried. One demo is held to the same price as several (docs/choices.md 33-35).
     """
     import networkx as nx
 
-    if len(paths) < 2:
+    if not paths:
         return paths, []
     tot = len(nodes)
     index = {nd.id: k for k, nd in enumerate(model.nodes)}
@@ -352,6 +352,45 @@ def refit_gained_initiations(model: Model, updated: Model, demos) -> Model:
                                                        starhmm.hyper_of(updated)))
 
 
+def gained_children(model: Model, updated: Model) -> np.ndarray:
+    """``(updated.kappa,)``: which nodes of ``updated`` (``model``'s first, then new ones) have several children in
+    ``updated``'s FSA, one of them a child they lacked in ``model``'s (a new node with several counts)."""
+    k1 = updated.kappa
+    after = fsa.allowed_fsa([nd.id for nd in updated.nodes], updated.edges, updated.start)[:k1].copy()
+    after[np.arange(k1), np.arange(k1)] = False  # staying is no child
+    ids = np.array([nd.id for nd in updated.nodes])
+    old = {(a, b) for a, b in model.edges}
+    return np.array([after[i].sum() >= 2 and any((int(ids[i]), int(j)) not in old for j in ids[after[i]])
+                     for i in range(k1)])
+
+
+def refit_gained_choices(model: Model, updated: Model, demos) -> Model:
+    """With the hyper-parameter ``initiation_gained``: the choice among the children of every node that gained
+    a child (:func:`gained_children`), refitted as at initialisation (:func:`init_user.handover_initiations`,
+    docs/choices.md 29, 35) on the hand-overs of ``updated``'s Viterbi paths over ``demos`` (every training
+    demo; minimum phases as the FSA update's). A node's children compete for the states it ends in: the edge a
+    correction added changed that competition (grasp -> sort_blue beside grasp -> sort_red), and only the
+    hand-overs, normalised over the children, say what tells them apart (the block's colour)."""
+    parents = gained_children(model, updated)
+    if not parents.any():
+        return updated
+    K = updated.kappa
+    st = starhmm.fsa_structure(updated)
+    steps = starhmm.prepare(updated, demos)
+    paths = starhmm.viterbi(updated.nodes, st, steps,
+                            starhmm.phase_steps(demos, starhmm.hyper_of(updated)["min_phase"]))
+    if any(not p.size or p[0] < 0 for p, _ in paths):
+        return updated
+    segs = [(di, v, a, b - 1) for di, (p, _) in enumerate(paths) for v, a, b in fsa.runs(p)]
+    allowed = st.allowed.copy()
+    allowed[:K][~parents] = False  # only the parents that gained a child; START's children keep theirs
+    allowed[K] = False
+    nodes = init_user.handover_initiations(list(updated.nodes), allowed,
+                                           init_user.segment_handovers(segs, demos, updated.features, K),
+                                           starhmm.hyper_of(updated)["l2"])
+    return updated.with_(nodes=tuple(nodes))
+
+
 def same_role(model: Model, nodes, steps, paths, new: list[int]) -> dict[int, int]:
     """New phases that are variants of existing nodes: ``{new phase: existing phase}``.
 
@@ -427,8 +466,10 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback, scales=scales)
         updated, sequences, variants, pruned = update_fsa(model, res.nodes, structure, corrective.demos, cand.name,
                                                           scales)
-        if hyper["initiation_gained"] and not cand.node_mod:
-            updated = refit_gained_initiations(model, updated, train)
+        if hyper["initiation_gained"]:
+            if not cand.node_mod:
+                updated = refit_gained_initiations(model, updated, train)
+            updated = refit_gained_choices(model, updated, train)
         if cand.node_mod and not cand.edge_add and not cand.n_new:
             # `mod` changes no structure: its refitted nodes act as they now explain every training demo
             # (their segments under the model's own FSA; docs/choices.md 26), not as the model they came from

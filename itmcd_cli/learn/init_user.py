@@ -83,10 +83,10 @@ def _segments(steps: np.ndarray) -> list[tuple[int, int, int]]:
     return out
 
 
-def _handovers(segs, ds, feats: Features, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The hand-overs the labels show, as the initiation M-step takes them: ``(Phi (H, d), enter (H, K),
-    rows (H, K+1))``, one row per segment ``(demo, node, a, b)`` entered straight from the one before it
-    (``rows``: that parent) or beginning its demo (START), at the segment's first state."""
+def segment_handovers(segs, demos, feats: Features, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hand-overs segments show, as the initiation M-step takes them: ``(Phi (H, d), enter (H, K),
+    rows (H, K+1))``, one row per segment ``(demo index, node, a, b)`` (steps a..b of ``demos``) entered
+    straight from the one before it (``rows``: that parent) or beginning its demo (START), at its first state."""
     X, ent, src = [], [], []
     for j, (di, k, a, _b) in enumerate(segs):
         if a == 0:
@@ -95,7 +95,7 @@ def _handovers(segs, ds, feats: Features, K: int) -> tuple[np.ndarray, np.ndarra
             src.append(segs[j - 1][1])
         else:
             continue
-        X.append(ds.demos[di].states[a])
+        X.append(demos[di].states[a])
         ent.append(k)
     eye = np.eye(K + 1)
     return feats.phi(np.array(X).reshape(len(X), -1)), eye[ent, :K], eye[src]
@@ -130,7 +130,7 @@ def choice_features(X: np.ndarray, child: np.ndarray) -> np.ndarray:
 
 def handover_initiations(nodes: list[Node], allowed: np.ndarray, handovers: tuple, l2: float) -> list[Node]:
     """The initiations of the children of every parent with several (``allowed (K+1, K)``, the task's FSA),
-    refitted on the labelled ``handovers`` (:func:`_handovers`; docs/choices.md 29, 31). The positive-unlabeled
+    refitted on the labelled ``handovers`` (:func:`segment_handovers`; docs/choices.md 29, 31). The positive-unlabeled
     fit learns where a node begins against every step, where a sibling's beginnings (the same gripper state,
     another block colour) count as likely positives; which child follows a parent is a choice among the
     children, and only the parent's hand-overs, normalised over them, carry it. Per parent: the features its
@@ -210,7 +210,7 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
     edges = tuple(sorted((names.index(a), names.index(b)) for a, b in task["edges"]))
     if hyper["initiation_followed"]:
         nodes = handover_initiations(nodes, fsa.allowed_fsa(list(range(K)), edges, start),
-                                     _handovers(segs, ds, feats, K), hyper["l2"])
+                                     segment_handovers(segs, ds.demos, feats, K), hyper["l2"])
     if not starhmm.is_joint(hyper):  # dynamics likelihood: the segments' controllers, as after EM
         fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales, hyper)
         nodes = [fitted[k] for k in range(K)]

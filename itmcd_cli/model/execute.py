@@ -6,11 +6,10 @@ Per step t, at state s_t:
 1. the acting node: at s_0 the argmax of the tracker's predictive distribution P(rho_0 | s_0)
    (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
    state change its action commands, B a, is within one noise std of its dynamics), then hands over to
-   :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t) beta_j(s_j), its initiation here
-   times its termination where its own controller stops (:func:`predicted_end`, in the model). A primitive
-   ends when its controller stops (docs/choices.md 19: the termination classifiers reach 0.5 several cm
-   before the goal, so they choose the successor but do not time the switch). It is also left when the
-   tracker rules it out (predictive probability 0), for the predictive's argmax;
+   :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t), the model's own probability of
+   entering j from here (docs/choices.md 35). A primitive ends when its controller stops (docs/choices.md 19:
+   the termination classifiers reach 0.5 several cm before the goal, so they do not time the switch). It is
+   also left when the tracker rules it out (predictive probability 0), for the predictive's argmax;
 2. the acting node's controller (its policy unless it has one of its own) gives a_t = K s_t + k
    (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
    :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change (and, k steps into a
@@ -183,34 +182,15 @@ def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: Action
     return bool(move_norm(model, i, a, None if limits is None else limits.binary) <= 1.0)
 
 
-def predicted_end(model: Model, j: int, s: np.ndarray, limits: ActionLimits | None = None) -> np.ndarray:
-    """Where node ``j``'s controller stops, starting from ``s (n,)``, to first order in the model: the state
-    s + B u its actions can reach at which its policy commands no further action, K (s + B u) + k = 0 on
-    the action channels that are not binary commands (``limits``; without: all); least squares in u."""
-    pol, B = model.nodes[j].acting, model.nodes[j].dynamics.B
-    act = np.ones(model.m, bool) if limits is None else ~limits.binary
-    Ka, Ba = pol.K[act], B[:, act]
-    u = np.linalg.lstsq(Ka @ Ba, -(Ka @ s + pol.k[act]), rcond=None)[0]
-    return np.asarray(s, float) + Ba @ u
-
-
-def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> int:
-    """The node that follows node ``i`` once it has converged at ``s``: among its children j in the FSA
-    (``W (K+1, K)``, the tracker's transition weights), the one maximising W_ij sigma_j(s) beta_j(s_j):
-    the model's chance of entering j here (initiation) times the chance that j's own goal test accepts
-    where j's controller leads (:func:`predicted_end`). ``i`` itself when it has no children."""
-    phi = model.features.phi
-    best, score = i, -np.inf
-    for j in np.flatnonzero(W[i] > 0):
-        if j == i:
-            continue
-        nd = model.nodes[j]
-        end = predicted_end(model, j, s, limits)
-        sc = np.log(W[i, j]) - np.logaddexp(0.0, -nd.init @ phi(s[None])[0]) \
-            - np.logaddexp(0.0, -nd.term @ phi(end[None])[0])
-        if sc > score:
-            best, score = int(j), sc
-    return best
+def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray) -> int:
+    """The node that follows node ``i`` once it has converged at ``s (n,)``: among its children j in the FSA
+    (``W (K+1, K)``, the tracker's transition weights), the one the model most probably enters from here,
+    argmax_j W_ij sigma_j(s) (its initiation; docs/choices.md 35). ``i`` itself when it has no children."""
+    kids = [j for j in np.flatnonzero(W[i] > 0) if j != i]
+    if not kids:
+        return i
+    logit = np.array([model.nodes[j].init for j in kids]) @ model.features.phi(s[None])[0]
+    return int(kids[int(np.argmax(np.log(W[i, kids]) - np.logaddexp(0.0, -logit)))])
 
 
 def lowest_best_emission(model: Model, demos) -> float:
@@ -275,7 +255,7 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         if i < 0 or pred[i] == 0.0:
             i = int(np.argmax(pred))
         elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
-            i = successor(model, tracker.filter.W, i, s, limits)
+            i = successor(model, tracker.filter.W, i, s)
         # a movement's age: 0 at a hand-over or after a step that stood still (as the ramp counts it)
         if i != was or (actions and move_norm(model, i, actions[-1], limits.binary if limits else None) <= 1.0):
             age = 0

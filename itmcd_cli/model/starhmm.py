@@ -43,8 +43,9 @@ DEFAULT_HYPER = {
     "merge_primitives": False,  # GMM init: merge segment types one node's emission explains (BIC)
     "score_policy": False,  # score (select) demos' actions too, under policies fitted on EM's last posteriors
     "new_init": "gmm",  # correct: new nodes start from a GMM over the anomalous (s, a), or "time": in time order
-    "initiation_gained": False,  # correct: a fixed node the FSA update gives a new parent refits its initiation
-    "prune_learned": False,  # correct: a transition several corrective demos learn must pay for itself
+    "initiation_gained": False,  # correct: a fixed node given a new parent refits its initiation, a node given a
+    # new child the choice among its children
+    "prune_learned": False,  # correct: a transition the corrective demos learn must pay for itself
 }
 
 
