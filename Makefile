@@ -104,7 +104,9 @@ reproduce-rollouts: $(PLOTS)
 # round 34 (model seed 34, episodes 34000-34019, with docs/choices.md 33, which one corrective demo leaves idle);
 # round 35 (model seed 35, episodes 35000-35019, with docs/choices.md 34, idle there too: a further sample);
 # round 36 (model seed 36, episodes 36000-36019, with docs/choices.md 35: one demo's learned transitions priced,
-# a gained child's siblings refitted, the successor by initiation).
+# a gained child's siblings refitted, the successor by initiation); rounds 37-40 (model seeds 37-40, episodes
+# 37000-37019 .. 40000-40019, the same configuration: further samples of it, registered after round 36 was seen
+# and before they were run, each run once).
 RROUND ?= 36
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
