@@ -319,17 +319,25 @@ def _split(trans) -> tuple[list[tuple[int, int]], list[int]]:
     return [t for t in trans if t[0] != fsa.START], [b for a, b in trans if a == fsa.START]
 
 
-def gained_parents(model: Model, updated: Model) -> np.ndarray:
-    """``(updated.kappa,)``: which of ``model``'s nodes (the first ``model.kappa`` of ``updated``) can be entered
-    in ``updated`` from a node, or from START, that could not enter them in ``model``."""
+def _gained(model: Model, updated: Model) -> tuple[np.ndarray, np.ndarray]:
+    """``(after, new)``, each ``(updated.kappa + 1, updated.kappa)`` (last row START): the transitions to another
+    node ``updated``'s FSA allows, and those of them ``model``'s (the first ``model.kappa`` nodes) did not."""
     k0, k1 = model.kappa, updated.kappa
     before = fsa.allowed_fsa([nd.id for nd in model.nodes], model.edges, model.start)
     after = fsa.allowed_fsa([nd.id for nd in updated.nodes], updated.edges, updated.start).copy()
-    after[np.arange(k1), np.arange(k1)] = False  # staying is no parent
-    after[:k0, :k0] &= ~before[:k0]
-    after[k1, :k0] &= ~before[k0]
-    out = np.zeros(k1, bool)
-    out[:k0] = after[:, :k0].any(axis=0)
+    after[np.arange(k1), np.arange(k1)] = False  # staying is no transition
+    new = after.copy()
+    new[:k0, :k0] &= ~before[:k0]
+    new[k1, :k0] &= ~before[k0]
+    return after, new
+
+
+def gained_parents(model: Model, updated: Model) -> np.ndarray:
+    """``(updated.kappa,)``: which of ``model``'s nodes (the first ``model.kappa`` of ``updated``) can be entered
+    in ``updated`` from a node, or from START, that could not enter them in ``model``."""
+    _, new = _gained(model, updated)
+    out = np.zeros(updated.kappa, bool)
+    out[:model.kappa] = new[:, :model.kappa].any(axis=0)
     return out
 
 
@@ -355,13 +363,9 @@ def refit_gained_initiations(model: Model, updated: Model, demos) -> Model:
 def gained_children(model: Model, updated: Model) -> np.ndarray:
     """``(updated.kappa,)``: which nodes of ``updated`` (``model``'s first, then new ones) have several children in
     ``updated``'s FSA, one of them a child they lacked in ``model``'s (a new node with several counts)."""
+    after, new = _gained(model, updated)
     k1 = updated.kappa
-    after = fsa.allowed_fsa([nd.id for nd in updated.nodes], updated.edges, updated.start)[:k1].copy()
-    after[np.arange(k1), np.arange(k1)] = False  # staying is no child
-    ids = np.array([nd.id for nd in updated.nodes])
-    old = {(a, b) for a, b in model.edges}
-    return np.array([after[i].sum() >= 2 and any((int(ids[i]), int(j)) not in old for j in ids[after[i]])
-                     for i in range(k1)])
+    return (after[:k1].sum(axis=1) >= 2) & new[:k1].any(axis=1)
 
 
 def refit_gained_choices(model: Model, updated: Model, demos) -> Model:
@@ -374,11 +378,10 @@ def refit_gained_choices(model: Model, updated: Model, demos) -> Model:
     parents = gained_children(model, updated)
     if not parents.any():
         return updated
-    K = updated.kappa
+    K, hyper = updated.kappa, starhmm.hyper_of(updated)
     st = starhmm.fsa_structure(updated)
     steps = starhmm.prepare(updated, demos)
-    paths = starhmm.viterbi(updated.nodes, st, steps,
-                            starhmm.phase_steps(demos, starhmm.hyper_of(updated)["min_phase"]))
+    paths = starhmm.viterbi(updated.nodes, st, steps, starhmm.phase_steps(demos, hyper["min_phase"]))
     if any(not p.size or p[0] < 0 for p, _ in paths):
         return updated
     segs = [(di, v, a, b - 1) for di, (p, _) in enumerate(paths) for v, a, b in fsa.runs(p)]
@@ -387,7 +390,7 @@ def refit_gained_choices(model: Model, updated: Model, demos) -> Model:
     allowed[K] = False
     nodes = init_user.handover_initiations(list(updated.nodes), allowed,
                                            init_user.segment_handovers(segs, demos, updated.features, K),
-                                           starhmm.hyper_of(updated)["l2"])
+                                           hyper["l2"])
     return updated.with_(nodes=tuple(nodes))
 
 
