@@ -330,6 +330,67 @@ def test_the_successor_is_the_child_the_model_most_probably_enters():
         assert [e.end for e in eps] == ["success"] * 3, colour
 
 
+def _sorts(tight: str, start_sort: bool = False) -> Model:
+    """grasp -> sort_red | sort_green -> return (START -> grasp, and -> sort_green when ``start_sort``): the
+    colour in the sorts' initiations; the sort named ``tight`` has the same dynamics as the other with a 1e4
+    times smaller noise on the positions, so it explains any carry better than the other does (by ~18 nats a
+    step); sort_red's controller is slow (gain 0.05: a carry of ~100 steps)."""
+    def sort(i, name, colour, gain):
+        d = dynamics(True)
+        if name == tight:
+            d = Dynamics(d.A, d.B, np.diag(np.r_[np.full(4, 1e-10), np.diag(d.Sigma)[4:]]))
+        w = weights(-1.4, r=2.0 if colour == "red" else -2.0, g=2.0 if colour == "green" else -2.0)
+        return Node(i, name, w, weights(-20.0), d, go_to(bs.BIN_CENTRES[colour], 1.0, gain=gain))
+
+    nodes = (
+        Node(0, "grasp", weights(-5.0), weights(12.0, d_block=-2000.0), dynamics(False),
+             go_to(None, 0.0, follow_block=True)),
+        sort(1, "sort_red", "red", 0.05),
+        sort(2, "sort_green", "green", 0.3),
+        Node(3, "return", weights(5.0), weights(-20.0), dynamics(False), go_to(bs.START_CENTRE, 0.0)),
+    )
+    feats = Features(np.zeros(len(NAMES)), np.ones(len(NAMES)))
+    return Model("sorts", NAMES, bs.ACTION_NAMES, feats, nodes, ((0, 1), (0, 2), (1, 3), (2, 3)),
+                 (0, 2) if start_sort else (0,), rate_hz=bs.RATE_HZ)
+
+
+def test_the_acting_node_is_kept_while_it_explains_its_own_steps():
+    """sort_red carries a red block; sort_green explains every one of those steps better (a tighter noise),
+    so the tracker's probability of sort_red underflows to 0 within the carry, yet sort_red's own emission of
+    each step stays far above the lost threshold. The executor keeps the node it acts with (docs/choices.md
+    36): leaving it whenever the tracker ruled it out (the rule before) handed the red block to sort_green."""
+    from itmcd_cli.model.tracking import Tracker
+
+    m = _sorts(tight="sort_green")
+    ep = execute(m, BlockSortEnv(), "red", [0], lost_threshold=-100.0)[0]
+    assert ep.success and 2 not in ep.phase
+    # the tracker did rule sort_red out during the carry: the rule before would have switched
+    tr = Tracker(m, demonstrated=False)
+    tr.reset()
+    ruled_out = []
+    for t in range(ep.steps):
+        s = ep.states[t]
+        if ep.phase[t] == 1:
+            ruled_out.append(tr.predict(s)[1] == 0.0)
+        tr.update(s, ep.actions[t], ep.states[t + 1])
+    assert any(ruled_out)
+
+
+def test_the_acting_node_is_left_when_it_does_not_explain_its_step():
+    """A green block on the table, and START's choice wrongly favours sort_green (it may start holding
+    the block): its dynamics carry the block with the gripper, the block stays put, and sort_green's own
+    emission of that step is far below the lost threshold, so the executor leaves it for the tracker's most
+    probable phase (grasp) and the episode succeeds; without a threshold it never leaves sort_green."""
+    m = _sorts(tight="none", start_sort=True)
+    nodes = list(m.nodes)
+    nodes[2] = replace(nodes[2], init=weights(3.0, g=2.0))  # START's argmax: sort_green for a green block
+    m = m.with_(nodes=tuple(nodes))
+    ep = execute(m, BlockSortEnv(), "green", [0], lost_threshold=-100.0)[0]
+    assert ep.phase[0] == 2 and 0 in ep.phase and ep.success
+    stuck = execute(m, BlockSortEnv(time_limit_s=20.0), "green", [0])[0]
+    assert not stuck.success and 0 not in stuck.phase
+
+
 def test_goal_regression_rarely_lets_a_chance_column_in():
     """Where a grasp ends is the block's x (4 mm landing noise); next to it, the block's y and three colour
     channels that vary by +-0.05 (one colour). Over 300 draws of 6 segments the partial-F rule (5%,

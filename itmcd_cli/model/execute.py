@@ -9,7 +9,11 @@ Per step t, at state s_t:
    :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t), the model's own probability of
    entering j from here (docs/choices.md 35). A primitive ends when its controller stops (docs/choices.md 19:
    the termination classifiers reach 0.5 several cm before the goal, so they do not time the switch). It is
-   also left when the tracker rules it out (predictive probability 0), for the predictive's argmax;
+   also left, for the predictive's argmax, when it does not explain the step it just took: its own log
+   emission of it below ``lost_threshold`` (docs/choices.md 36). That another node explains the step better
+   is no reason to leave it: the nodes' linear dynamics of the distance channels fit only the regions they
+   were trained in, and the tracker rules out a node whose own controller is acting (probability 0 by
+   underflow) while its emission stays above any threshold;
 2. the acting node's controller (its policy unless it has one of its own) gives a_t = K s_t + k
    (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
    :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change (and, k steps into a
@@ -238,21 +242,22 @@ def lost_calibration(model: Model, demos) -> float:
 def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool = False,
                 lost_threshold: float = -np.inf, tracker: Tracker | None = None,
                 limits: ActionLimits | None = None) -> Episode:
-    """One episode of ``scenario`` from ``env.reset(scenario, seed)`` (see the module docstring)."""
+    """One episode of ``scenario`` from ``env.reset(scenario, seed)`` (see the module docstring).
+    ``lost_threshold`` (nats; -inf: never lost) also decides when the acting node is left unexplained."""
     tracker = tracker or Tracker(model, demonstrated=False)
     tracker.reset()
     rng = np.random.default_rng([seed, 1]) if stochastic else None
     s = np.asarray(env.reset(scenario, seed), float)
     states, actions, phases, filt, best = [s], [], [], [], []
     end, lost_at = "timeout", None
-    i, age = -1, 0
+    i, age, own = -1, 0, np.inf
     for _t in range(env.max_steps):
         pred = tracker.predict(s)
         if not np.isfinite(pred).all():
             end, lost_at = "lost", len(phases)
             break
         was = i
-        if i < 0 or pred[i] == 0.0:
+        if i < 0 or own < lost_threshold:
             i = int(np.argmax(pred))
         elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
             i = successor(model, tracker.filter.W, i, s)
@@ -269,6 +274,7 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         states.append(s1)
         filt.append(step.phase)
         best.append(float(np.max(step.log_emit)))
+        own = float(step.log_emit[i])
         s = s1
         if not np.isfinite(step.loglik):
             end, lost_at = "lost", len(phases) - 1
