@@ -108,8 +108,10 @@ reproduce-rollouts: $(PLOTS)
 # 37000-37019 .. 40000-40019, the same configuration: further samples of it, registered after round 36 was seen
 # and before they were run, each run once); rounds 41-45 (model seeds 41-45, episodes 41000-41019 .. 45000-45019,
 # with docs/choices.md 36: the acting node is left only when its own emission of a step is below the lost
-# threshold), registered together, each run once.
-RROUND ?= 41
+# threshold), registered together, each run once; rounds 46-50 (model seeds 46-50, episodes 46000-46019 ..
+# 50000-50019, the same configuration: further samples of it, registered after 41-45 were seen and before they
+# were run, each run once).
+RROUND ?= 46
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -220,8 +222,9 @@ reproduce-sametask: $(PLOTS)
 # one of several corrective demos takes paying for itself (docs/choices.md 33); round 20 (seeds 200-209, 61-63,
 # 290-299), with every transition several corrective demos learn paying for itself (docs/choices.md 34); round 21
 # (seeds 210-219, 64-66, 300-309), with docs/choices.md 35 (one corrective demo's transitions priced too); round 22
-# (seeds 220-229, 67-69, 310-319), the same selection configuration (36 changes execution only): a further sample.
-ROUND ?= 22
+# (seeds 220-229, 67-69, 310-319), the same selection configuration (36 changes execution only): a further sample;
+# round 23 (seeds 230-239, 70-72, 320-329), the same configuration again, registered after round 22 was seen.
+ROUND ?= 23
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
