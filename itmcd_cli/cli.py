@@ -429,7 +429,8 @@ def rollout_cmd(
                                                "the sets the model was trained on).")] = None,
     lost_margin: Annotated[float, typer.Option("--lost-margin", help="Nats below the worst training step's best "
                                                "node emission (in sample or with its demo left out) at which "
-                                               "a step is 'lost'.")] = api.LOST_MARGIN,
+                                               "a step is 'lost' (and the acting node, whose own emission of "
+                                               "the step is below it, is left).")] = api.LOST_MARGIN,
     raw_actions: Annotated[bool, typer.Option("--raw-actions", metavar="", help="Execute the policy's output "
                                               "as it is (default: clip each action channel to the training "
                                               "demos' range, threshold binary 0/1 channels at 0.5).")] = False,
