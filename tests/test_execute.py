@@ -330,9 +330,9 @@ def test_the_successor_is_the_child_the_model_most_probably_enters():
         assert [e.end for e in eps] == ["success"] * 3, colour
 
 
-def _sorts(tight: str, start_sort: bool = False) -> Model:
+def _sorts(tight: str | None = None, start_sort: bool = False) -> Model:
     """grasp -> sort_red | sort_green -> return (START -> grasp, and -> sort_green when ``start_sort``): the
-    colour in the sorts' initiations; the sort named ``tight`` has the same dynamics as the other with a 1e4
+    colour in the sorts' initiations; the sort named ``tight`` (if any) has the same dynamics as the other with a 1e4
     times smaller noise on the positions, so it explains any carry better than the other does (by ~18 nats a
     step); sort_red's controller is slow (gain 0.05: a carry of ~100 steps)."""
     def sort(i, name, colour, gain):
@@ -381,7 +381,7 @@ def test_the_acting_node_is_left_when_it_does_not_explain_its_step():
     the block): its dynamics carry the block with the gripper, the block stays put, and sort_green's own
     emission of that step is far below the lost threshold, so the executor leaves it for the tracker's most
     probable phase (grasp) and the episode succeeds; without a threshold it never leaves sort_green."""
-    m = _sorts(tight="none", start_sort=True)
+    m = _sorts(start_sort=True)
     nodes = list(m.nodes)
     nodes[2] = replace(nodes[2], init=weights(3.0, g=2.0))  # START's argmax: sort_green for a green block
     m = m.with_(nodes=tuple(nodes))
