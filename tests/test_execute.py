@@ -18,6 +18,7 @@ from itmcd_cli import api
 from itmcd_cli.io.model_file import write_model
 from itmcd_cli.model.execute import execute
 from itmcd_cli.model.task import Dynamics, Features, Model, Node, Policy
+from itmcd_cli.model.tracking import Tracker
 from itmcd_cli.sim import blocksort as bs
 from itmcd_cli.sim.env import BlockSortEnv
 
@@ -307,8 +308,6 @@ def test_the_successor_is_the_child_the_model_most_probably_enters():
     )
     feats = Features(np.zeros(len(NAMES)), np.ones(len(NAMES)))
     m = Model("two", NAMES, bs.ACTION_NAMES, feats, nodes, ((0, 1), (0, 2), (1, 3), (2, 3)), (0,), rate_hz=bs.RATE_HZ)
-    from itmcd_cli.model.tracking import Tracker
-
     W = Tracker(m).filter.W
     for colour, want in (("red", 1), ("blue", 2)):
         env = BlockSortEnv()
@@ -359,8 +358,6 @@ def test_the_acting_node_is_kept_while_it_explains_its_own_steps():
     so the tracker's probability of sort_red underflows to 0 within the carry, yet sort_red's own emission of
     each step stays far above the lost threshold. The executor keeps the node it acts with (docs/choices.md
     36): leaving it whenever the tracker ruled it out (the rule before) handed the red block to sort_green."""
-    from itmcd_cli.model.tracking import Tracker
-
     m = _sorts(tight="sort_green")
     ep = execute(m, BlockSortEnv(), "red", [0], lost_threshold=-100.0)[0]
     assert ep.success and 2 not in ep.phase
