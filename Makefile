@@ -111,8 +111,10 @@ reproduce-rollouts: $(PLOTS)
 # threshold), registered together, each run once; rounds 46-50 (model seeds 46-50, episodes 46000-46019 ..
 # 50000-50019, the same configuration: further samples of it, registered after 41-45 were seen and before they
 # were run, each run once); rounds 51-55 (model seeds 51-55, episodes 51000-51019 .. 55000-55019, the same
-# configuration again, registered after 46-50 were seen and before they were run, each run once).
-RROUND ?= 51
+# configuration again, registered after 46-50 were seen and before they were run, each run once); rounds 56-60
+# (model seeds 56-60, episodes 56000-56019 .. 60000-60019, the same configuration again, registered after 51-55
+# and the probes after them were seen and before they were run, each run once).
+RROUND ?= 56
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -225,8 +227,9 @@ reproduce-sametask: $(PLOTS)
 # (seeds 210-219, 64-66, 300-309), with docs/choices.md 35 (one corrective demo's transitions priced too); round 22
 # (seeds 220-229, 67-69, 310-319), the same selection configuration (36 changes execution only): a further sample;
 # round 23 (seeds 230-239, 70-72, 320-329), the same configuration again, registered after round 22 was seen;
-# round 24 (seeds 240-249, 73-75, 330-339), the same configuration again, registered after round 23 was seen.
-ROUND ?= 24
+# round 24 (seeds 240-249, 73-75, 330-339), the same configuration again, registered after round 23 was seen;
+# round 25 (seeds 250-259, 76-78, 340-349), the same configuration again, registered after round 24 was seen.
+ROUND ?= 25
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
