@@ -110,10 +110,8 @@ reproduce-rollouts: $(PLOTS)
 # with docs/choices.md 36: the acting node is left only when its own emission of a step is below the lost
 # threshold), registered together, each run once; rounds 46-50 (model seeds 46-50, episodes 46000-46019 ..
 # 50000-50019, the same configuration: further samples of it, registered after 41-45 were seen and before they
-# were run, each run once); rounds 51-55 (model seeds 51-55, episodes 51000-51019 .. 55000-55019, the same
-# configuration again, registered after 46-50 were seen and before they were run, each run once); rounds 56-60
-# (model seeds 56-60, episodes 56000-56019 .. 60000-60019, the same configuration again, registered after 51-55
-# and the probes after them were seen and before they were run, each run once).
+# were run, each run once); rounds 51-55 and 56-60 (model seeds 51-60, episodes 51000-51019 .. 60000-60019), the
+# same configuration again, each five registered after the five before were seen and before they were run.
 RROUND ?= 56
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
@@ -226,9 +224,8 @@ reproduce-sametask: $(PLOTS)
 # 290-299), with every transition several corrective demos learn paying for itself (docs/choices.md 34); round 21
 # (seeds 210-219, 64-66, 300-309), with docs/choices.md 35 (one corrective demo's transitions priced too); round 22
 # (seeds 220-229, 67-69, 310-319), the same selection configuration (36 changes execution only): a further sample;
-# round 23 (seeds 230-239, 70-72, 320-329), the same configuration again, registered after round 22 was seen;
-# round 24 (seeds 240-249, 73-75, 330-339), the same configuration again, registered after round 23 was seen;
-# round 25 (seeds 250-259, 76-78, 340-349), the same configuration again, registered after round 24 was seen.
+# rounds 23, 24, 25 (seeds 230-259, 70-78, 320-349, ten / three / ten a round), the same configuration again,
+# each registered after the round before was seen.
 ROUND ?= 25
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
