@@ -431,6 +431,7 @@ def select(demos: PathLike, *, out: PathLike, candidates: PathLike | None = None
         selection.write_selection(tmp, table, all_models, criterion)
         (tmp / "provenance.json").write_text(json.dumps(prov, indent=2) + "\n")
     chosen, margin, runner = table.decision(criterion)
+    notes += selection.extrapolation_lines(table, chosen)
     return SelectResult(Path(out), criterion, chosen, margin, runner, table, all_models, tables, notes)
 
 

@@ -25,6 +25,8 @@ def model_to_dict(model: Model) -> dict:
         dyn = {"A": _arr(nd.dynamics.A), "B": _arr(nd.dynamics.B), "Sigma": _arr(nd.dynamics.Sigma)}
         if nd.dynamics.c is not None:
             dyn["c"] = _arr(nd.dynamics.c)
+        if nd.dynamics.V is not None:
+            dyn["V"] = _arr(nd.dynamics.V)
         entry = {"id": int(nd.id), "name": nd.name, "init": _arr(nd.init), "term": _arr(nd.term), "dynamics": dyn}
         for key in ("policy", "controller"):
             pol = getattr(nd, key)
@@ -112,6 +114,7 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
             B=_matrix(dd, "B", (n, m), where, dfld),
             Sigma=_covariance(dd, "Sigma", n, where, dfld),
             c=_matrix(dd, "c", (n,), where, dfld) if "c" in dd else None,
+            V=_covariance(dd, "V", n + m + ("c" in dd), where, dfld) if "V" in dd else None,
         )
         pols = {}
         for key in ("policy", "controller"):

@@ -99,6 +99,14 @@ def _grams(Z: np.ndarray, w: np.ndarray) -> np.ndarray:
     return M
 
 
+def _penalised_gram(M: np.ndarray, reg: np.ndarray, lam: float, n_pen: int) -> np.ndarray:
+    """The regressors ``reg``'s block of the Gram matrix ``M``, with ``lam`` added to the first ``n_pen``
+    diagonal entries (the penalised ones; the rest are intercepts): a new array."""
+    G = M[np.ix_(reg, reg)]
+    G[np.arange(n_pen), np.arange(n_pen)] += lam
+    return G
+
+
 def _ridge_from_gram(M: np.ndarray, reg: np.ndarray, tgt: np.ndarray, weight: float, lam: float,
                      n_pen: int) -> tuple[np.ndarray, np.ndarray]:
     """Weighted ridge regression from the Gram matrix ``M (q, q)`` of [regressors, targets] (weights summing
@@ -109,12 +117,18 @@ def _ridge_from_gram(M: np.ndarray, reg: np.ndarray, tgt: np.ndarray, weight: fl
     Returns ``C (p, len(tgt))`` and the unconstrained optimum of Sigma, (weighted residual scatter +
     lam C_pen^T C_pen) / weight = (Y^T W Y - C^T X^T W Y) / weight (as G C = X^T W Y, G = X^T W X + lam).
     """
-    G = M[np.ix_(reg, reg)]
-    G[np.arange(n_pen), np.arange(n_pen)] += lam
+    G = _penalised_gram(M, reg, lam, n_pen)
     b = M[np.ix_(reg, tgt)]
     C = np.linalg.solve(G, b)
     Sig = (M[np.ix_(tgt, tgt)] - b.T @ C) / weight
     return C, (Sig + Sig.T) / 2
+
+
+def _raw_inverse_gram(M: np.ndarray, reg: np.ndarray, lam: float, n_pen: int, sc: np.ndarray) -> np.ndarray:
+    """(G + lam I_pen)^-1 of the standardised regressors ``reg`` of the Gram matrix ``M``, rescaled to the raw
+    regressors (divided by ``sc (p,)``, their scales, on both sides): :attr:`Dynamics.V`."""
+    V = np.linalg.inv(_penalised_gram(M, reg, lam, n_pen)) / np.outer(sc, sc)
+    return (V + V.T) / 2
 
 
 def fit_dynamics_nodes(
@@ -148,9 +162,10 @@ def fit_dynamics_nodes(
             dyns.append(None)
         else:
             C, Sig = _ridge_from_gram(M[k], reg_dyn, inc, W, lam, n + m)
-            coef = C / np.r_[cs, 1.0][: len(reg_dyn), None]
+            sc = np.r_[cs, 1.0][: len(reg_dyn)]
+            coef = C / sc[:, None]
             dyns.append(Dynamics(np.eye(n) + coef[:n].T, coef[n:n + m].T, floor_covariance(Sig, floor),
-                                 coef[-1] if offset else None))
+                                 coef[-1] if offset else None, _raw_inverse_gram(M[k], reg_dyn, lam, n + m, sc)))
         if action_floor is None or W < n + 2 or m == 0:
             pols.append(None)
         else:

@@ -172,6 +172,21 @@ def score(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -
     return [kernels.log_likelihood_and_viterbi(*phase_inputs(nodes, st), allowed, pi) for st in steps]
 
 
+def extrapolated(nodes: Sequence[Node], st: Steps, path: np.ndarray) -> dict[int, int] | None:
+    """Steps of the phase ``path (N,)`` (phase indices; -1: none) on which the phase's dynamics extrapolate
+    (:meth:`Dynamics.leverage` > 1), per phase index with any; None when no phase on the path has ``V``."""
+    out: dict[int, int] = {}
+    seen = False
+    for i in np.unique(path[path >= 0]):
+        on = path == i
+        h = nodes[i].dynamics.leverage(st.S[on], st.A[on])
+        if h is not None:
+            seen = True
+            if (c := int(np.count_nonzero(h > 1.0))):
+                out[int(i)] = c
+    return out if seen else None
+
+
 def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
             min_steps: Sequence[int] | None = None) -> list[tuple[np.ndarray, float]]:
     """Most probable phase path (N,) (phase indices) and its joint log-probability, per demo.

@@ -110,6 +110,13 @@ def label_agreement(path: list[int], labels: np.ndarray, label_names: tuple[str,
     return LabelAgreement(accuracy, matching, errors)
 
 
+def extrapolation_words(ext: dict, n: int) -> str:
+    """``ext`` (:meth:`ModelScore.extrapolation`) of a path of ``n`` steps, in words."""
+    nodes = ", ".join(f"{k} {v}" for k, v in sorted(ext["nodes"].items(), key=lambda kv: -kv[1]))
+    return (f"extrapolates on {ext['steps']} of {n} steps ({100 * ext['share']:.0f}%; leverage > 1, outside what "
+            f"the node was fitted on): {nodes}")
+
+
 @dataclass(frozen=True)
 class DemoScore:
     id: str
@@ -117,6 +124,11 @@ class DemoScore:
     viterbi_loglik: float  # joint log-probability of the Viterbi path
     path: list[int]        # node ids, one per transition (N = T - 1)
     labels: LabelAgreement | None = None
+    extrapolated: dict[int, int] | None = None  # node id -> path steps with leverage > 1 (None: no node has V)
+
+    @property
+    def extrapolated_steps(self) -> int:
+        return sum(self.extrapolated.values()) if self.extrapolated else 0
 
 
 @dataclass(frozen=True)
@@ -138,6 +150,11 @@ class ModelScore:
         """``reach×44 push×42 retract×65``: the path as runs of node names (ids when unnamed)."""
         return " ".join(f"{self.node_names.get(v, v)}×{b - a}" for v, a, b in fsa.runs(path))
 
+    def extrapolation(self, d: DemoScore) -> dict:
+        """``{"steps", "share", "nodes": {name: steps}}``: the path steps of ``d`` whose node extrapolates."""
+        return {"steps": d.extrapolated_steps, "share": d.extrapolated_steps / max(len(d.path), 1),
+                "nodes": {str(self.node_names.get(i, i)): c for i, c in (d.extrapolated or {}).items()}}
+
     def to_json(self) -> dict:
         out = []
         for d in self.demos:
@@ -146,6 +163,8 @@ class ModelScore:
                                   for v, a, b in fsa.runs(d.path)]}
             if d.labels is not None:
                 entry["labels"] = d.labels.to_json()
+            if d.extrapolated is not None:
+                entry["extrapolated"] = self.extrapolation(d)
             out.append(entry)
         return {"k": self.k, "demos": out}
 
@@ -162,6 +181,8 @@ class ModelScore:
                 match = ", ".join(f"{self.node_names.get(k, k)}={v}" for k, v in d.labels.matching.items())
                 lines.append(f"{'':<24} labels: {100 * d.labels.accuracy:.1f}% of labelled steps agree ({match}); "
                              + bound)
+            if d.extrapolated_steps:
+                lines.append(f"{'':<24} {extrapolation_words(self.extrapolation(d), len(d.path))}")
         total = self.viterbi_loglik
         lines.append(f"{'total':<24} {self.n_steps:>11} {'':>14} {total:>14.2f} {aic(total, self.k):>14.2f}")
         return "\n".join(lines)
@@ -175,10 +196,12 @@ def score_model(model: Model, ds, *, model_path: str = "", demos_path: str = "")
     steps = starhmm.at_own_pace(model, starhmm.prepare(model, ds.demos, scoring=True))
     ids = np.array([nd.id for nd in model.nodes])
     demos = []
-    for d, (ll, path, vll) in zip(ds.demos, starhmm.score(model.nodes, structure, steps), strict=True):
+    for d, st, (ll, path, vll) in zip(ds.demos, steps, starhmm.score(model.nodes, structure, steps), strict=True):
         path_ids = np.where(path >= 0, ids[np.clip(path, 0, None)], -1).tolist()
         agree = None
         if d.labels is not None and ds.label_names and path_ids and path_ids[0] >= 0:
             agree = label_agreement(path_ids, d.labels, ds.label_names)
-        demos.append(DemoScore(d.id, float(ll), float(vll), path_ids, agree))
+        ext = starhmm.extrapolated(model.nodes, st, path)
+        ext = None if ext is None else {int(ids[i]): c for i, c in ext.items()}
+        demos.append(DemoScore(d.id, float(ll), float(vll), path_ids, agree, ext))
     return ModelScore(model.name, n_params(model), demos, {nd.id: nd.name for nd in model.nodes})

@@ -40,6 +40,13 @@ class Table:
     k_refit: dict[str, float] | None = None  # parameters refitted on the evaluated demos (penalty "refit")
     k_new: dict[str, int] | None = None  # parameters of the nodes a correction added (part of k)
     refit_shares: dict[str, tuple] | None = None  # (k_i, share_i) of the refitted nodes (penalty "laplace")
+    extrapolated: dict[str, dict[str, dict]] | None = None  # model -> demo -> ModelScore.extrapolation, when any
+
+    def extrapolating(self, model: str) -> list[tuple[str, dict]]:
+        """(demo, extrapolation) of each demo on which ``model``'s path extrapolates on at least
+        ``EXTRAPOLATION_SHARE`` of its steps."""
+        per_demo = (self.extrapolated or {}).get(model, {})
+        return [(d, e) for d, e in per_demo.items() if e["share"] >= EXTRAPOLATION_SHARE]
 
     def k_eff(self, model: str) -> float:
         """The k AIC and BIC use: eq. 12's k, plus the refitted parameters under "refit" and "laplace"."""
@@ -110,17 +117,18 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
         raise ItmcdError(f"models {a!r} ({kinds[a]}) and {b!r} ({kinds[b]}) use different likelihoods: their scores "
                          "are not comparable (the joint one also scores the actions)", where="--model",
                          field="$.hyper.likelihood")
-    loglik, k = {}, {}
+    loglik, k, ext = {}, {}, {}
     for m in models:
         sc = scoring.score_model(m, ds)
         loglik[m.name] = {d.id: d.viterbi_loglik for d in sc.demos}
         k[m.name] = sc.k
+        ext[m.name] = {d.id: sc.extrapolation(d) for d in sc.demos if d.extrapolated_steps}
     refit = penalty in ("refit", "laplace")
     k_refit = {m.name: scoring.refit_params(m, ds.sha256) for m in models} if refit else None
     shares = {m.name: scoring.refit_shares(m, ds.sha256) for m in models} if penalty == "laplace" else None
     k_new = {m.name: scoring.new_params(m, ds.sha256) for m in models}
     return Table(names, [d.id for d in ds.demos], k, loglik, {d.id: d.steps - 1 for d in ds.demos}, k_refit, k_new,
-                 shares)
+                 shares, {m: e for m, e in ext.items() if e} or None)
 
 
 def score_tables(models: list[Model], ds, demos_where: str) -> dict[str, Table]:
@@ -208,6 +216,7 @@ def _fmt_csv(x: float) -> str:
 
 
 NEAR_TIE = 10.0  # a margin below this (score units, 2 x nats) is flagged: the runner-up is not clearly worse
+EXTRAPOLATION_SHARE = 0.1  # a path extrapolating on this share of a demo's steps is flagged (docs/choices.md 37)
 
 
 def describe(model: Model, base: Model | None) -> str:
@@ -261,7 +270,15 @@ def report(table: Table, criterion: str, models: list[Model] | None = None) -> d
         base = next((m for m in models if m.name == NO_UPDATE), None)
         out["changes"] = {m.name: describe(m, base) for m in models}
         out["identical_fsas"] = identical_fsas(models)
+    if table.extrapolated:
+        out["extrapolated"] = table.extrapolated
     return out
+
+
+def extrapolation_lines(table: Table, model: str) -> list[str]:
+    """One line per demo on which ``model``'s path extrapolates (:meth:`Table.extrapolating`)."""
+    return [f"{model} on {d}: {scoring.extrapolation_words(e, table.steps[d])}; a decision resting on it is "
+            "an extrapolation" for d, e in table.extrapolating(model)]
 
 
 def decision_lines(table: Table, criterion: str, models: list[Model] | None = None) -> list[str]:
@@ -285,6 +302,8 @@ def decision_lines(table: Table, criterion: str, models: list[Model] | None = No
                            "not clearly worse)")
             for group in rep.get("identical_fsas", []):
                 out.append(f"  identical FSAs: {' = '.join(group)}")
+            for m in (sel, runner):
+                out += [f"  {line}" for line in (extrapolation_lines(table, m) if m else [])]
     return out
 
 
