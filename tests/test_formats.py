@@ -32,6 +32,8 @@ def rich_model():
     nodes = list(m.nodes)
     nodes[1] = replace(nodes[1], dynamics=replace(nodes[1].dynamics, c=np.array([1 / 3, -2e-17])),
                        init=nodes[1].init + rng.normal(size=3) * 1e-7)
+    G = rng.normal(size=(5, 5))
+    nodes[1] = replace(nodes[1], dynamics=replace(nodes[1].dynamics, V=G @ G.T / 7 + np.eye(5) * 1e-9))
     m = m.with_(nodes=tuple(nodes), trained_on=({"path": "demos", "sha256": "ab" * 32},),
                 provenance={"tool": "itmcd", "seed": 7},
                 refit={"demos": {"path": "corr", "sha256": "cd" * 32}, "share": {0: 0.25, 1: 1 / 3}, "new": [2]})
@@ -51,6 +53,8 @@ def test_model_round_trip_byte_identical(tmp_path):
     # and the values survive exactly
     assert m2.nodes[1].dynamics.c is not None and m2.nodes[0].dynamics.c is None
     np.testing.assert_array_equal(m2.nodes[1].dynamics.c, m.nodes[1].dynamics.c)
+    assert m2.nodes[0].dynamics.V is None
+    np.testing.assert_array_equal(m2.nodes[1].dynamics.V, m.nodes[1].dynamics.V)
     np.testing.assert_array_equal(m2.nodes[1].init, m.nodes[1].init)
     np.testing.assert_array_equal(m2.gmm.covariances, m.gmm.covariances)
     np.testing.assert_array_equal(m2.nodes[2].policy.k, m.nodes[2].policy.k)
@@ -170,6 +174,25 @@ def test_error_wrong_shape_B(tmp_path):
     doc = model_doc()
     doc["nodes"][0]["dynamics"]["B"] = [[1.0], [0.0]]
     assert_names(error_of(tmp_path, doc), tmp_path, "$.nodes[0].dynamics.B")
+
+
+def test_error_dynamics_v_shape_and_definiteness(tmp_path):
+    """V is (n + m (+ 1 with c))^2: 4 x 4 for the example's nodes (n = m = 2, no c), and positive definite."""
+    doc = model_doc()
+    doc["nodes"][1]["dynamics"]["V"] = np.eye(5).tolist()
+    msg = error_of(tmp_path, doc)
+    assert_names(msg, tmp_path, "$.nodes[1].dynamics.V")
+    assert "4x4" in msg
+    doc["nodes"][1]["dynamics"]["V"] = (-np.eye(4)).tolist()
+    assert_names(error_of(tmp_path, doc), tmp_path, "$.nodes[1].dynamics.V")
+    doc["nodes"][1]["dynamics"]["V"] = np.eye(4).tolist()
+    assert read_model_doc(tmp_path, doc).nodes[1].dynamics.V.shape == (4, 4)
+
+
+def read_model_doc(tmp_path, doc):
+    p = tmp_path / "good.yaml"
+    p.write_text(dump_yaml(doc))
+    return read_model(p)
 
 
 def test_error_non_pd_sigma(tmp_path):

@@ -216,7 +216,7 @@ def _fmt_csv(x: float) -> str:
 
 
 NEAR_TIE = 10.0  # a margin below this (score units, 2 x nats) is flagged: the runner-up is not clearly worse
-EXTRAPOLATION_SHARE = 0.1  # a path extrapolating on this share of a demo's steps is flagged (docs/choices.md 37)
+EXTRAPOLATION_SHARE = 0.15  # a path extrapolating on this share of a demo's steps is flagged (docs/choices.md 37)
 
 
 def describe(model: Model, base: Model | None) -> str:
