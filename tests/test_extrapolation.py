@@ -118,7 +118,10 @@ def test_select_reports_and_warns_when_the_chosen_model_extrapolates():
     assert demo == "moved" and ext["share"] >= selection.EXTRAPOLATION_SHARE
     lines = selection.decision_lines(far, "aic", models)
     assert any(line.strip().startswith(f"{chosen} on moved: extrapolates on") for line in lines)
-    assert selection.report(far, "aic", models)["extrapolated"][chosen]["moved"] == ext
+    rep = selection.report(far, "aic", models)
+    assert rep["extrapolated"][chosen]["moved"] == ext and rep["extrapolating"][chosen] == ["moved"]
+    assert "extrapolating" not in selection.report(near, "aic", models) or not selection.report(
+        near, "aic", models)["extrapolating"].get(near.decision("aic")[0])
 
 
 def test_the_select_command_warns_on_stderr_and_writes_it_to_the_report(tmp_path):

@@ -10,10 +10,12 @@ def _doc(fig6_hits: int, pour_correct: int, no_growth: int, added: int) -> dict:
             "registered": {"data": fresh.FRESH, "targets": fresh.TARGETS},
             "fig6": {"seeds": fresh.FRESH["fig6_seeds"], "decisions": 60, "as_paper": fig6_hits,
                      "misses": [{"seed": 12, "decision": "edge_addition:blue_from_table", "paper": "RB", "got": "other",
-                                 "selected": "edge", "runner_up": "mod", "margin": 3.0, "within_reach": []},
+                                 "selected": "edge", "runner_up": "mod", "margin": 3.0, "within_reach": [],
+                                 "flagged": True},
                                 {"seed": 13, "decision": "node_modification:left_model_right_demo", "paper": "LR",
                                  "got": "L/R", "selected": "add1", "runner_up": "mod", "margin": 4.0,
-                                 "within_reach": ["mod", "mod+edge"]}]},
+                                 "within_reach": ["mod", "mod+edge"]}],
+                     "flagged": {"misses": 1, "hits": 3}},
             "pouring": {"4": {"correct": pour_correct, "partial": 25 - pour_correct, "incorrect": 0,
                               "misses": [{"dataset": "i0-c1", "class": "partial", "correct_candidates": ["add2"]},
                                          {"dataset": "i1-c0", "class": "incorrect", "correct_candidates": []}]}},
@@ -37,8 +39,10 @@ def test_table_names_every_result_and_miss():
     assert f"| Fig. 6, seeds {first}-{last} | 50/60 as in the paper | >= 57/60 | no |" in md
     assert "| pouring, data seed 4 | 20 / 5 / 0" in md
     assert "i0-c1 (partial; add2), i1-c0 (incorrect; none)" in md  # which misses a correct candidate could have avoided
-    assert "seed 12 edge_addition:blue_from_table: other" in md and "over mod; within reach: none)" in md
+    assert "seed 12 edge_addition:blue_from_table: other" in md and "over mod; within reach: none;" in md
     assert "over mod; within reach: mod, mod+edge)" in md and "1 of 2 have none" in md
+    assert "within reach: none; flagged: extrapolates)" in md
+    assert "flags as extrapolating: 1 of 2 misses, 3 of 50 decisions as in the paper" in md
     assert "| same task, another operator: no growth | 7/10 | >= 90% | no |" in md
     assert "| new sub-task: a node added | 10/10 | >= 90% | yes |" in md
     assert "lift segmentation | aligned" in md

@@ -53,3 +53,13 @@ def test_small_experiments_reproduce_fig6(tmp_path):
         assert sorted(m["name"] for m in report["models"]) == ["R", "RG", "RGB"]
     md = (out / "edge_addition" / "scores.md").read_text()
     assert "no-update" in md and "**" in md
+    # the record of which decisions select flagged as extrapolating agrees with the reports; R, which has no
+    # green primitive, explains the green demo with nodes away from their data (sort_red never saw green)
+    summary = json.loads((out / "summary_seed0.json").read_text())
+    for exp in PAPER:
+        for key in PAPER[exp]:
+            report = json.loads((out / exp / key / "report.json").read_text())
+            m = summary["margins"][key]["mixed"]
+            assert m["flagged"] == bool((report.get("extrapolating") or {}).get(m["selected"]))
+    green = json.loads((out / "node_addition" / "green" / "report.json").read_text())
+    assert green["extrapolated"]["R"] and all(e["share"] > 0.05 for e in green["extrapolated"]["R"].values())

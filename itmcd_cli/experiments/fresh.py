@@ -56,19 +56,21 @@ POUR_FLAGS = ["--max-new", "2", "--hyper", "tol=1e-4", "--seed", "0"]
 def fig6(data: dict, work: Path, jobs: int) -> dict:
     seeds.main(["--seeds", *map(str, data["fig6_seeds"]), "--out", str(work / "fig6"), "--jobs", str(jobs)])
     runs = json.loads((work / "fig6" / "runs.json").read_text())
-    misses, hits = [], 0
+    misses, hits, hits_flagged = [], 0, 0
     for r in runs:
         for exp, key in seeds.DECISIONS:
             got, want = r["fig6"][exp][key], seeds.PAPER[exp][key]
             m = r["margins"][key][r["criterion"]]
             if got == want:
                 hits += 1
+                hits_flagged += bool(m.get("flagged"))
             else:
                 misses.append({"seed": r["seed"], "decision": f"{exp}:{key}", "paper": want, "got": got,
                                "selected": m["selected"], "runner_up": m["runner_up"], "margin": m["margin"],
-                               "within_reach": within_reach(r, exp, key)})
+                               "within_reach": within_reach(r, exp, key), "flagged": bool(m.get("flagged"))})
     return {"seeds": data["fig6_seeds"], "decisions": len(runs) * len(seeds.DECISIONS), "as_paper": hits,
-            "misses": misses, "seconds": [r["seconds"] for r in runs]}
+            "misses": misses, "flagged": {"misses": sum(m["flagged"] for m in misses), "hits": hits_flagged},
+            "seconds": [r["seconds"] for r in runs]}
 
 
 def within_reach(run: dict, exp: str, key: str) -> list[str]:
@@ -157,8 +159,12 @@ def markdown(doc: dict) -> str:
                   f"candidate set's, not the selection's: {sum(1 for m in ms if not m['within_reach'])} of {len(ms)} "
                   "have none):", ""]
         lines += [f"- seed {m['seed']} {m['decision']}: {m['got']} (paper {m['paper']}; selected {m['selected']}, "
-                  f"margin {m['margin']} over {m['runner_up']}; within reach: {', '.join(m['within_reach']) or 'none'})"
-                  for m in ms]
+                  f"margin {m['margin']} over {m['runner_up']}; within reach: {', '.join(m['within_reach']) or 'none'}"
+                  f"{'; flagged: extrapolates' if m.get('flagged') else ''})" for m in ms]
+    if "flagged" in doc.get("fig6", {}):
+        f = doc["fig6"]
+        lines.append(f"\nFig. 6 decisions `select` flags as extrapolating: {f['flagged']['misses']} of "
+                     f"{len(f['misses'])} misses, {f['flagged']['hits']} of {f['as_paper']} decisions as in the paper")
     for s, r in doc.get("pouring", {}).items():
         if r["misses"]:
             lines.append(f"\npouring seed {s} misses (correct candidates; none: no candidate was): " + ", ".join(

@@ -259,7 +259,8 @@ def identical_fsas(models: list[Model]) -> list[list[str]]:
 def report(table: Table, criterion: str, models: list[Model] | None = None) -> dict:
     """The object of DESIGN §2 (``loglik`` summed over demos; ``score`` the criterion's value, which under
     ``--penalty refit`` uses k + k_refit; k_refit itself is in scores.csv), plus the decision's diagnostics:
-    margin, runner-up, near tie, each model's change in words and groups of identical FSAs."""
+    margin, runner-up, near tie, each model's change in words, groups of identical FSAs, and the steps each
+    model's paths extrapolate on (``extrapolated``) with the demos that makes a warning (``extrapolating``)."""
     selected, margin, runner = table.decision(criterion)
     out = {"criterion": criterion, "selected": selected,
            "models": [{"name": m, "k": table.k[m], "loglik": table.total(m), "score": table.score(m, criterion)}
@@ -272,6 +273,8 @@ def report(table: Table, criterion: str, models: list[Model] | None = None) -> d
         out["identical_fsas"] = identical_fsas(models)
     if table.extrapolated:
         out["extrapolated"] = table.extrapolated
+        out["extrapolating"] = {m: [d for d, _ in table.extrapolating(m)] for m in table.models
+                                if table.extrapolating(m)}
     return out
 
 
