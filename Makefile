@@ -111,8 +111,10 @@ reproduce-rollouts: $(PLOTS)
 # threshold), registered together, each run once; rounds 46-50 (model seeds 46-50, episodes 46000-46019 ..
 # 50000-50019, the same configuration: further samples of it, registered after 41-45 were seen and before they
 # were run, each run once); rounds 51-55 and 56-60 (model seeds 51-60, episodes 51000-51019 .. 60000-60019), the
-# same configuration again, each five registered after the five before were seen and before they were run.
-RROUND ?= 56
+# same configuration again, each five registered after the five before were seen and before they were run;
+# rounds 61-65 (model seeds 61-65, episodes 61000-61019 .. 65000-65019), the same again (the fits' V, choice 37,
+# changes no execution), registered together, each run once.
+RROUND ?= 61
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -225,8 +227,10 @@ reproduce-sametask: $(PLOTS)
 # (seeds 210-219, 64-66, 300-309), with docs/choices.md 35 (one corrective demo's transitions priced too); round 22
 # (seeds 220-229, 67-69, 310-319), the same selection configuration (36 changes execution only): a further sample;
 # rounds 23, 24, 25 (seeds 230-259, 70-78, 320-349, ten / three / ten a round), the same configuration again,
-# each registered after the round before was seen.
-ROUND ?= 25
+# each registered after the round before was seen; round 26 (seeds 260-269, 79-81, 350-359), the same
+# selection configuration with select's extrapolation warning (docs/choices.md 37: no score changes), registered
+# to count, on fresh data, the misses and hits it flags (threshold 0.15, chosen on spent seeds 170-189).
+ROUND ?= 26
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
