@@ -95,7 +95,7 @@ class Dynamics:
         if self.V is None:
             return None
         X = np.hstack([states, actions] + ([np.ones((len(states), 1))] if self.c is not None else []))
-        return np.einsum("tp,pq,tq->t", X, self.V, X)
+        return ((X @ self.V) * X).sum(axis=1)
 
     @property
     def n_params(self) -> int:
