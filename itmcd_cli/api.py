@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -576,10 +577,11 @@ class TrackResult:
     def rows(self):
         """One dict per step: demo, t (step index), time (s, of s_t), phase (node id), name, p (its filtered
         probability), predicted (node id of the predictive argmax), filtered / predicted / term (per node,
-        node order), loglik (log p(step | past))."""
+        node order), loglik (log p(step | past)), leverage (of the step under the phase's dynamics: > 1, the
+        node extrapolates; None without the fit's V)."""
         ids = [nd.id for nd in self.model.nodes]
         names = [nd.name for nd in self.model.nodes]
-        for demo, tr in zip(self.demos, self.tracks, strict=True):
+        for demo, tr, h in zip(self.demos, self.tracks, self.leverage, strict=True):
             for t in range(tr.phase.shape[0]):
                 ph = int(tr.phase[t])
                 yield {"demo": demo.id, "t": t, "time": float(demo.t[t]),
@@ -588,7 +590,17 @@ class TrackResult:
                        "predicted": ids[int(np.nanargmax(tr.predicted[t]))] if ph >= 0 else None,
                        "filtered": [float(x) for x in tr.filtered[t]],
                        "predicted_p": [float(x) for x in tr.predicted[t]],
-                       "term": [float(x) for x in tr.term[t]], "loglik": float(tr.loglik[t])}
+                       "term": [float(x) for x in tr.term[t]], "loglik": float(tr.loglik[t]),
+                       "leverage": None if np.isnan(h[t]) else float(h[t])}
+
+    @cached_property
+    def leverage(self) -> list[np.ndarray]:
+        """Per demo, each step's leverage under its filtered phase's dynamics, (N,), NaN where unknown
+        (:func:`itmcd_cli.model.starhmm.path_leverage`)."""
+        from itmcd_cli.model.starhmm import path_leverage
+
+        return [path_leverage(self.model.nodes, d.states[:-1], d.actions[:-1], tr.phase)
+                for d, tr in zip(self.demos, self.tracks, strict=True)]
 
     def lines(self) -> list[str]:
         from itmcd_cli.model.starhmm import hyper_of
@@ -604,10 +616,13 @@ class TrackResult:
                 continue
             i = names.index(r["name"])
             pred = names[[nd.id for nd in self.model.nodes].index(r["predicted"])]
+            far = "  extrapolating" if r["leverage"] is not None and r["leverage"] > 1.0 else ""
             out.append(f"{r['demo']} {r['t']:>5} {r['time']:8.2f}s  {r['name']:<12} p {r['p']:.3f}  "
-                       f"predicted {pred:<12} term {r['term'][i]:.3f}  loglik {r['loglik']:9.2f}")
-        for demo, agree in zip(self.demos, self.viterbi_agreement, strict=True):
-            out.append(f"{demo.id}: filtered phase = offline Viterbi on {100 * agree:.1f}% of steps")
+                       f"predicted {pred:<12} term {r['term'][i]:.3f}  loglik {r['loglik']:9.2f}{far}")
+        for demo, agree, h in zip(self.demos, self.viterbi_agreement, self.leverage, strict=True):
+            far = "" if np.isnan(h).all() else (f"; the phase's node extrapolates (leverage > 1) on "
+                                                f"{100 * np.mean(h > 1.0):.1f}%")
+            out.append(f"{demo.id}: filtered phase = offline Viterbi on {100 * agree:.1f}% of steps{far}")
         return out
 
 

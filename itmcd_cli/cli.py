@@ -393,14 +393,15 @@ def track_cmd(
     mapping: Annotated[Path | None, typer.Option("--mapping", help="Mapping YAML for a recording.")] = None,
     json_out: Annotated[bool, typer.Option("--json", metavar="", help="One JSON object per step (JSON lines): "
                                            "phase, filtered and predictive probabilities, termination "
-                                           "probabilities, loglik.")] = False,
+                                           "probabilities, loglik, leverage.")] = False,
 ) -> None:
     """Replay demos through the online phase tracker: one line per step with the most probable phase given the
     data up to that step (the forward pass's filtered probability of the emission `score` uses, the policy
     density too under score_policy; for a model with min_phase, over the paths whose phases last that long, as
     its segmentation), the phase predicted before the step's action, the
-    current phase's termination probability and the step's log-likelihood; then, per demo, how often the
-    filtered phase agrees with the offline Viterbi path (the same min_phase).
+    current phase's termination probability and the step's log-likelihood (marked `extrapolating` where the
+    step's leverage under that phase's dynamics exceeds 1: outside what the node was fitted on); then, per demo,
+    how often the filtered phase agrees with the offline Viterbi path (the same min_phase).
 
     Example: itmcd track --model out/R/model.yaml data/sample/mcap/red_000.mcap --mapping data/sample/mcap/mapping.yaml
     """

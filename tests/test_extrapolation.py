@@ -148,3 +148,27 @@ def test_the_select_command_warns_on_stderr_and_writes_it_to_the_report(tmp_path
         else:
             assert len(warned) == 1 and warned[0].startswith(f"itmcd: warning: {rep['selected']} on moved:")
             assert rep["extrapolated"][rep["selected"]]["moved"]["share"] >= 0.9
+
+
+def test_track_marks_the_steps_whose_phase_extrapolates(tmp_path):
+    from cli_helpers import write_set
+
+    from itmcd_cli import api
+
+    model = _fitted_chain()
+    (own,), _ = example_demos(1, np.random.default_rng(42), ids="own{i}")
+    moved = Demo("moved", own.t, own.states + [6.0, -4.0], own.actions)
+    write_set(tmp_path / "demos", _demoset(model, [own, moved]))
+    res = api.track(model, tmp_path / "demos")
+    rows = list(res.rows())
+    lev = {d: np.array([r["leverage"] for r in rows if r["demo"] == d and r["leverage"] is not None])
+           for d in ("own0", "moved")}
+    assert np.mean(lev["own0"] > 1.0) <= 0.05 and np.mean(lev["moved"] > 1.0) >= 0.9
+    # the leverage a row reports is the one of its own phase's node at that step
+    r = next(r for r in rows if r["demo"] == "moved" and r["phase"] is not None)
+    nd = next(nd for nd in model.nodes if nd.id == r["phase"])
+    assert r["leverage"] == pytest.approx(nd.dynamics.leverage(moved.states[:1], moved.actions[:1])[0], rel=1e-12)
+    summary = [line for line in res.lines() if line.startswith("moved:")]
+    assert len(summary) == 1 and "extrapolates (leverage > 1) on" in summary[0]
+    assert any(line.startswith("moved ") and line.endswith("extrapolating") for line in res.lines())
+    assert all(row["leverage"] is None for row in api.track(example_chain(), tmp_path / "demos").rows())

@@ -172,19 +172,26 @@ def score(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -
     return [kernels.log_likelihood_and_viterbi(*phase_inputs(nodes, st), allowed, pi) for st in steps]
 
 
-def extrapolated(nodes: Sequence[Node], st: Steps, path: np.ndarray) -> dict[int, int] | None:
-    """Steps of the phase ``path (N,)`` (phase indices; -1: none) on which the phase's dynamics extrapolate
-    (:meth:`Dynamics.leverage` > 1), per phase index with any; None when no phase on the path has ``V``."""
-    out: dict[int, int] = {}
-    seen = False
+def path_leverage(nodes: Sequence[Node], S: np.ndarray, A: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Each step's :meth:`Dynamics.leverage` under its phase on ``path (N,)`` (phase indices; -1: none), for the
+    steps ``S (N, n)``, ``A (N, m)``: (N,), NaN where the phase is -1 or its dynamics carry no ``V``."""
+    h = np.full(len(path), np.nan)
     for i in np.unique(path[path >= 0]):
         on = path == i
-        h = nodes[i].dynamics.leverage(st.S[on], st.A[on])
-        if h is not None:
-            seen = True
-            if (c := int(np.count_nonzero(h > 1.0))):
-                out[int(i)] = c
-    return out if seen else None
+        v = nodes[i].dynamics.leverage(S[on], A[on])
+        if v is not None:
+            h[on] = v
+    return h
+
+
+def extrapolated(nodes: Sequence[Node], st: Steps, path: np.ndarray) -> dict[int, int] | None:
+    """Steps of the phase ``path (N,)`` on which the phase's dynamics extrapolate (:func:`path_leverage` > 1),
+    per phase index with any; None when no phase on the path has ``V``."""
+    h = path_leverage(nodes, st.S, st.A, path)
+    if np.isnan(h).all():
+        return None
+    far = h > 1.0
+    return {int(i): int(np.count_nonzero(far & (path == i))) for i in np.unique(path[far])}
 
 
 def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
