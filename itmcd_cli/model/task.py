@@ -72,8 +72,8 @@ class Dynamics:
     """``s' ~ N(A s + B a + c, Sigma)``: ``A (n, n)``, ``B (n, m)``, ``Sigma (n, n)``, ``c (n,)`` or None.
 
     ``V (q, q)`` (q = n + m, + 1 with ``c``), when the dynamics were fitted: the inverse of the fit's penalised
-    weighted Gram matrix of the raw regressors [s, a (, 1)], so that the coefficients' uncertainty at a step is
-    Sigma x x^T V x (the ridge's matrix-normal posterior). A diagnostic only: no likelihood uses it.
+    weighted Gram matrix of the raw regressors [s, a (, 1)], so that the mean's uncertainty at a step x is
+    Sigma (x^T V x) (the ridge's matrix-normal posterior). A diagnostic only: no likelihood uses it.
     """
 
     A: np.ndarray
@@ -90,8 +90,8 @@ class Dynamics:
     def leverage(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray | None:
         """``h_t = x_t^T V x_t (N,)``, x_t = [s_t, a_t (, 1)]: how far each step lies from the data the dynamics
         were fitted on, in units of the noise (the predictive covariance is Sigma (1 + h_t)). On the training
-        steps h is about (regressors / steps); h > 1 means the prediction rests more on extrapolation than the
-        noise does. None without ``V``."""
+        steps h is about p / N (regressors / the fit's steps); h > 1: the mean's uncertainty there exceeds the
+        noise, the node extrapolates. None without ``V``."""
         if self.V is None:
             return None
         X = np.hstack([states, actions] + ([np.ones((len(states), 1))] if self.c is not None else []))
