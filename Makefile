@@ -113,8 +113,9 @@ reproduce-rollouts: $(PLOTS)
 # were run, each run once); rounds 51-55 and 56-60 (model seeds 51-60, episodes 51000-51019 .. 60000-60019), the
 # same configuration again, each five registered after the five before were seen and before they were run;
 # rounds 61-65 (model seeds 61-65, episodes 61000-61019 .. 65000-65019), the same again (the fits' V, choice 37,
-# changes no execution), registered together, each run once.
-RROUND ?= 61
+# changes no execution), registered together, each run once; rounds 66-70 (model seeds 66-70, episodes
+# 66000-66019 .. 70000-70019), the same again, registered after 61-65 were seen, each run once.
+RROUND ?= 66
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -229,8 +230,9 @@ reproduce-sametask: $(PLOTS)
 # rounds 23, 24, 25 (seeds 230-259, 70-78, 320-349, ten / three / ten a round), the same configuration again,
 # each registered after the round before was seen; round 26 (seeds 260-269, 79-81, 350-359), the same
 # selection configuration with select's extrapolation warning (docs/choices.md 37: no score changes), registered
-# to count, on fresh data, the misses and hits it flags (threshold 0.15, chosen on spent seeds 170-189).
-ROUND ?= 26
+# to count, on fresh data, the misses and hits it flags (threshold 0.15, chosen on spent seeds 170-189); round 27
+# (seeds 270-279, 82-84, 360-369), the same again, registered after round 26 was seen.
+ROUND ?= 27
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
