@@ -30,10 +30,11 @@ def rich_model():
     C, p = 2, m.n + m.m
     covs = np.stack([np.eye(p) * 0.5 + 0.01 * np.ones((p, p)), np.eye(p) * 1.5])
     nodes = list(m.nodes)
-    nodes[1] = replace(nodes[1], dynamics=replace(nodes[1].dynamics, c=np.array([1 / 3, -2e-17])),
-                       init=nodes[1].init + rng.normal(size=3) * 1e-7)
-    G = rng.normal(size=(5, 5))
-    nodes[1] = replace(nodes[1], dynamics=replace(nodes[1].dynamics, V=G @ G.T / 7 + np.eye(5) * 1e-9))
+    init_noise = rng.normal(size=3) * 1e-7
+    G = rng.normal(size=(5, 5))  # V of node 1 over [s, a, 1]: 5 x 5
+    nodes[1] = replace(nodes[1], dynamics=replace(nodes[1].dynamics, c=np.array([1 / 3, -2e-17]),
+                                                  V=G @ G.T / 7 + np.eye(5) * 1e-9),
+                       init=nodes[1].init + init_noise)
     m = m.with_(nodes=tuple(nodes), trained_on=({"path": "demos", "sha256": "ab" * 32},),
                 provenance={"tool": "itmcd", "seed": 7},
                 refit={"demos": {"path": "corr", "sha256": "cd" * 32}, "share": {0: 0.25, 1: 1 / 3}, "new": [2]})
@@ -186,13 +187,7 @@ def test_error_dynamics_v_shape_and_definiteness(tmp_path):
     doc["nodes"][1]["dynamics"]["V"] = (-np.eye(4)).tolist()
     assert_names(error_of(tmp_path, doc), tmp_path, "$.nodes[1].dynamics.V")
     doc["nodes"][1]["dynamics"]["V"] = np.eye(4).tolist()
-    assert read_model_doc(tmp_path, doc).nodes[1].dynamics.V.shape == (4, 4)
-
-
-def read_model_doc(tmp_path, doc):
-    p = tmp_path / "good.yaml"
-    p.write_text(dump_yaml(doc))
-    return read_model(p)
+    assert model_from_dict(doc, "good.yaml").nodes[1].dynamics.V.shape == (4, 4)
 
 
 def test_error_non_pd_sigma(tmp_path):

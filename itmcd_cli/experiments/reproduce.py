@@ -235,12 +235,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _margins(na_rows, nm_rows, ea_rows) -> dict:
     """Per decision and criterion: the selected model, its margin to the runner-up (from scores.csv) and whether
-    ``select`` flags it as extrapolating (``flagged``, from report.json)."""
+    ``select`` flags it as extrapolating (``flagged``, from its report)."""
     out = {}
     for rows in (na_rows, nm_rows, ea_rows):
         for row in rows:
             table = api.read_scores(row["dir"] / "scores.csv")
-            flagged = json.loads((row["dir"] / "report.json").read_text()).get("extrapolating") or {}
+            flagged = row["report"].get("extrapolating") or {}
             out[row["key"]] = {}
             for crit in api.CRITERIA:
                 selected, gap, runner = table.decision(crit)

@@ -273,8 +273,8 @@ def report(table: Table, criterion: str, models: list[Model] | None = None) -> d
         out["identical_fsas"] = identical_fsas(models)
     if table.extrapolated:
         out["extrapolated"] = table.extrapolated
-        out["extrapolating"] = {m: [d for d, _ in table.extrapolating(m)] for m in table.models
-                                if table.extrapolating(m)}
+        flagged = {m: [d for d, _ in table.extrapolating(m)] for m in table.models}
+        out["extrapolating"] = {m: ds for m, ds in flagged.items() if ds}
     return out
 
 
@@ -305,8 +305,8 @@ def decision_lines(table: Table, criterion: str, models: list[Model] | None = No
                            "not clearly worse)")
             for group in rep.get("identical_fsas", []):
                 out.append(f"  identical FSAs: {' = '.join(group)}")
-            for m in (sel, runner):
-                out += [f"  {line}" for line in (extrapolation_lines(table, m) if m else [])]
+            for m in filter(None, (sel, runner)):
+                out += [f"  {line}" for line in extrapolation_lines(table, m)]
     return out
 
 
