@@ -11,7 +11,7 @@ import numpy as np
 
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.files import dump_yaml, read_validated, validate
-from itmcd_cli.model.task import GMM, Dynamics, Features, Model, Node, Policy, check_likelihood
+from itmcd_cli.model.task import GMM, Dynamics, Features, Heading, Model, Node, Policy, check_likelihood
 
 
 def _arr(x) -> list:
@@ -32,6 +32,9 @@ def model_to_dict(model: Model) -> dict:
             pol = getattr(nd, key)
             if pol is not None:
                 entry[key] = {"K": _arr(pol.K), "k": _arr(pol.k), "Sigma": _arr(pol.Sigma)}
+        if nd.heading is not None:
+            h = nd.heading
+            entry["heading"] = {"channels": list(h.channels), "K": _arr(h.K), "k": _arr(h.k), "spread": float(h.spread)}
         nodes.append(entry)
     doc = {
         "format": "itmcd.model/1",
@@ -92,6 +95,19 @@ def _covariance(doc: dict, key: str, size: int, where: str, fld: str) -> np.ndar
     return _check_pd(_matrix(doc, key, (size, size), where, fld), where, f"{fld}.{key}")
 
 
+def _heading(hd: dict, n: int, m: int, where: str, fld: str) -> Heading:
+    """A node's heading: distinct action channels in range, K (j, n), k (j,), a positive finite spread."""
+    ch = [int(c) for c in hd["channels"]]
+    if len(set(ch)) != len(ch) or len(ch) < 2 or any(not 0 <= c < m for c in ch):
+        raise ItmcdError(f"expected at least 2 distinct action channels in 0..{m - 1}, got {ch}", where=where,
+                         field=f"{fld}.channels")
+    spread = float(hd["spread"])
+    if not (np.isfinite(spread) and spread > 0):
+        raise ItmcdError(f"expected a positive finite number, got {hd['spread']!r}", where=where, field=f"{fld}.spread")
+    return Heading(tuple(ch), _matrix(hd, "K", (len(ch), n), where, fld), _matrix(hd, "k", (len(ch),), where, fld),
+                   spread)
+
+
 def model_from_dict(doc: dict, where: str = "<model>") -> Model:
     """Validate (schema, then shapes, ids and covariances) and build a :class:`Model`."""
     validate(doc, "model", where)
@@ -122,7 +138,9 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
                 pd, pfld = nd[key], f"{fld}.{key}"
                 pols[key] = Policy(_matrix(pd, "K", (m, n), where, pfld), _matrix(pd, "k", (m,), where, pfld),
                                    _covariance(pd, "Sigma", m, where, pfld) if m else np.zeros((0, 0)))
-        nodes.append(Node(int(nd["id"]), nd["name"], init, term, dyn, pols.get("policy"), pols.get("controller")))
+        heading = _heading(nd["heading"], n, m, where, f"{fld}.heading") if "heading" in nd else None
+        nodes.append(Node(int(nd["id"]), nd["name"], init, term, dyn, pols.get("policy"), pols.get("controller"),
+                          heading))
     for j, (a, b) in enumerate(doc["edges"]):
         for x in (a, b):
             if x not in ids:

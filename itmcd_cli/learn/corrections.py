@@ -213,7 +213,7 @@ def update_fsa(
     """
     kappa = model.kappa
     hyper = starhmm.hyper_of(model)
-    steps = starhmm.prepare(model, corr_demos)
+    steps = starhmm.prepare(model, corr_demos, segmenting=True)
     mins = starhmm.phase_steps(corr_demos, hyper["min_phase"])
     paths = [p for p, _ in starhmm.viterbi(nodes, structure, steps, mins)]
     if any(p.size and p[0] < 0 for p in paths):
@@ -237,7 +237,7 @@ def update_fsa(
     names = _fresh_names({nd.name for nd in model.nodes}, len(used_new))
     ids = [nd.id for nd in model.nodes] + [-1] * (len(nodes) - kappa)
     kept = list(nodes[:kappa])
-    fitted = starhmm.segment_policies(nodes, used_new, steps, paths, scales, hyper)
+    fitted = starhmm.segment_policies(nodes, used_new, steps, paths, scales, hyper, headings=True)
     for rank, q in enumerate(used_new):
         ids[q] = first_id + rank
         kept.append(replace(fitted[q], id=first_id + rank, name=names[rank]))

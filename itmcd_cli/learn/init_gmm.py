@@ -352,7 +352,7 @@ def fsa_from_paths(base: Model, nodes, steps, paths, scales: starhmm.Scales) -> 
     order = _order_of_use(paths)
     new_id = {q: i for i, q in enumerate(order)}
     ids, edges, start = fsa.merge([], [], [], model_sequences(paths))
-    fitted = starhmm.segment_policies(nodes, order, steps, paths, scales, starhmm.hyper_of(base))
+    fitted = starhmm.segment_policies(nodes, order, steps, paths, scales, starhmm.hyper_of(base), headings=True)
     kept = [replace(fitted[q], id=new_id[q], name=f"p{new_id[q]}") for q in order]
     assert ids == [nd.id for nd in kept]
     return base.with_(nodes=tuple(kept), edges=tuple(map(tuple, edges)), start=tuple(start))

@@ -212,7 +212,8 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
         nodes = handover_initiations(nodes, fsa.allowed_fsa(list(range(K)), edges, start),
                                      segment_handovers(segs, ds.demos, feats, K), hyper["l2"])
     if not starhmm.is_joint(hyper):  # dynamics likelihood: the segments' controllers, as after EM
-        fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales, hyper)
+        fitted = starhmm.segment_policies(nodes, range(K), pool, [st[:-1] for st in per_demo], scales, hyper,
+                                          headings=True)
         nodes = [fitted[k] for k in range(K)]
     model = Model(name=name, state_names=tuple(ds.state_names), action_names=tuple(ds.action_names),
                   features=feats, nodes=tuple(nodes),
@@ -233,7 +234,7 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
             notes += [str(c.message) for c in caught]
             # policies on the Viterbi segments after EM
             model = model.with_(nodes=starhmm.viterbi_policies(res.nodes, structure, starhmm.prepare(model, covered),
-                                                                scales, starhmm.hyper_of(model)))
+                                                                scales, starhmm.hyper_of(model), headings=True))
             summary = {"demos": [d.id for d in covered], "iterations": res.n_iter, "converged": res.converged,
                        "loglik_trace": res.loglik_history}
     return model, notes, summary

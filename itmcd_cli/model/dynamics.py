@@ -13,10 +13,12 @@ unpenalised) with Sigma >= diag(a fraction of each action dimension's variance).
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
-from itmcd_cli.model.task import Dynamics, Policy, column_scale
+from itmcd_cli.model.task import Dynamics, Heading, Policy, column_scale
 
 LOG_2PI = float(np.log(2 * np.pi))
 CONSTANT_RATIO = 1e-6  # a channel that never moves: its floor relative to the least-moving channel's
@@ -383,6 +385,74 @@ def fit_goal_policy(
     Res = A - S @ K.T - k
     Sig = (Res * w[:, None]).T @ Res / float(w.sum())
     return Policy(K, k, floor_covariance(Sig, floor))
+
+
+def log_vmf(kappa: np.ndarray, cos: np.ndarray, d: int) -> np.ndarray:
+    """log von Mises-Fisher density on the unit sphere S^(d-1) (d >= 2) at cosine ``cos`` to the mean
+    direction, concentration ``kappa`` >= 0 (elementwise): kappa cos + log C_d(kappa), C_d = kappa^(d/2-1) /
+    ((2 pi)^(d/2) I_(d/2-1)(kappa)); at kappa -> 0 the uniform density, 1 / |S^(d-1)|."""
+    from scipy.special import gammaln, ive
+    kappa, cos = np.broadcast_arrays(np.asarray(kappa, float), np.asarray(cos, float))
+    nu = d / 2 - 1
+    k = np.maximum(kappa, 1e-300)
+    with np.errstate(divide="ignore"):
+        out = kappa * (cos - 1.0) + nu * np.log(k) - (d / 2) * LOG_2PI - np.log(ive(nu, k))
+    uniform = -(math.log(2.0) + (d / 2) * math.log(math.pi) - float(gammaln(d / 2)))
+    return np.where(kappa < 1e-8, uniform, out)
+
+
+def heading_terms(h: Heading, S: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(r2 (N,), cos (N,))``: each step's squared speed |a_t[channels]|^2 and the cosine between a_t[channels]
+    and the heading's direction K s_t + k (both 0 where either vector is 0)."""
+    a = np.asarray(A, float)[:, list(h.channels)]
+    u = np.asarray(S, float) @ h.K.T + h.k
+    r2 = np.einsum("ij,ij->i", a, a)
+    nu = np.sqrt(np.einsum("ij,ij->i", u, u))
+    ok = (r2 > 0) & (nu > 0)
+    cos = np.zeros(len(a))
+    cos[ok] = np.einsum("ij,ij->i", a[ok], u[ok]) / (np.sqrt(r2[ok]) * nu[ok])
+    return np.where(ok, r2, 0.0), np.clip(cos, -1.0, 1.0)
+
+
+def fit_heading(pol: Policy, S: np.ndarray, A: np.ndarray, w: np.ndarray) -> Heading | None:
+    """The heading of a controller ``pol`` (docs/choices.md 38): its rows of the non-binary action channels
+    (of the weighted steps), and the spread s2 maximising sum_t w_t log vMF(cos_t; r2_t / s2) over the steps
+    ``S (N, n)``, ``A (N, m)``, ``w (N,)`` (a bounded 1-D search in log s2). None with fewer than 2 such
+    channels or no weighted step that moves."""
+    from scipy.optimize import minimize_scalar
+    w = np.asarray(w, float)
+    on = w > 0
+    if not on.any():
+        return None
+    J = np.flatnonzero(~binary_channels(A[on]))
+    if J.size < 2:
+        return None
+    h = Heading(tuple(int(j) for j in J), pol.K[J].copy(), pol.k[J].copy(), 1.0)
+    r2, cos = heading_terms(h, S[on], A[on])
+    use = r2 > 0
+    if not use.any():
+        return None
+    r2, cos, wu = r2[use], cos[use], w[on][use]
+    ref = float(np.median(r2))
+    res = minimize_scalar(lambda x: -float(wu @ log_vmf(r2 / (ref * math.exp(x)), cos, J.size)),
+                          bounds=(-20.0, 20.0), method="bounded", options={"xatol": 1e-6})
+    return Heading(h.channels, h.K, h.k, ref * math.exp(float(res.x)))
+
+
+def log_heading(headings: list[Heading | None], S: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """log vMF of each step's moving-action direction under each node's heading, ``(N, kappa)``; a node
+    without one gets the uniform density over the other nodes' channels' directions (every node's, when
+    none has a heading: a constant that leaves every comparison as it was)."""
+    out = np.zeros((len(S), len(headings)))
+    known = [h for h in headings if h is not None]
+    d = len(known[0].channels) if known else 2
+    for i, h in enumerate(headings):
+        if h is None:
+            out[:, i] = log_vmf(0.0, 0.0, d)
+        else:
+            r2, cos = heading_terms(h, S, A)
+            out[:, i] = log_vmf(r2 / h.spread, cos, len(h.channels))
+    return out
 
 
 def move_norm(dyn: Dynamics, a: np.ndarray) -> np.ndarray:

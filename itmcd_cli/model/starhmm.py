@@ -25,7 +25,7 @@ import numpy as np
 
 from itmcd_cli.model import classifiers, dynamics, kernels
 from itmcd_cli.model.fsa import allowed_fsa
-from itmcd_cli.model.task import Dynamics, Model, Node, Policy, likelihood_of, scores_policy
+from itmcd_cli.model.task import Dynamics, Model, Node, Policy, likelihood_of, scores_heading, scores_policy
 
 DEFAULT_HYPER = {
     "l2": 1.0,          # L2 penalty on standardised classifier weights (biases: none, initiation 1e-4)
@@ -42,6 +42,8 @@ DEFAULT_HYPER = {
     "initiation_followed": False,  # user init: initiation positives are the parents' goals this node followed
     "merge_primitives": False,  # GMM init: merge segment types one node's emission explains (BIC)
     "score_policy": False,  # score (select) demos' actions too, under policies fitted on EM's last posteriors
+    "score_heading": False,  # with score_policy: score where the moving actions head too, and segment by it
+    # (measured, not the default: docs/choices.md 38)
     "new_init": "gmm",  # correct: new nodes start from a GMM over the anomalous (s, a), or "time": in time order
     "initiation_gained": False,  # correct: a fixed node given a new parent refits its initiation, a node given a
     # new child the choice among its children
@@ -66,7 +68,8 @@ class Steps:
     """One demo prepared for inference: ``S (N, n)``, ``A (N, m)``, ``S1 (N, n)``, ``Phi (N, d)``; ``joint``:
     the actions are emitted (each node's policy density is part of the emission) rather than given; ``pace``:
     how fast the demo moves relative to the model's training demos (the policies' means of the moving
-    channels are scaled by it, :func:`dynamics.paced`; docs/choices.md 32)."""
+    channels are scaled by it, :func:`dynamics.paced`; docs/choices.md 32); ``heading``: the direction of the
+    moving actions is scored under each node's heading (:func:`dynamics.log_heading`; docs/choices.md 38)."""
 
     S: np.ndarray
     A: np.ndarray
@@ -74,6 +77,7 @@ class Steps:
     Phi: np.ndarray
     joint: bool = False
     pace: float = 1.0
+    heading: bool = False
 
     @property
     def N(self) -> int:
@@ -85,16 +89,18 @@ def stacked(steps: Sequence[Steps]) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return tuple(np.vstack([getattr(st, f) for st in steps]) for f in ("S", "A", "S1"))
 
 
-def prepare(model: Model, demos, *, scoring: bool = False) -> list[Steps]:
+def prepare(model: Model, demos, *, scoring: bool = False, segmenting: bool = False) -> list[Steps]:
     """Steps of each demo (objects with ``states (T, n)`` and ``actions (T, m)``), T >= 2, under the model's
     likelihood setting; ``scoring``: for a score, which includes the actions under ``score_policy`` too (at
-    the model's pace: :func:`at_own_pace` sets a whole demo's own)."""
+    the model's pace: :func:`at_own_pace` sets a whole demo's own); ``scoring`` or ``segmenting`` (the FSA
+    update's paths): with the headings under ``score_heading``."""
     hyper = hyper_of(model)
     joint = is_joint(hyper) or (scoring and scores_policy(hyper))
+    heading = (scoring or segmenting) and scores_heading(hyper)
     out = []
     for d in demos:
         s, a = np.asarray(d.states, float), np.asarray(d.actions, float)
-        out.append(Steps(s[:-1], a[:-1], s[1:], model.features.phi(s[:-1]), joint))
+        out.append(Steps(s[:-1], a[:-1], s[1:], model.features.phi(s[:-1]), joint, heading=heading))
     return out
 
 
@@ -149,6 +155,8 @@ def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarr
             move = ~dynamics.binary_channels(st.A)
             pols = [dynamics.paced(p, st.pace, move) for p in pols]
     log_emit = log_emissions([nd.dynamics for nd in nodes], pols, st.S, st.A, st.S1)
+    if st.heading:
+        log_emit = log_emit + dynamics.log_heading([nd.heading for nd in nodes], st.S, st.A)
     init_logit = st.Phi @ np.array([nd.init for nd in nodes]).T
     term_logit = st.Phi @ np.array([nd.term for nd in nodes]).T
     return log_emit, init_logit, term_logit
@@ -322,7 +330,8 @@ def fit_initiations(nodes: Sequence[Node], structure: Structure, steps: Sequence
 
 
 def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequence[Steps],
-                     paths: Sequence[np.ndarray], scales: Scales, hyper: dict) -> dict[int, Node]:
+                     paths: Sequence[np.ndarray], scales: Scales, hyper: dict, *, headings: bool = False
+                     ) -> dict[int, Node]:
     """``{q: nodes[q]}`` for each phase q in ``phases``, with its policy fitted on the steps the Viterbi
     ``paths`` (N,) assign to q, as the paper does after EM (dynamics likelihood: EM does not learn
     policies): :func:`dynamics.fit_goal_policy`, a controller towards where q's segments end, each action
@@ -330,7 +339,9 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
     ridge). Where the policies are scored (``score_policy``: the policy is the action density EM's
     posteriors gave) the fit is the node's ``controller`` and its policy is kept. Under the joint likelihood EM
     learned the policies with everything else, and the nodes are returned unchanged; so is a node with too
-    few steps."""
+    few steps. ``headings``: the node is new (``init``, or added by ``correct``), and where demos are scored
+    with headings (``score_heading``) its heading is fitted with this controller (:func:`dynamics.fit_heading`;
+    a modified node keeps the one it had: docs/choices.md 38)."""
     if any(st.joint for st in steps):
         return {q: nodes[q] for q in phases}
     ridge, controller = hyper["ridge"], scores_policy(hyper)
@@ -349,18 +360,21 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
             out[q] = replace(nodes[q], controller=pol) if pol is not None else nodes[q]
         else:
             out[q] = replace(nodes[q], policy=pol if pol is not None else nodes[q].policy)
+        if headings and pol is not None and scores_heading(hyper):
+            out[q] = replace(out[q], heading=dynamics.fit_heading(pol, S, A, (flat == q).astype(float)))
     return out
 
 
 def viterbi_policies(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps], scales: Scales,
-                     hyper: dict, min_steps: Sequence[int] | None = None) -> tuple[Node, ...]:
-    """Every node with its policy refitted (:func:`segment_policies`) on its segments of the Viterbi paths of
-    ``steps`` under ``structure`` (``min_steps``: as :func:`viterbi`); a demo given zero likelihood is left
-    out."""
+                     hyper: dict, min_steps: Sequence[int] | None = None, *, headings: bool = False
+                     ) -> tuple[Node, ...]:
+    """Every node with its policy refitted (:func:`segment_policies`, ``headings`` as there) on its segments of
+    the Viterbi paths of ``steps`` under ``structure`` (``min_steps``: as :func:`viterbi`); a demo given zero
+    likelihood is left out."""
     paths = [p for p, _ in viterbi(nodes, structure, steps, min_steps)]
     ok = [d for d, p in enumerate(paths) if p.size and p[0] >= 0]
     fitted = segment_policies(nodes, range(len(nodes)), [steps[d] for d in ok], [paths[d] for d in ok], scales,
-                              hyper)
+                              hyper, headings=headings)
     return tuple(fitted[i] for i in range(len(nodes)))
 
 

@@ -3,7 +3,7 @@
 A node (primitive) i has initiation and termination logistic classifiers over the feature map
 phi(s) = [1, (s - mean) / scale] (d = n + 1), linear-Gaussian dynamics
 s_{t+1} ~ N(A_i s_t + B_i a_t (+ c_i), Sigma_i) and optionally a linear-Gaussian policy
-a_t ~ N(K_i s_t + k_i, Sigma^pi_i).
+a_t ~ N(K_i s_t + k_i, Sigma^pi_i), a controller execution acts with, and a heading (:class:`Heading`).
 """
 
 from __future__ import annotations
@@ -30,6 +30,13 @@ def scores_policy(hyper: dict) -> bool:
     """Whether demos are scored with each node's policy density as well as its dynamics: under the joint
     likelihood, or with ``score_policy`` (segmentation by the dynamics alone, docs/choices.md 24)."""
     return likelihood_of(hyper) == "joint" or bool(hyper.get("score_policy", False))
+
+
+def scores_heading(hyper: dict) -> bool:
+    """Whether demos are scored with each node's heading too (``score_heading`` beside ``score_policy``, under
+    the dynamics likelihood: docs/choices.md 38)."""
+    return (likelihood_of(hyper) != "joint" and bool(hyper.get("score_policy", False))
+            and bool(hyper.get("score_heading", False)))
 
 
 def bad_choice(hyper: dict) -> tuple[str, str] | None:
@@ -113,6 +120,25 @@ class Policy:
     Sigma: np.ndarray
 
 
+@dataclass(frozen=True)
+class Heading:
+    """Where a node's moving actions head (docs/choices.md 38): the direction of ``K s + k`` (``K (j, n)``,
+    ``k (j,)``) over the action channels ``channels`` (j of them, the non-binary ones), and ``spread`` s2 > 0
+    (the actions' units squared): at step t the direction of a_t[channels] is von Mises-Fisher about it with
+    concentration |a_t[channels]|^2 / s2, as for a displacement moving at that speed with isotropic noise of
+    variance s2. Fitted with the node's first controller (where its segments end); a modification keeps it."""
+
+    channels: tuple[int, ...]
+    K: np.ndarray
+    k: np.ndarray
+    spread: float
+
+    @property
+    def n_params(self) -> int:
+        """The direction's non-zero coefficients and the spread."""
+        return int(np.count_nonzero(self.K) + np.count_nonzero(self.k)) + 1
+
+
 def policy_params(n: int, m: int) -> int:
     """Free parameters of a policy over n states and m actions: K, k and Sigma, m(n + 1) + m(m + 1)/2."""
     return m * (n + 1) + m * (m + 1) // 2
@@ -127,6 +153,7 @@ class Node:
     dynamics: Dynamics
     policy: Policy | None = None  # the action density (scored under scores_policy)
     controller: Policy | None = None  # what execution acts with, when it is not the policy
+    heading: Heading | None = None  # where its moving actions head (scored under scores_heading)
 
     @property
     def acting(self) -> Policy | None:
@@ -218,14 +245,17 @@ def check_demos(model: Model, ds, where: str) -> None:
 
 def node_params(model: Model) -> dict[int, int]:
     """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|), and where
-    demos are scored with the policies (:func:`scores_policy`) its policy's m(n + 1) + m(m + 1)/2.
+    demos are scored with the policies (:func:`scores_policy`) its policy's m(n + 1) + m(m + 1)/2, and with the
+    headings (:func:`scores_heading`) its heading's (:attr:`Heading.n_params`).
 
     eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START a parent of the start nodes.
     """
     eta = etas([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
     pol = policy_params(model.n, model.m) if scores_policy(model.hyper) else 0
-    return {nd.id: eta[nd.id] * 2 * d + nd.dynamics.n_params + pol for nd in model.nodes}
+    head = scores_heading(model.hyper)
+    return {nd.id: eta[nd.id] * 2 * d + nd.dynamics.n_params + pol
+            + (nd.heading.n_params if head and nd.heading is not None else 0) for nd in model.nodes}
 
 
 def n_params(model: Model) -> int:

@@ -21,7 +21,7 @@ from pathlib import Path
 from itmcd_cli.errors import ItmcdError
 from itmcd_cli.io.files import read_validated
 from itmcd_cli.io.model_file import read_model
-from itmcd_cli.model.task import Model, check_demos, likelihood_of
+from itmcd_cli.model.task import Model, check_demos, likelihood_of, scores_heading
 from itmcd_cli.select import scoring
 
 CRITERIA = ("aic", "bic", "mixed")
@@ -111,12 +111,15 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
         raise ItmcdError(f"two models are named {sorted(dup)[0]!r}; model names must differ", where="--model")
     for m in models:  # every model before any scoring
         check_demos(m, ds, demos_where)
-    kinds = {m.name: likelihood_of(m.hyper) for m in models}
-    if len(set(kinds.values())) > 1:
-        a, b = models[0].name, next(m.name for m in models if kinds[m.name] != kinds[models[0].name])
-        raise ItmcdError(f"models {a!r} ({kinds[a]}) and {b!r} ({kinds[b]}) use different likelihoods: their scores "
-                         "are not comparable (the joint one also scores the actions)", where="--model",
-                         field="$.hyper.likelihood")
+    for key, kind in (("likelihood", likelihood_of), ("score_heading", scores_heading)):
+        kinds = {m.name: kind(m.hyper) for m in models}
+        if len(set(kinds.values())) > 1:
+            a, b = models[0].name, next(m.name for m in models if kinds[m.name] != kinds[models[0].name])
+            why = ("the joint one also scores the actions" if key == "likelihood" else
+                   "one also scores where the actions head")
+            raise ItmcdError(f"models {a!r} ({key} {kinds[a]}) and {b!r} ({key} {kinds[b]}) use different "
+                             f"likelihoods: their scores are not comparable ({why})", where="--model",
+                             field=f"$.hyper.{key}")
     loglik, k, ext = {}, {}, {}
     for m in models:
         sc = scoring.score_model(m, ds)
