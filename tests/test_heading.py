@@ -60,6 +60,11 @@ def test_log_heading_by_hand():
     want[7] = -np.log(2 * np.pi)
     assert np.allclose(got[:, 0], want)
     assert np.allclose(got[:, 1], -np.log(2 * np.pi))
+    # a demo at twice the training pace: the concentration of a step at half its speed
+    fast = dynamics.log_heading([h], S, A, pace=2.0)[:, 0]
+    want2 = vonmises.logpdf(_angle(a, u), (a * a).sum(axis=1) / (4 * 0.25))
+    want2[7] = -np.log(2 * np.pi)
+    assert np.allclose(fast, want2) and not np.allclose(fast, want)
     # a direction the node does not head in costs more the faster it is taken
     opp = -u[0] / np.linalg.norm(u[0])
     slow, fast = (dynamics.log_heading([h], S[:1], np.array([[v * opp[0], 0.0, v * opp[1]]]))[0, 0] for v in (0.5, 1.5))
@@ -121,6 +126,10 @@ def test_the_score_adds_exactly_the_headings_and_k_counts_them():
     assert starhmm.prepare(headed, ds.demos, segmenting=True)[0].heading  # the FSA update's paths
     e0, e1 = starhmm.phase_inputs(headed.nodes, p0)[0], starhmm.phase_inputs(headed.nodes, p1)[0]
     assert np.allclose(e1 - e0, dynamics.log_heading([nd.heading for nd in headed.nodes], p1.S, p1.A))
+    # at a demo's own pace (choice 32) the heading's concentration follows it
+    e0f, e1f = (starhmm.phase_inputs(headed.nodes, replace(p, pace=1.7))[0] for p in (p0, p1))
+    assert np.allclose(e1f - e0f, dynamics.log_heading([nd.heading for nd in headed.nodes], p1.S, p1.A, 1.7))
+    assert not np.allclose(e1f - e0f, e1 - e0)
     # k: each heading's non-zero coefficients (k's two, one of them 0 for right and up, left) and its spread
     assert [nd.heading.n_params for nd in headed.nodes] == [2, 2, 2]
     assert n_params(headed) == n_params(policy_only) + 6

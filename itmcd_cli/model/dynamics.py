@@ -439,10 +439,12 @@ def fit_heading(pol: Policy, S: np.ndarray, A: np.ndarray, w: np.ndarray) -> Hea
     return Heading(h.channels, h.K, h.k, ref * math.exp(float(res.x)))
 
 
-def log_heading(headings: list[Heading | None], S: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """log vMF of each step's moving-action direction under each node's heading, ``(N, kappa)``; a node
-    without one gets the uniform density over the other nodes' channels' directions (every node's, when
-    none has a heading: a constant that leaves every comparison as it was)."""
+def log_heading(headings: list[Heading | None], S: np.ndarray, A: np.ndarray, pace: float = 1.0) -> np.ndarray:
+    """log vMF of each step's moving-action direction under each node's heading, ``(N, kappa)``, with
+    concentration |a|^2 / (pace^2 s2): a demo moving ``pace`` times as fast as the model's training demos
+    (:func:`pace_factor`, docs/choices.md 32) is as sure of its direction as they were at their speed, not
+    pace^2 times surer. A node without a heading gets the uniform density over the other nodes' channels'
+    directions (every node's, when none has a heading: a constant that leaves every comparison as it was)."""
     out = np.zeros((len(S), len(headings)))
     known = [h for h in headings if h is not None]
     d = len(known[0].channels) if known else 2
@@ -451,7 +453,7 @@ def log_heading(headings: list[Heading | None], S: np.ndarray, A: np.ndarray) ->
             out[:, i] = log_vmf(0.0, 0.0, d)
         else:
             r2, cos = heading_terms(h, S, A)
-            out[:, i] = log_vmf(r2 / h.spread, cos, len(h.channels))
+            out[:, i] = log_vmf(r2 / (pace * pace * h.spread), cos, len(h.channels))
     return out
 
 

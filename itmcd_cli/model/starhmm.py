@@ -156,7 +156,7 @@ def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarr
             pols = [dynamics.paced(p, st.pace, move) for p in pols]
     log_emit = log_emissions([nd.dynamics for nd in nodes], pols, st.S, st.A, st.S1)
     if st.heading:
-        log_emit = log_emit + dynamics.log_heading([nd.heading for nd in nodes], st.S, st.A)
+        log_emit = log_emit + dynamics.log_heading([nd.heading for nd in nodes], st.S, st.A, st.pace)
     init_logit = st.Phi @ np.array([nd.init for nd in nodes]).T
     term_logit = st.Phi @ np.array([nd.term for nd in nodes]).T
     return log_emit, init_logit, term_logit
