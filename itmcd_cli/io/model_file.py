@@ -96,16 +96,14 @@ def _covariance(doc: dict, key: str, size: int, where: str, fld: str) -> np.ndar
 
 
 def _heading(hd: dict, n: int, m: int, where: str, fld: str) -> Heading:
-    """A node's heading: distinct action channels in range, K (j, n), k (j,), a positive finite spread."""
+    """A node's heading: distinct action channels in range, K (j, n), k (j,) (the schema and :func:`validate`
+    have already made the spread a positive finite number)."""
     ch = [int(c) for c in hd["channels"]]
     if len(set(ch)) != len(ch) or len(ch) < 2 or any(not 0 <= c < m for c in ch):
         raise ItmcdError(f"expected at least 2 distinct action channels in 0..{m - 1}, got {ch}", where=where,
                          field=f"{fld}.channels")
-    spread = float(hd["spread"])
-    if not (np.isfinite(spread) and spread > 0):
-        raise ItmcdError(f"expected a positive finite number, got {hd['spread']!r}", where=where, field=f"{fld}.spread")
     return Heading(tuple(ch), _matrix(hd, "K", (len(ch), n), where, fld), _matrix(hd, "k", (len(ch),), where, fld),
-                   spread)
+                   float(hd["spread"]))
 
 
 def model_from_dict(doc: dict, where: str = "<model>") -> Model:

@@ -35,8 +35,7 @@ def scores_policy(hyper: dict) -> bool:
 def scores_heading(hyper: dict) -> bool:
     """Whether demos are scored with each node's heading too (``score_heading`` beside ``score_policy``, under
     the dynamics likelihood: docs/choices.md 38)."""
-    return (likelihood_of(hyper) != "joint" and bool(hyper.get("score_policy", False))
-            and bool(hyper.get("score_heading", False)))
+    return scores_policy(hyper) and likelihood_of(hyper) != "joint" and bool(hyper.get("score_heading", False))
 
 
 def bad_choice(hyper: dict) -> tuple[str, str] | None:

@@ -111,12 +111,11 @@ def score_table(models: list[Model], ds, demos_where: str, penalty: str = "paper
         raise ItmcdError(f"two models are named {sorted(dup)[0]!r}; model names must differ", where="--model")
     for m in models:  # every model before any scoring
         check_demos(m, ds, demos_where)
-    for key, kind in (("likelihood", likelihood_of), ("score_heading", scores_heading)):
+    for key, kind, why in (("likelihood", likelihood_of, "the joint one also scores the actions"),
+                           ("score_heading", scores_heading, "one also scores where the actions head")):
         kinds = {m.name: kind(m.hyper) for m in models}
         if len(set(kinds.values())) > 1:
             a, b = models[0].name, next(m.name for m in models if kinds[m.name] != kinds[models[0].name])
-            why = ("the joint one also scores the actions" if key == "likelihood" else
-                   "one also scores where the actions head")
             raise ItmcdError(f"models {a!r} ({key} {kinds[a]}) and {b!r} ({key} {kinds[b]}) use different "
                              f"likelihoods: their scores are not comparable ({why})", where="--model",
                              field=f"$.hyper.{key}")
