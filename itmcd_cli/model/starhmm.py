@@ -344,7 +344,7 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
     a modified node keeps the one it had: docs/choices.md 38)."""
     if any(st.joint for st in steps):
         return {q: nodes[q] for q in phases}
-    ridge, controller = hyper["ridge"], scores_policy(hyper)
+    ridge, controller, fit_heads = hyper["ridge"], scores_policy(hyper), headings and scores_heading(hyper)
     S, A = np.vstack([st.S for st in steps]), np.vstack([st.A for st in steps])
     flat = np.concatenate(paths)
     moves = np.min([dynamics.action_effect(nd.dynamics) for nd in nodes], axis=0)
@@ -353,15 +353,16 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
     out = {}
     for q in phases:
         decel, starts, ends = _segment_targets(nodes[q], steps, paths, q)
-        pol = dynamics.fit_goal_policy(S, A, (flat == q).astype(float), decel, starts, ends, nodes[q].dynamics,
+        w = (flat == q).astype(float)
+        pol = dynamics.fit_goal_policy(S, A, w, decel, starts, ends, nodes[q].dynamics,
                                        moves, floor=scales.action_floor, ridge=ridge, col_scale=scales.col_scale,
                                        family=family)
         if controller:
             out[q] = replace(nodes[q], controller=pol) if pol is not None else nodes[q]
         else:
             out[q] = replace(nodes[q], policy=pol if pol is not None else nodes[q].policy)
-        if headings and pol is not None and scores_heading(hyper):
-            out[q] = replace(out[q], heading=dynamics.fit_heading(pol, S, A, (flat == q).astype(float)))
+        if fit_heads and pol is not None:
+            out[q] = replace(out[q], heading=dynamics.fit_heading(pol, S, A, w))
     return out
 
 

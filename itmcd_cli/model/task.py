@@ -124,8 +124,9 @@ class Heading:
     """Where a node's moving actions head (docs/choices.md 38): the direction of ``K s + k`` (``K (j, n)``,
     ``k (j,)``) over the action channels ``channels`` (j of them, the non-binary ones), and ``spread`` s2 > 0
     (the actions' units squared): at step t the direction of a_t[channels] is von Mises-Fisher about it with
-    concentration |a_t[channels]|^2 / s2, as for a displacement moving at that speed with isotropic noise of
-    variance s2. Fitted with the node's first controller (where its segments end); a modification keeps it."""
+    concentration |a_t[channels]|^2 / s2 (at a scored demo's own pace: :func:`dynamics.log_heading`), as for a
+    displacement moving at that speed with isotropic noise of variance s2. Fitted with the node's first
+    controller (where its segments end); a modification keeps it."""
 
     channels: tuple[int, ...]
     K: np.ndarray
