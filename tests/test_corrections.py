@@ -809,3 +809,43 @@ def test_a_transition_several_demos_learn_must_pay_for_itself(odds, edges, prune
             assert set(map(tuple, fsa.merge([0, 1, 2], model.edges, model.start, seqs.values())[1])) == edges
         else:  # the paper's update keeps every transition a path takes
             assert {(0, 2)} <= set(updated.edges) and dropped == [], updated.edges
+
+
+# ---------------------------------------------------------------- the edit is the corrective demos' (prior_keeps_fsa)
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_an_edge_candidates_prior_demos_keep_the_models_transitions_in_em(keep, monkeypatch):
+    """With ``prior_keeps_fsa`` an edge candidate's EM infers the prior demos under the model's own
+    transitions among its nodes (new nodes as the candidate opens them) and only the corrective demos under
+    the candidate's; without it, or for a candidate that adds no edges, every demo under the candidate's."""
+    rng = np.random.default_rng(3)
+    prior = sample_set(FULL, 2, LEFT, "p", rng)
+    corr = sample_set(RL, 1, LEFT, "c", rng, y0=1.2)
+    model = FULL.with_(hyper={"prior_keeps_fsa": keep})
+    seen = {}
+    real = starhmm.fit_em
+
+    def spy(nodes, structure, steps, hyper, **kw):
+        seen["allowed"] = [st.allowed for st in steps]
+        seen["structure"] = structure.allowed
+        return real(nodes, structure, steps, hyper, **kw)
+
+    monkeypatch.setattr(corrections.starhmm, "fit_em", spy)
+    chain = fsa.allowed_fsa([nd.id for nd in FULL.nodes], FULL.edges, FULL.start)
+    for cand in (corrections.Candidate(True, True, 0), corrections.Candidate(False, True, 1),
+                 corrections.Candidate(True, False, 0)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            base = corrections.base_gmm(model, prior.demos, 0) if cand.n_new else None
+            corrections.run_candidate(model, prior, corr, cand, 0, base)
+        own, theirs = seen["allowed"][:2], seen["allowed"][2:]
+        assert theirs == [None], cand.name
+        if keep and cand.edge_add:
+            want = corrections.candidate_structure(model, replace(cand, edge_add=False)).allowed
+            for a in own:
+                assert a is not None and np.array_equal(a, want), cand.name
+                assert np.array_equal(a[:3, :3], chain[:3]) and np.array_equal(a[-1, :3], chain[3]), cand.name
+            assert not np.array_equal(want, seen["structure"]), cand.name  # the candidate's opens more
+        else:
+            assert own == [None, None], cand.name

@@ -140,6 +140,76 @@ def test_em_from_below_the_floor_never_lowers_objective():
     assert res.n_iter >= 1 and np.all(h[:-1] - h[1:] <= 1e-6 * np.abs(h[:-1])), h
 
 
+def _own_transitions(seed: int = 6, n_demos: int = 4):
+    """The 3-node chain's demos under a fully connected structure, the first half keeping the chain's own
+    transitions (``Steps.allowed``), as a prior demo does in an edge candidate's EM."""
+    model, chain, demos, _ = sampled(seed=seed, n_demos=n_demos)
+    steps = starhmm.prepare(model, demos)
+    full = starhmm.Structure(np.ones_like(chain.allowed), np.ones(model.kappa, bool))
+    half = n_demos // 2
+    own = [replace(st, allowed=chain.allowed) for st in steps[:half]] + steps[half:]
+    return model, chain, full, steps, own, half
+
+
+def test_a_demo_with_its_own_transitions_is_inferred_under_them():
+    model, chain, full, steps, own, half = _own_transitions()
+    start = perturbed(model.nodes, seed=7)
+    got = starhmm.e_step(start, full, own)
+    under_chain = starhmm.e_step(start, chain, steps[:half])
+    under_full = starhmm.e_step(start, full, steps[half:])
+    for p, q in zip(got, under_chain + under_full, strict=True):
+        assert np.array_equal(p.gamma, q.gamma) and p.loglik == q.loglik
+    # and the chain does constrain: the same demo under the full structure has another posterior
+    assert not np.allclose(starhmm.e_step(start, full, steps[:1])[0].gamma, got[0].gamma)
+    paths = starhmm.viterbi(start, full, own)
+    for (p, _), st in zip(paths[:half], steps[:half], strict=True):
+        assert np.all(np.diff(p) >= 0)  # the chain never goes back
+
+
+def test_initiations_normalise_each_demo_over_its_own_transitions():
+    model, chain, full, steps, own, half = _own_transitions()
+    start = perturbed(model.nodes, seed=7)
+    hyper = starhmm.hyper_of(model)
+    # every demo keeping the chain: exactly the fit under the chain's structure
+    every = [replace(st, allowed=chain.allowed) for st in steps]
+    posts = starhmm.e_step(start, chain, steps)
+    free_chain = replace(chain, free=np.ones(model.kappa, bool))
+    a = starhmm.fit_initiations(start, full, every, posts, hyper)
+    b = starhmm.fit_initiations(start, free_chain, steps, posts, hyper)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(x.init, y.init, rtol=1e-9, atol=1e-12)
+    # a mix: the fit is a stationary point of the sum of the two groups' objectives, each with its own W
+    posts = starhmm.e_step(start, full, own)
+    fit = starhmm.fit_initiations(start, full, own, posts, hyper)
+    Wt = np.array([nd.init for nd in fit])
+    grad = np.zeros_like(Wt)
+    for group, W, l2 in ((slice(0, half), chain.W, hyper["l2"]), (slice(half, None), full.W, None)):
+        sts, ps = own[group], posts[group]
+        rows = np.zeros((sum(st.N for st in sts), model.kappa + 1))
+        rows[:, :model.kappa] = np.vstack([p.term_post for p in ps])
+        rows[np.cumsum([0] + [st.N for st in sts[:-1]]), model.kappa] = 1.0
+        _, g = classifiers.initiation_objective(Wt, np.vstack([st.Phi for st in sts]),
+                                                np.vstack([p.enter_post for p in ps]), rows, W, l2 or 0.0,
+                                                np.ones(model.kappa, bool))
+        grad += g
+        if l2 is None:  # the penalty counted once: take the bias term back out of this group's gradient
+            grad[:, 0] += classifiers.INIT_BIAS_L2 * Wt[:, 0]
+    assert np.abs(grad).max() < 1e-6 * (1 + sum(st.N for st in own)), np.abs(grad).max()
+    # and it is not the fit that normalises every demo over the full structure's children
+    other = starhmm.fit_initiations(start, full, steps, posts, hyper)
+    assert not np.allclose(np.array([nd.init for nd in other]), Wt, atol=1e-4)
+
+
+def test_em_with_demos_keeping_their_own_transitions_never_lowers_its_objective():
+    model, chain, full, steps, own, half = _own_transitions()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a likelihood drop warning fails the test
+        res = starhmm.fit_em(perturbed(model.nodes, seed=8), full, own, starhmm.hyper_of(model))
+    h = np.array(res.history)
+    assert res.n_iter >= 2 and np.all(h[1:] >= h[:-1] - 1e-6 * np.abs(h[:-1]))
+    assert float(starhmm.log_likelihoods(res.nodes, full, own).sum()) == pytest.approx(res.loglik, rel=1e-9)
+
+
 def test_nothing_free_means_no_iterations():
     model, structure, demos, _ = sampled(seed=4, n_demos=2)
     steps = starhmm.prepare(model, demos)

@@ -17,7 +17,8 @@ RECOMMENDED = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50, "initiatio
                "score_policy": True, "new_init": "time", "initiation_gained": True, "prune_learned": True}
 PAPER = {"ridge": 1e-6, "min_phase": 0.0, "anomaly_margin": 0.0, "anomaly_heldout": False, "drop_variants": False,
          "likelihood": "dynamics", "initiation_followed": False, "merge_primitives": False, "score_policy": False,
-         "score_heading": False, "new_init": "gmm", "initiation_gained": False, "prune_learned": False}
+         "score_heading": False, "new_init": "gmm", "initiation_gained": False, "prune_learned": False,
+         "prior_keeps_fsa": False}
 TASK = Path(__file__).resolve().parents[1] / "data" / "blocksort" / "tasks" / "R.yaml"
 
 

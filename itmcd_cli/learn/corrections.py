@@ -466,6 +466,11 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
             new_nodes, gmm, notes = init_new_nodes(model, prior.demos, corrective.demos, cand.n_new, rng, hyper,
                                                    scales, base)
             nodes0 = nodes0 + tuple(new_nodes)
+        if cand.edge_add and hyper["prior_keeps_fsa"]:
+            # the edit is the corrective demos': the prior demos keep the model's transitions among its nodes
+            # (docs/choices.md 39), so an edge candidate's EM cannot teach a node another's part through them
+            own = candidate_structure(model, Candidate(cand.node_mod, False, cand.n_new)).allowed
+            steps = [replace(st, allowed=own) for st in steps[:len(prior.demos)]] + steps[len(prior.demos):]
         res = starhmm.fit_em(nodes0, structure, steps, hyper, callback=callback, scales=scales)
         updated, sequences, variants, pruned = update_fsa(model, res.nodes, structure, corrective.demos, cand.name,
                                                           scales)

@@ -48,6 +48,7 @@ DEFAULT_HYPER = {
     "initiation_gained": False,  # correct: a fixed node given a new parent refits its initiation, a node given a
     # new child the choice among its children
     "prune_learned": False,  # correct: a transition the corrective demos learn must pay for itself
+    "prior_keeps_fsa": False,  # correct: in an edge candidate's EM the prior demos keep the model's transitions
 }
 
 
@@ -69,7 +70,9 @@ class Steps:
     the actions are emitted (each node's policy density is part of the emission) rather than given; ``pace``:
     how fast the demo moves relative to the model's training demos (the policies' means of the moving
     channels are scaled by it, :func:`dynamics.paced`; docs/choices.md 32); ``heading``: the direction of the
-    moving actions is scored under each node's heading (:func:`dynamics.log_heading`; docs/choices.md 38)."""
+    moving actions is scored under each node's heading (:func:`dynamics.log_heading`; docs/choices.md 38);
+    ``allowed (kappa+1, kappa)``: the transitions this demo may take when they are not the structure's (a prior
+    demo in an edge candidate's EM keeps the model's own, docs/choices.md 39; None: the structure's)."""
 
     S: np.ndarray
     A: np.ndarray
@@ -78,6 +81,7 @@ class Steps:
     joint: bool = False
     pace: float = 1.0
     heading: bool = False
+    allowed: np.ndarray | None = None
 
     @property
     def N(self) -> int:
@@ -162,22 +166,29 @@ def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarr
     return log_emit, init_logit, term_logit
 
 
+def demo_allowed(structure: Structure, st: Steps) -> np.ndarray:
+    """The transitions demo ``st`` may take: its own (:attr:`Steps.allowed`) or the structure's."""
+    return structure.allowed if st.allowed is None else st.allowed
+
+
 def e_step(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[kernels.Posterior]:
-    allowed, pi = structure.kernel_args()
-    return [kernels.forward_backward(*phase_inputs(nodes, st), allowed, pi) for st in steps]
+    _, pi = structure.kernel_args()
+    return [kernels.forward_backward(*phase_inputs(nodes, st), demo_allowed(structure, st), pi) for st in steps]
 
 
 def log_likelihoods(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> np.ndarray:
     """Marginal log-likelihood of each demo: (D,)."""
-    allowed, pi = structure.kernel_args()
-    return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), allowed, pi) for st in steps])
+    _, pi = structure.kernel_args()
+    return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), demo_allowed(structure, st), pi)
+                     for st in steps])
 
 
 def score(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[tuple[float, np.ndarray, float]]:
     """Per demo, from one set of emissions and transition pieces: (marginal log-likelihood, Viterbi path
     (N,) of phase indices, its joint log-probability)."""
-    allowed, pi = structure.kernel_args()
-    return [kernels.log_likelihood_and_viterbi(*phase_inputs(nodes, st), allowed, pi) for st in steps]
+    _, pi = structure.kernel_args()
+    return [kernels.log_likelihood_and_viterbi(*phase_inputs(nodes, st), demo_allowed(structure, st), pi)
+            for st in steps]
 
 
 def path_leverage(nodes: Sequence[Node], S: np.ndarray, A: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -208,9 +219,10 @@ def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
 
     ``min_steps (D,)``: the shortest segment each demo's path may have (None: 1, any path).
     """
-    allowed, pi = structure.kernel_args()
+    _, pi = structure.kernel_args()
     mins = [1] * len(steps) if min_steps is None else list(min_steps)
-    return [kernels.viterbi(*phase_inputs(nodes, st), allowed, pi, d) for st, d in zip(steps, mins, strict=True)]
+    return [kernels.viterbi(*phase_inputs(nodes, st), demo_allowed(structure, st), pi, d)
+            for st, d in zip(steps, mins, strict=True)]
 
 
 def _steps(seconds: float, dt: float | None) -> int:
@@ -312,7 +324,8 @@ def fit_initiations(nodes: Sequence[Node], structure: Structure, steps: Sequence
                     posts: Sequence[kernels.Posterior], hyper: dict) -> tuple[Node, ...]:
     """The initiation part of the M-step: the free nodes' initiations (``structure.free (kappa,)``) maximising
     the expected log-probability of the transitions the posteriors ``posts`` (one per demo) make under
-    ``structure``, each transition's target normalised over its source's allowed children."""
+    ``structure``, each transition's target normalised over its source's allowed children (a demo's own,
+    :func:`demo_allowed`: each distinct set of allowed transitions is a block of sources of its own)."""
     free = np.asarray(structure.free, bool)
     kappa = len(nodes)
     Phi = np.vstack([st.Phi for st in steps])
@@ -321,7 +334,26 @@ def fit_initiations(nodes: Sequence[Node], structure: Structure, steps: Sequence
     rows[:, :kappa] = np.vstack([p.term_post for p in posts])
     rows[np.cumsum([0] + [st.N for st in steps[:-1]]), kappa] = 1.0  # each demo's first step: from START
     on = (enter.sum(axis=1) + rows.sum(axis=1)) > NEGLIGIBLE  # steps where an initiation may happen
-    fit = classifiers.fit_initiation(np.array([nd.init for nd in nodes]), Phi[on], enter[on], rows[on], structure.W,
+    masks = [structure.allowed]
+    block = []  # per demo: which block of sources its rows are
+    for st in steps:
+        a = demo_allowed(structure, st)
+        j = next((j for j, b in enumerate(masks) if b is a or np.array_equal(b, a)), None)
+        if j is None:
+            j = len(masks)
+            masks.append(a)
+        block.append(j)
+    W = structure.W
+    if len(masks) > 1:
+        _, pi = structure.kernel_args()
+        W = np.vstack([a * pi for a in masks])
+        wide = np.zeros((len(rows), len(masks) * (kappa + 1)))
+        at = 0
+        for st, j in zip(steps, block, strict=True):
+            wide[at:at + st.N, j * (kappa + 1):(j + 1) * (kappa + 1)] = rows[at:at + st.N]
+            at += st.N
+        rows = wide
+    fit = classifiers.fit_initiation(np.array([nd.init for nd in nodes]), Phi[on], enter[on], rows[on], W,
                                      l2=hyper["l2"], free=free)
     if not fit.converged:
         warnings.warn(f"EM M-step: the initiation fit stopped after {fit.iterations} Newton steps with "
