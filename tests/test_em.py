@@ -162,7 +162,7 @@ def test_a_demo_with_its_own_transitions_is_inferred_under_them():
     # and the chain does constrain: the same demo under the full structure has another posterior
     assert not np.allclose(starhmm.e_step(start, full, steps[:1])[0].gamma, got[0].gamma)
     paths = starhmm.viterbi(start, full, own)
-    for (p, _), st in zip(paths[:half], steps[:half], strict=True):
+    for p, _ in paths[:half]:
         assert np.all(np.diff(p) >= 0)  # the chain never goes back
 
 
