@@ -116,8 +116,9 @@ reproduce-rollouts: $(PLOTS)
 # changes no execution), registered together, each run once; rounds 66-70 (model seeds 66-70, episodes
 # 66000-66019 .. 70000-70019), the same again, registered after 61-65 were seen, each run once; rounds 71-75
 # (model seeds 71-75, episodes 71000-71019 .. 75000-75019), the same again, registered after 66-70 were seen;
-# rounds 76-80 (model seeds 76-80, episodes 76000-76019 .. 80000-80019), the same again, registered after 71-75.
-RROUND ?= 76
+# rounds 76-80 (model seeds 76-80, episodes 76000-76019 .. 80000-80019), the same again, registered after 71-75;
+# rounds 81-83 (model seeds 81-83, episodes 81000-81019 .. 83000-83019), the same again, registered after 76-80.
+RROUND ?= 81
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -236,8 +237,10 @@ reproduce-sametask: $(PLOTS)
 # (seeds 270-279, 82-84, 360-369), the same again, registered after round 26 was seen; round 28 (seeds 280-289,
 # 85-87, 370-379), the same again (score_heading, docs/choices.md 38, measured on spent data and not the default),
 # registered after round 27 was seen; round 29 (seeds 290-299, 88-90, 380-389), the same again (score_heading
-# measured on the rest of the spent data and kept off), registered after round 28 was seen.
-ROUND ?= 29
+# measured on the rest of the spent data and kept off), registered after round 28 was seen; round 30 (seeds
+# 300-309, 91-93, 390-399), the same again (prior_keeps_fsa, docs/choices.md 39, measured and kept off),
+# registered after round 29 was seen.
+ROUND ?= 30
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
