@@ -128,8 +128,11 @@ class Structure:
         p = np.ones(self.allowed.shape) if self.pi is None else self.pi
         return self.allowed * p
 
-    def kernel_args(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.allowed, (np.ones(self.allowed.shape) if self.pi is None else self.pi)
+    def kernel_args(self, st: Steps | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(allowed, pi) for the kernels; with a demo ``st``, the transitions it may take: its own
+        (:attr:`Steps.allowed`, docs/choices.md 39) or the structure's."""
+        allowed = self.allowed if st is None or st.allowed is None else st.allowed
+        return allowed, (np.ones(self.allowed.shape) if self.pi is None else self.pi)
 
 
 def fsa_structure(model: Model) -> Structure:
@@ -166,29 +169,19 @@ def phase_inputs(nodes: Sequence[Node], st: Steps) -> tuple[np.ndarray, np.ndarr
     return log_emit, init_logit, term_logit
 
 
-def demo_allowed(structure: Structure, st: Steps) -> np.ndarray:
-    """The transitions demo ``st`` may take: its own (:attr:`Steps.allowed`) or the structure's."""
-    return structure.allowed if st.allowed is None else st.allowed
-
-
 def e_step(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[kernels.Posterior]:
-    _, pi = structure.kernel_args()
-    return [kernels.forward_backward(*phase_inputs(nodes, st), demo_allowed(structure, st), pi) for st in steps]
+    return [kernels.forward_backward(*phase_inputs(nodes, st), *structure.kernel_args(st)) for st in steps]
 
 
 def log_likelihoods(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> np.ndarray:
     """Marginal log-likelihood of each demo: (D,)."""
-    _, pi = structure.kernel_args()
-    return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), demo_allowed(structure, st), pi)
-                     for st in steps])
+    return np.array([kernels.log_likelihood(*phase_inputs(nodes, st), *structure.kernel_args(st)) for st in steps])
 
 
 def score(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps]) -> list[tuple[float, np.ndarray, float]]:
     """Per demo, from one set of emissions and transition pieces: (marginal log-likelihood, Viterbi path
     (N,) of phase indices, its joint log-probability)."""
-    _, pi = structure.kernel_args()
-    return [kernels.log_likelihood_and_viterbi(*phase_inputs(nodes, st), demo_allowed(structure, st), pi)
-            for st in steps]
+    return [kernels.log_likelihood_and_viterbi(*phase_inputs(nodes, st), *structure.kernel_args(st)) for st in steps]
 
 
 def path_leverage(nodes: Sequence[Node], S: np.ndarray, A: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -219,9 +212,8 @@ def viterbi(nodes: Sequence[Node], structure: Structure, steps: Sequence[Steps],
 
     ``min_steps (D,)``: the shortest segment each demo's path may have (None: 1, any path).
     """
-    _, pi = structure.kernel_args()
     mins = [1] * len(steps) if min_steps is None else list(min_steps)
-    return [kernels.viterbi(*phase_inputs(nodes, st), demo_allowed(structure, st), pi, d)
+    return [kernels.viterbi(*phase_inputs(nodes, st), *structure.kernel_args(st), d)
             for st, d in zip(steps, mins, strict=True)]
 
 
@@ -325,7 +317,7 @@ def fit_initiations(nodes: Sequence[Node], structure: Structure, steps: Sequence
     """The initiation part of the M-step: the free nodes' initiations (``structure.free (kappa,)``) maximising
     the expected log-probability of the transitions the posteriors ``posts`` (one per demo) make under
     ``structure``, each transition's target normalised over its source's allowed children (a demo's own,
-    :func:`demo_allowed`: each distinct set of allowed transitions is a block of sources of its own)."""
+    :meth:`Structure.kernel_args`: each distinct set of allowed transitions is a block of sources of its own)."""
     free = np.asarray(structure.free, bool)
     kappa = len(nodes)
     Phi = np.vstack([st.Phi for st in steps])
@@ -334,24 +326,20 @@ def fit_initiations(nodes: Sequence[Node], structure: Structure, steps: Sequence
     rows[:, :kappa] = np.vstack([p.term_post for p in posts])
     rows[np.cumsum([0] + [st.N for st in steps[:-1]]), kappa] = 1.0  # each demo's first step: from START
     on = (enter.sum(axis=1) + rows.sum(axis=1)) > NEGLIGIBLE  # steps where an initiation may happen
-    masks = [structure.allowed]
-    block = []  # per demo: which block of sources its rows are
+    masks, block = [structure.allowed], []  # the distinct sets of allowed transitions; each demo's index into them
     for st in steps:
-        a = demo_allowed(structure, st)
-        j = next((j for j, b in enumerate(masks) if b is a or np.array_equal(b, a)), None)
-        if j is None:
-            j = len(masks)
+        a = structure.kernel_args(st)[0]
+        j = next((j for j, b in enumerate(masks) if b is a or np.array_equal(b, a)), len(masks))
+        if j == len(masks):
             masks.append(a)
         block.append(j)
     W = structure.W
-    if len(masks) > 1:
-        _, pi = structure.kernel_args()
-        W = np.vstack([a * pi for a in masks])
+    if len(masks) > 1:  # each set its own block of sources: a demo's rows go to its block's columns
+        W = np.vstack([a * structure.kernel_args()[1] for a in masks])
         wide = np.zeros((len(rows), len(masks) * (kappa + 1)))
-        at = 0
-        for st, j in zip(steps, block, strict=True):
-            wide[at:at + st.N, j * (kappa + 1):(j + 1) * (kappa + 1)] = rows[at:at + st.N]
-            at += st.N
+        ends = np.cumsum([st.N for st in steps])
+        for j, lo, hi in zip(block, np.r_[0, ends[:-1]], ends, strict=True):
+            wide[lo:hi, j * (kappa + 1):(j + 1) * (kappa + 1)] = rows[lo:hi]
         rows = wide
     fit = classifiers.fit_initiation(np.array([nd.init for nd in nodes]), Phi[on], enter[on], rows[on], W,
                                      l2=hyper["l2"], free=free)
