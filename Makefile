@@ -117,8 +117,10 @@ reproduce-rollouts: $(PLOTS)
 # 66000-66019 .. 70000-70019), the same again, registered after 61-65 were seen, each run once; rounds 71-75
 # (model seeds 71-75, episodes 71000-71019 .. 75000-75019), the same again, registered after 66-70 were seen;
 # rounds 76-80 (model seeds 76-80, episodes 76000-76019 .. 80000-80019), the same again, registered after 71-75;
-# rounds 81-83 (model seeds 81-83, episodes 81000-81019 .. 83000-83019), the same again, registered after 76-80.
-RROUND ?= 81
+# rounds 81-83 (model seeds 81-83, episodes 81000-81019 .. 83000-83019), the same again, registered after 76-80;
+# rounds 84-86 (model seeds 84-86, episodes 84000-84019 .. 86000-86019), the same again (skip_constants, choice
+# 40, measured and kept off), registered after 81-83.
+RROUND ?= 84
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -239,8 +241,9 @@ reproduce-sametask: $(PLOTS)
 # registered after round 27 was seen; round 29 (seeds 290-299, 88-90, 380-389), the same again (score_heading
 # measured on the rest of the spent data and kept off), registered after round 28 was seen; round 30 (seeds
 # 300-309, 91-93, 390-399), the same again (prior_keeps_fsa, docs/choices.md 39, measured and kept off),
-# registered after round 29 was seen.
-ROUND ?= 30
+# registered after round 29 was seen; round 31 (seeds 310-319, 94-96, 400-409), the same again
+# (skip_constants, docs/choices.md 40, measured and kept off), registered after round 30 was seen.
+ROUND ?= 31
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 

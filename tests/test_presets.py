@@ -18,7 +18,7 @@ RECOMMENDED = {"ridge": 0.01, "min_phase": 1.0, "anomaly_margin": 50, "initiatio
 PAPER = {"ridge": 1e-6, "min_phase": 0.0, "anomaly_margin": 0.0, "anomaly_heldout": False, "drop_variants": False,
          "likelihood": "dynamics", "initiation_followed": False, "merge_primitives": False, "score_policy": False,
          "score_heading": False, "new_init": "gmm", "initiation_gained": False, "prune_learned": False,
-         "prior_keeps_fsa": False}
+         "prior_keeps_fsa": False, "skip_constants": False}
 TASK = Path(__file__).resolve().parents[1] / "data" / "blocksort" / "tasks" / "R.yaml"
 
 

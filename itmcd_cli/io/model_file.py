@@ -46,6 +46,8 @@ def model_to_dict(model: Model) -> dict:
         doc["rate_hz"] = float(model.rate_hz)
     if model.pace is not None:
         doc["pace"] = [float(v) for v in model.pace]
+    if model.constants:
+        doc["constants"] = list(model.constants)
     doc |= {
         "features": {"mean": _arr(model.features.mean), "scale": _arr(model.features.scale)},
         "nodes": nodes,
@@ -95,6 +97,17 @@ def _covariance(doc: dict, key: str, size: int, where: str, fld: str) -> np.ndar
     return _check_pd(_matrix(doc, key, (size, size), where, fld), where, f"{fld}.{key}")
 
 
+def _inverse_gram(doc: dict, size: int, constants: list[int], where: str, fld: str) -> np.ndarray:
+    """``V``: positive definite over the regressors, but for the rows and columns of the model's constants
+    (state indices), which are 0 (not regressors: docs/choices.md 40)."""
+    V = _matrix(doc, "V", (size, size), where, fld)
+    if constants and (np.any(V[constants]) or np.any(V[:, constants])):
+        raise ItmcdError("rows and columns of the model's constants must be 0", where=where, field=f"{fld}.V")
+    keep = np.setdiff1d(np.arange(size), constants)
+    _check_pd(V[np.ix_(keep, keep)], where, f"{fld}.V")
+    return V
+
+
 def _heading(hd: dict, n: int, m: int, where: str, fld: str) -> Heading:
     """A node's heading: distinct action channels in range, K (j, n), k (j,) (the schema and :func:`validate`
     have already made the spread a positive finite number)."""
@@ -111,6 +124,10 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
     validate(doc, "model", where)
     n, m = len(doc["state_names"]), len(doc["action_names"])
     d = n + 1
+    for j, name in enumerate(doc.get("constants", ())):
+        if name not in doc["state_names"]:
+            raise ItmcdError(f"{name!r} is not one of the state names", where=where, field=f"$.constants[{j}]")
+    constants = [doc["state_names"].index(name) for name in doc.get("constants", ())]
     mean = _matrix(doc["features"], "mean", (n,), where, "$.features")
     scale = _matrix(doc["features"], "scale", (n,), where, "$.features")
     nodes = []
@@ -128,7 +145,7 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
             B=_matrix(dd, "B", (n, m), where, dfld),
             Sigma=_covariance(dd, "Sigma", n, where, dfld),
             c=_matrix(dd, "c", (n,), where, dfld) if "c" in dd else None,
-            V=_covariance(dd, "V", n + m + ("c" in dd), where, dfld) if "V" in dd else None,
+            V=_inverse_gram(dd, n + m + ("c" in dd), constants, where, dfld) if "V" in dd else None,
         )
         pols = {}
         for key in ("policy", "controller"):
@@ -172,6 +189,7 @@ def model_from_dict(doc: dict, where: str = "<model>") -> Model:
         trained_on=tuple(dict(t) for t in doc.get("trained_on", [])),
         rate_hz=float(doc["rate_hz"]) if "rate_hz" in doc else None,
         pace=(float(doc["pace"][0]), float(doc["pace"][1])) if "pace" in doc else None,
+        constants=tuple(doc.get("constants", ())),
         hyper=dict(doc.get("hyper") or {}),
         refit=_refit(doc, ids, where),
         provenance=dict(doc.get("provenance") or {}),

@@ -144,12 +144,13 @@ def init_new_nodes(
         w[idx[lab == j]] = 1.0
         w_fit = w
         dyn = dynamics.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
-                                    col_scale=scales.col_scale)
+                                    col_scale=scales.col_scale, constants=scales.constants)
         if dyn is None:  # too few points in this component: fit on all anomalous points
             w_fit = np.zeros(len(S))
             w_fit[idx] = 1.0
             dyn = dynamics.fit_dynamics(S, A, S1, w_fit, floor=scales.floor, ridge=hyper["ridge"],
-                                        offset=hyper["offset"], col_scale=scales.col_scale)
+                                        offset=hyper["offset"], col_scale=scales.col_scale,
+                                        constants=scales.constants)
         init = classifiers.fit_logistic(Phi, w, 1 - w, l2=hyper["l2"])
         runs = [b - a for v, a, b in fsa.runs(w > 0) if v]
         dur = max(1.0, float(np.mean(runs))) if runs else 1.0
@@ -457,7 +458,7 @@ def run_candidate(model: Model, prior, corrective, cand: Candidate, seed: int, b
         steps = starhmm.prepare(model, train)
         # the model's scales (floors, ridge standardisation): from the demos it was trained on (the prior ones,
         # steps' first), so that old and new nodes are bounded alike (docs/choices.md 22)
-        scales = starhmm.Scales.of(steps[:len(prior.demos)], hyper)
+        scales = starhmm.model_scales(model, steps[:len(prior.demos)])
         structure = candidate_structure(model, cand)
         nodes0 = tuple(model.nodes)
         notes: dict = {}

@@ -211,7 +211,8 @@ def merge_gains(labels: list[np.ndarray], steps, scales: starhmm.Scales, hyper: 
     W = np.column_stack(masks).astype(float)
     dyns, pols = dynamics.fit_dynamics_nodes(S, A, S1, W, floor=scales.floor, ridge=hyper["ridge"],
                                              offset=hyper["offset"], col_scale=scales.col_scale,
-                                             action_floor=scales.action_floor if joint else None)
+                                             action_floor=scales.action_floor if joint else None,
+                                             constants=scales.constants)
     ok = np.array([d is not None and (not joint or p is not None) for d, p in zip(dyns, pols, strict=True)])
     if not ok.any():
         return []
@@ -299,6 +300,7 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
                  pace=dynamics.pace_span(d.actions[:-1] for d in demos), hyper=dict(hyper))
     steps = starhmm.prepare(base, demos)
     scales = starhmm.Scales.of(steps, hyper)
+    base = base.with_(constants=starhmm.constants_names(ds.state_names, scales))
     mins = starhmm.phase_steps(demos, hyper["min_phase"])
     segment_types = int(max(int(lab.max()) for lab in labels)) + 1
     merges: list[list[int]] = []

@@ -194,7 +194,7 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
     for k in range(K):
         w = (tstep == k).astype(float)
         dyn = dynamics.fit_dynamics(S, A, S1, w, floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
-                                    col_scale=scales.col_scale)
+                                    col_scale=scales.col_scale, constants=scales.constants)
         if dyn is None:
             raise ItmcdError(f"step {names[k]!r} has only {int(w.sum())} time steps; too few to fit its dynamics",
                              where=where)
@@ -219,7 +219,8 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
                   features=feats, nodes=tuple(nodes),
                   edges=edges,
                   start=tuple(sorted(start)), trained_on=(ds.ref(),) if ds.path else (), rate_hz=float(ds.rate_hz),
-                  pace=dynamics.pace_span(st.A for st in pool), hyper=dict(hyper))
+                  pace=dynamics.pace_span(st.A for st in pool), hyper=dict(hyper),
+                  constants=starhmm.constants_names(ds.state_names, scales))
     summary: dict = {}
     if refine:
         covered = [d for d, st in zip(ds.demos, per_demo, strict=True) if np.all(st >= 0)]
@@ -228,13 +229,14 @@ def init_user(ds, task: dict, name: str, *, rng: np.random.Generator, hyper: dic
         else:
             structure = starhmm.fsa_structure(model)
             structure = starhmm.Structure(structure.allowed, np.ones(K, bool))
+            steps = starhmm.prepare(model, covered)
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                res = starhmm.fit_em(model.nodes, structure, starhmm.prepare(model, covered), hyper)
+                res = starhmm.fit_em(model.nodes, structure, steps, hyper, scales=starhmm.model_scales(model, steps))
             notes += [str(c.message) for c in caught]
             # policies on the Viterbi segments after EM
-            model = model.with_(nodes=starhmm.viterbi_policies(res.nodes, structure, starhmm.prepare(model, covered),
-                                                                scales, starhmm.hyper_of(model), headings=True))
+            model = model.with_(nodes=starhmm.viterbi_policies(res.nodes, structure, steps, scales,
+                                                                starhmm.hyper_of(model), headings=True))
             summary = {"demos": [d.id for d in covered], "iterations": res.n_iter, "converged": res.converged,
                        "loglik_trace": res.loglik_history}
     return model, notes, summary

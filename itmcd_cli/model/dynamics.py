@@ -133,17 +133,36 @@ def _raw_inverse_gram(M: np.ndarray, reg: np.ndarray, lam: float, n_pen: int, sc
     return (V + V.T) / 2
 
 
+def demo_constants(demos_states) -> np.ndarray:
+    """State channels constant within every demo but not across them, ``(n,)`` bool, from each demo's
+    ``states (T, n)``: a demo's context, such as the colour of the block it sorts (docs/choices.md 40).
+    A node's regression on such a channel can only fit per-demo offsets (with a few demos, any of them) and
+    extrapolates to a demo whose value none of its segments had; :func:`fit_dynamics_nodes` and
+    :func:`fit_policy` leave them out of the regressors (``constants``)."""
+    states = [np.asarray(s, float) for s in demos_states]
+    if not states:
+        return np.zeros(0, bool)
+    within = np.all([np.ptp(s, axis=0) == 0 for s in states], axis=0)
+    return within & (np.ptp(np.vstack(states), axis=0) > 0)
+
+
+def _state_regressors(n: int, constants: np.ndarray | None) -> np.ndarray:
+    """Indices of the state channels a node regresses on: all but the ``constants (n,)``."""
+    return np.arange(n) if constants is None else np.flatnonzero(~np.asarray(constants, bool))
+
+
 def fit_dynamics_nodes(
     S: np.ndarray, A: np.ndarray, S1: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
     offset: bool, col_scale: np.ndarray | None = None, ref_weight: np.ndarray | None = None,
-    action_floor: np.ndarray | None = None,
+    action_floor: np.ndarray | None = None, constants: np.ndarray | None = None,
 ) -> tuple[list[Dynamics | None], list[Policy | None]]:
     """:func:`fit_dynamics` for every column of the weights ``w (N, K)`` (``ref_weight (K,)``), and, given
     ``action_floor (m,)``, :func:`fit_policy` with the same weights and ridges (else the policies are None).
 
     All from one standardised design Z = [s_t, a_t, 1, s_{t+1} - s_t] (regressors divided by ``col_scale``):
     one weighted Gram matrix Z^T diag(w_k) Z per node holds every regression's normal equations and
-    residual scatter. Returns (dynamics, policies), lists of K.
+    residual scatter. ``constants (n,)`` bool: state channels left out of the regressors (their
+    coefficients 0, :func:`demo_constants`). Returns (dynamics, policies), lists of K.
     """
     n, m = S.shape[1], A.shape[1]
     if col_scale is None:
@@ -155,7 +174,11 @@ def fit_dynamics_nodes(
     weights = w.sum(axis=0)
     lams = ridge * (weights if ref_weight is None else np.asarray(ref_weight, float))
     inc = np.arange(n + m + 1, 2 * n + m + 1)  # the increments' columns
-    reg_dyn = np.arange(n + m + 1) if offset else np.arange(n + m)
+    keep = _state_regressors(n, constants)
+    reg_dyn = np.r_[keep, np.arange(n, n + m + 1 if offset else n + m)]
+    n_pen = len(keep) + m  # the offset, last, is not penalised
+    q = n + m + int(offset)
+    sc = np.r_[cs, 1.0][reg_dyn]
     dyns: list[Dynamics | None] = []
     pols: list[Policy | None] = []
     for k in range(w.shape[1]):
@@ -163,21 +186,24 @@ def fit_dynamics_nodes(
         if W < len(reg_dyn) + 1:
             dyns.append(None)
         else:
-            C, Sig = _ridge_from_gram(M[k], reg_dyn, inc, W, lam, n + m)
-            sc = np.r_[cs, 1.0][: len(reg_dyn)]
-            coef = C / sc[:, None]
+            C, Sig = _ridge_from_gram(M[k], reg_dyn, inc, W, lam, n_pen)
+            coef = np.zeros((q, n))
+            coef[reg_dyn] = C / sc[:, None]
+            V = np.zeros((q, q))
+            V[np.ix_(reg_dyn, reg_dyn)] = _raw_inverse_gram(M[k], reg_dyn, lam, n_pen, sc)
             dyns.append(Dynamics(np.eye(n) + coef[:n].T, coef[n:n + m].T, floor_covariance(Sig, floor),
-                                 coef[-1] if offset else None, _raw_inverse_gram(M[k], reg_dyn, lam, n + m, sc)))
+                                 coef[-1] if offset else None, V))
         if action_floor is None or W < n + 2 or m == 0:
             pols.append(None)
         else:
-            pols.append(_policy_from_gram(M[k], n, m, cs, W, lam, action_floor))
+            pols.append(_policy_from_gram(M[k], n, m, cs, W, lam, action_floor, keep))
     return dyns, pols
 
 
 def fit_dynamics(
     S: np.ndarray, A: np.ndarray, S1: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
     offset: bool, col_scale: np.ndarray | None = None, ref_weight: float | None = None,
+    constants: np.ndarray | None = None,
 ) -> Dynamics | None:
     """Penalised weighted least squares of ``S1 (N, n)`` on ``S (N, n)``, ``A (N, m)`` with weights ``w (N,)``.
 
@@ -190,18 +216,19 @@ def fit_dynamics(
     weights carry less than one effective sample per regressor (the caller keeps the old dynamics).
     """
     dyns, _ = fit_dynamics_nodes(S, A, S1, np.asarray(w, float)[:, None], floor=floor, ridge=ridge,
-                                 offset=offset, col_scale=col_scale,
+                                 offset=offset, col_scale=col_scale, constants=constants,
                                  ref_weight=None if ref_weight is None else np.array([ref_weight], float))
     return dyns[0]
 
 
 def fit_policy(
     S: np.ndarray, A: np.ndarray, w: np.ndarray, *, floor: np.ndarray, ridge: float,
-    col_scale: np.ndarray | None = None, ref_weight: float | None = None,
+    col_scale: np.ndarray | None = None, ref_weight: float | None = None, constants: np.ndarray | None = None,
 ) -> Policy | None:
     """Linear-Gaussian policy a = K s + k + noise: the same penalised weighted least squares as
     :func:`fit_dynamics` (ridge ``ridge × ref_weight`` on the standardised K in the Sigma^-1 metric, k
-    free, Sigma >= diag(floor (m,))), regressing ``A (N, m)`` on ``S (N, n)`` with weights ``w (N,)``.
+    free, Sigma >= diag(floor (m,))), regressing ``A (N, m)`` on ``S (N, n)`` but the ``constants`` with
+    weights ``w (N,)``.
     ``col_scale``: the states' std (n,) (default: their unweighted std), or the regressors' (n+m(+1),),
     whose action part then standardises the target too (the same result up to rounding). None when the
     weights carry less than one effective sample per regressor, or there are no actions.
@@ -216,16 +243,17 @@ def fit_policy(
     cs = np.asarray(col_scale, float)
     cs = cs[: n + m] if len(cs) >= n + m else np.r_[cs[:n], np.ones(m)]
     M = _grams(np.hstack([S / cs[:n], A / cs[n:], np.ones((len(S), 1))]), np.asarray(w, float)[:, None])[0]
-    return _policy_from_gram(M, n, m, cs, W, lam, floor)
+    return _policy_from_gram(M, n, m, cs, W, lam, floor, _state_regressors(n, constants))
 
 
 def _policy_from_gram(M: np.ndarray, n: int, m: int, cs: np.ndarray, weight: float, lam: float,
-                      floor: np.ndarray) -> Policy:
+                      floor: np.ndarray, keep: np.ndarray) -> Policy:
     """The policy from the Gram matrix ``M`` of [s / cs_s, a / cs_a, 1, ...] (``cs (n+m,)``): a / cs_a
-    regressed on [s / cs_s, 1], then back to a's units (the ridge in the Sigma^-1 metric does not depend
-    on the target's scale)."""
-    C, Sig = _ridge_from_gram(M, np.r_[np.arange(n), n + m], np.arange(n, n + m), weight, lam, n)
-    coef = C / np.r_[cs[:n], 1.0][:, None] * cs[n:]
+    regressed on [s_keep / cs_s, 1] (``keep``: the state channels regressed on), then back to a's units (the
+    ridge in the Sigma^-1 metric does not depend on the target's scale)."""
+    C, Sig = _ridge_from_gram(M, np.r_[keep, n + m], np.arange(n, n + m), weight, lam, len(keep))
+    coef = np.zeros((n + 1, m))
+    coef[np.r_[keep, n]] = C / np.r_[cs[keep], 1.0][:, None] * cs[n:]
     return Policy(coef[:n].T, coef[n], floor_covariance(Sig * np.outer(cs[n:], cs[n:]), floor))
 
 
@@ -336,7 +364,7 @@ def goal_regression(X: np.ndarray, y: np.ndarray, family: int = 1) -> tuple[np.n
 def fit_goal_policy(
     S: np.ndarray, A: np.ndarray, w: np.ndarray, w_gain: np.ndarray, starts: np.ndarray, ends: np.ndarray,
     dyn: Dynamics, moves: np.ndarray, *, floor: np.ndarray, ridge: float, col_scale: np.ndarray | None = None,
-    family: int = 1,
+    family: int = 1, constants: np.ndarray | None = None,
 ) -> Policy | None:
     """A policy a = K s + k that drives the state towards the end of the node's segments (docs/choices.md 19).
 
@@ -359,9 +387,10 @@ def fit_goal_policy(
        (the executor thresholds it: the command the node holds; it changes with the phase, as a linear
        function of the state extrapolates it anywhere); other channels are the plain :func:`fit_policy` rows.
 
-    Sigma: the weighted residual covariance, floored. None when :func:`fit_policy` is None.
+    Sigma: the weighted residual covariance, floored. None when :func:`fit_policy` is None (its ``constants``
+    as there).
     """
-    base = fit_policy(S, A, w, floor=floor, ridge=ridge, col_scale=col_scale)
+    base = fit_policy(S, A, w, floor=floor, ridge=ridge, col_scale=col_scale, constants=constants)
     if base is None:
         return None
     n = S.shape[1]

@@ -212,7 +212,7 @@ def heldout_lowest_best_emission(model: Model, demos) -> float:
     hyper = starhmm.hyper_of(model)
     steps = starhmm.prepare(model, demos)
     paths = [p for p, _ in starhmm.viterbi(model.nodes, starhmm.fsa_structure(model), steps)]
-    scales = starhmm.Scales.of(steps, hyper)
+    scales = starhmm.model_scales(model, steps)
     S, A, S1 = starhmm.stacked(steps)
     onehot = np.zeros((len(S), model.kappa))
     onehot[np.arange(len(S)), np.concatenate(paths)] = 1.0
@@ -222,7 +222,8 @@ def heldout_lowest_best_emission(model: Model, demos) -> float:
     for d, st in enumerate(steps):
         dyns, pols = dynamics.fit_dynamics_nodes(
             S, A, S1, onehot * (demo_of != d)[:, None], floor=scales.floor, ridge=hyper["ridge"],
-            offset=hyper["offset"], col_scale=scales.col_scale, action_floor=scales.action_floor if joint else None)
+            offset=hyper["offset"], col_scale=scales.col_scale, action_floor=scales.action_floor if joint else None,
+            constants=scales.constants)
         dyns = [f if f is not None else nd.dynamics for f, nd in zip(dyns, model.nodes, strict=True)]
         pols = [f if f is not None else nd.policy for f, nd in zip(pols, model.nodes, strict=True)] if joint else None
         worst = min(worst, float(starhmm.log_emissions(dyns, pols, st.S, st.A, st.S1).max(axis=1).min()))

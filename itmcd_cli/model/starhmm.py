@@ -49,6 +49,7 @@ DEFAULT_HYPER = {
     # new child the choice among its children
     "prune_learned": False,  # correct: a transition the corrective demos learn must pay for itself
     "prior_keeps_fsa": False,  # correct: in an edge candidate's EM the prior demos keep the model's transitions
+    "skip_constants": False,  # init: no node regresses on the channels constant within every demo (choice 40)
 }
 
 
@@ -256,24 +257,42 @@ def penalty(nodes: Sequence[Node], l2: float, scales: Scales | None = None, lams
 @dataclass(frozen=True)
 class Scales:
     """Data-derived scales fixed for one EM run: dynamics covariance floor (n,), regressor std (n+m(+1),),
-    policy covariance floor (m,)."""
+    policy covariance floor (m,); ``constants (n,)`` bool: the state channels no node regresses on (the
+    model's :attr:`Model.constants`, docs/choices.md 40)."""
 
     floor: np.ndarray
     col_scale: np.ndarray
     action_floor: np.ndarray
+    constants: np.ndarray | None = None
 
     @staticmethod
-    def of(steps: Sequence[Steps], hyper: dict) -> Scales:
+    def of(steps: Sequence[Steps], hyper: dict, constants: np.ndarray | None = None) -> Scales:
+        """The scales of these demos' ``steps``; ``constants``: the model's (None: the channels constant within
+        every one of them under the hyper-parameter ``skip_constants``, :func:`dynamics.demo_constants`)."""
         S, A, _ = stacked(steps)
         floor = dynamics.increment_floor([(st.S, st.A, st.S1) for st in steps], hyper["cov_floor"])
+        if constants is None and hyper["skip_constants"]:
+            constants = dynamics.demo_constants(np.vstack([st.S, st.S1[-1:]]) for st in steps)
         return Scales(floor, dynamics.regressor_scale(S, A, hyper["offset"]),
-                      dynamics.action_floor(A, hyper["cov_floor"]))
+                      dynamics.action_floor(A, hyper["cov_floor"]),
+                      None if constants is None or not np.any(constants) else np.asarray(constants, bool))
 
     def policy(self, S: np.ndarray, A: np.ndarray, w: np.ndarray, ridge: float,
                ref_weight: float | None = None):
         """:func:`dynamics.fit_policy` on ``S (N, n)``, ``A (N, m)``, weights ``w (N,)`` with these scales."""
         return dynamics.fit_policy(S, A, w, floor=self.action_floor, ridge=ridge, col_scale=self.col_scale,
-                                   ref_weight=ref_weight)
+                                   ref_weight=ref_weight, constants=self.constants)
+
+
+def constants_names(state_names: Sequence[str], scales: Scales) -> tuple[str, ...]:
+    """The names of ``scales``' constant channels (:attr:`Model.constants`)."""
+    return () if scales.constants is None else tuple(np.asarray(state_names)[scales.constants].tolist())
+
+
+def model_scales(model: Model, steps: Sequence[Steps]) -> Scales:
+    """:meth:`Scales.of` the ``steps`` with the model's own :attr:`Model.constants`."""
+    mask = np.isin(model.state_names, model.constants)
+    return Scales.of(steps, hyper_of(model), constants=mask)
 
 
 def m_step(
@@ -300,6 +319,7 @@ def m_step(
         dyns, pols = dynamics.fit_dynamics_nodes(
             S, A, S1, gamma[:, fi], floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
             col_scale=scales.col_scale, ref_weight=None if ref_weight is None else np.asarray(ref_weight)[fi],
+            constants=scales.constants,
             action_floor=scales.action_floor if joint else None)
         on = tall[:, fi] > NEGLIGIBLE  # steps where node i may be active: the others weigh nothing
         terms = classifiers.fit_logistic_nodes(
@@ -376,7 +396,7 @@ def segment_policies(nodes: Sequence[Node], phases: Sequence[int], steps: Sequen
         w = (flat == q).astype(float)
         pol = dynamics.fit_goal_policy(S, A, w, decel, starts, ends, nodes[q].dynamics,
                                        moves, floor=scales.action_floor, ridge=ridge, col_scale=scales.col_scale,
-                                       family=family)
+                                       family=family, constants=scales.constants)
         if controller:
             out[q] = replace(nodes[q], controller=pol) if pol is not None else nodes[q]
         else:
@@ -545,7 +565,7 @@ def action_policies(nodes: Sequence[Node], free: np.ndarray, steps: Sequence[Ste
     _, pols = dynamics.fit_dynamics_nodes(
         S, A, S1, gamma[:, fi], floor=scales.floor, ridge=hyper["ridge"], offset=hyper["offset"],
         col_scale=scales.col_scale, ref_weight=None if ref_weight is None else np.asarray(ref_weight)[fi],
-        action_floor=scales.action_floor)
+        action_floor=scales.action_floor, constants=scales.constants)
     out = list(nodes)
     pooled = None
     for j, i in enumerate(fi):

@@ -196,6 +196,8 @@ class Model:
     provenance: dict = field(default_factory=dict)
     # {"demos": {path, sha256}, "share": {node id: float}, "new": [node id]}: what ``correct`` learned from them
     refit: dict = field(default_factory=dict)
+    # state channels constant within every training demo that no node regresses on (docs/choices.md 40)
+    constants: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -246,15 +248,18 @@ def check_demos(model: Model, ds, where: str) -> None:
 def node_params(model: Model) -> dict[int, int]:
     """Each node's term of eq. 12: eta_i (|w_init| + |w_term|) + |A_i| + |B_i| + |Sigma_i| (+ |c_i|), and where
     demos are scored with the policies (:func:`scores_policy`) its policy's m(n + 1) + m(m + 1)/2, and with the
-    headings (:func:`scores_heading`) its heading's (:attr:`Heading.n_params`).
+    headings (:func:`scores_heading`) its heading's (:attr:`Heading.n_params`); the coefficients on the
+    model's :attr:`Model.constants` (n, and m in a scored policy, per channel) are not estimated, so not counted.
 
     eta_i = |parent(i)| + 1(|children(i)| >= 1) (eq. 13), START a parent of the start nodes.
     """
     eta = etas([nd.id for nd in model.nodes], model.edges, model.start)
     d = model.n + 1
-    pol = policy_params(model.n, model.m) if scores_policy(model.hyper) else 0
+    scored = scores_policy(model.hyper)
+    pol = policy_params(model.n, model.m) if scored else 0
+    fixed = len(model.constants) * (model.n + (model.m if scored else 0))
     head = scores_heading(model.hyper)
-    return {nd.id: eta[nd.id] * 2 * d + nd.dynamics.n_params + pol
+    return {nd.id: eta[nd.id] * 2 * d + nd.dynamics.n_params - fixed + pol
             + (nd.heading.n_params if head and nd.heading is not None else 0) for nd in model.nodes}
 
 
