@@ -245,7 +245,7 @@ def merge_primitives(base: Model, labels: list[np.ndarray], steps, scales: starh
         nodes0 = starhmm.m_step(placeholders, structure, steps, hard_posteriors(labels, K), hyper, scales)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the final EM reports its own warnings
-            res = starhmm.fit_em(nodes0, structure, steps, hyper)
+            res = starhmm.fit_em(nodes0, structure, steps, hyper, scales=scales)
         labels, K = _first_use_labels([p for p, _ in starhmm.viterbi(res.nodes, structure, steps, mins)])
         gains = merge_gains(labels, steps, scales, hyper)
         if not gains:
@@ -313,7 +313,7 @@ def init_gmm(ds, name: str, *, rng: np.random.Generator, components: int | str =
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = starhmm.fit_em(nodes0, structure, steps, hyper)
+        res = starhmm.fit_em(nodes0, structure, steps, hyper, scales=scales)
     notes += [str(c.message) for c in caught]
     paths = [p for p, _ in starhmm.viterbi(res.nodes, structure, steps, mins)]
     if any(p.size and p[0] < 0 for p in paths):
