@@ -579,3 +579,34 @@ def test_rollout_threshold_is_the_calibration_minus_the_margin(model_file, tmp_p
     assert r.returncode == 0, r.stderr
     report = json.loads((tmp_path / "ro3" / "report.json").read_text())
     assert report["lost_threshold"] == pytest.approx(calibration - 500.0)
+
+
+def test_the_successor_has_something_to_do():
+    """A corrected model's wander edge, sort_red -> grasp, entered more probably than return (grasp's
+    initiation high everywhere): at the bin the released block lies under the gripper, so grasp's controller
+    commands no movement there, and handing over to it hands straight back to sort_red (converged too), a
+    cycle until the time limit. The executor hands over to a child with something to do (return), and only
+    when no child has to the most probable one (docs/choices.md 41)."""
+    from itmcd_cli.model.execute import converged, policy_action, successor
+
+    m = hand_model(name="wander")
+    nodes = list(m.nodes)
+    nodes[0] = replace(nodes[0], init=weights(8.0))
+    nodes[2] = replace(nodes[2], init=weights(-2.0))
+    m = replace(m, nodes=tuple(nodes), edges=((0, 1), (1, 0), (1, 2)))
+    W = Tracker(m).filter.W
+    eps = execute(m, BlockSortEnv(), "red", range(3))
+    assert [e.end for e in eps] == ["success"] * 3
+    for e in eps:
+        runs = [int(p) for i, p in enumerate(e.phase) if i == 0 or e.phase[i - 1] != p]
+        assert runs == [0, 1, 2], runs
+        s = e.states[int(np.argmax(e.phase == 2))]  # where sort_red handed over
+        logit = np.array([m.nodes[j].init for j in (0, 2)]) @ m.features.phi(s[None])[0]
+        assert np.argmax(np.log(W[1, [0, 2]]) - np.logaddexp(0.0, -logit)) == 0  # grasp the more probable
+        assert converged(m, 0, s, policy_action(m, 0, s, None))                   # with nothing to do
+        assert successor(m, W, 1, s) == 2
+    # no child with anything to do (the gripper on the block, in the start area): the most probable one
+    s = eps[0].states[-1].copy()
+    s[:2] = s[2:4] = bs.START_CENTRE
+    assert converged(m, 2, s, policy_action(m, 2, s, None)) and converged(m, 0, s, policy_action(m, 0, s, None))
+    assert successor(m, W, 1, s) == 0

@@ -201,10 +201,11 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
            "preset": "default (recommended)", "criterion": conf.criterion, "penalty": conf.penalty,
            "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until its "
                        "controller has converged, then hands over to the FSA child maximising W sigma_init "
-                       "(docs/choices.md 35), or, when its own emission of a step is below the lost "
-                       "threshold, to the tracker's MAP (36); actions slowed to the demos' top speed and "
-                       "change, and k steps into a movement to the demos' fastest k steps after standing still, "
-                       "clipped to their range, binary channels thresholded at 0.5; lost: 2 steps in a row "
+                       "(docs/choices.md 35) among those with something to do there (41), or, when its own emission "
+                       "of a step is below the lost threshold, to the tracker's MAP (36); actions slowed to the "
+                       "demos' top speed and change, and k steps into a movement to the demos' fastest k steps after"
+                       " standing still, clipped to their range, binary channels thresholded at 0.5; lost: 2 steps "
+                       "in a row "
                        f"{api.LOST_MARGIN:g} nats below the worst training step",
            "seconds": {"build": round(t_build, 1), "total": round(time.perf_counter() - t0, 1)}, "cases": cases,
            "tracking": track}

@@ -4,16 +4,16 @@
 Per step t, at state s_t:
 
 1. the acting node: at s_0 the argmax of the tracker's predictive distribution P(rho_0 | s_0)
-   (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the
-   state change its action commands, B a, is within one noise std of its dynamics), then hands over to
-   :func:`successor`: the child j of the FSA maximising W_ij sigma_j(s_t), the model's own probability of
-   entering j from here (docs/choices.md 35). A primitive ends when its controller stops (docs/choices.md 19:
-   the termination classifiers reach 0.5 several cm before the goal, so they do not time the switch). It is
-   also left, for the predictive's argmax, when it does not explain the step it just took: its own log
-   emission of it below ``lost_threshold`` (docs/choices.md 36). That another node explains the step better
-   is no reason to leave it: the nodes' linear dynamics of the distance channels fit only the regions they
-   were trained in, and the tracker rules out a node whose own controller is acting (probability 0 by
-   underflow) while its emission stays above any threshold;
+   (:mod:`itmcd_cli.model.tracking`). It keeps acting until it has *converged* at s_t (:func:`converged`: the state
+   change its action commands, B a, is within one noise std of its dynamics), then hands over to :func:`successor`:
+   among the children of the FSA that have something to do at s_t (not converged there; all of them when none has:
+   docs/choices.md 41), the j maximising W_ij sigma_j(s_t), the model's own probability of entering j from here
+   (docs/choices.md 35). A primitive ends when its controller stops (docs/choices.md 19: the termination classifiers
+   reach 0.5 several cm before the goal, so they do not time the switch). It is also left, for the predictive's
+   argmax, when it does not explain the step it just took: its own log emission of it below ``lost_threshold``
+   (docs/choices.md 36). That another node explains the step better is no reason to leave it: the nodes' linear
+   dynamics of the distance channels fit only the regions they were trained in, and the tracker rules out a node
+   whose own controller is acting (probability 0 by underflow) while its emission stays above any threshold;
 2. the acting node's controller (its policy unless it has one of its own) gives a_t = K s_t + k
    (``stochastic``: a draw from N(K s_t + k, Sigma_pi)), then
    :class:`ActionLimits` (when given): slowed to the demonstrator's top speed and change (and, k steps into a
@@ -186,13 +186,20 @@ def converged(model: Model, i: int, s: np.ndarray, a: np.ndarray, limits: Action
     return bool(move_norm(model, i, a, None if limits is None else limits.binary) <= 1.0)
 
 
-def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray) -> int:
+def successor(model: Model, W: np.ndarray, i: int, s: np.ndarray, limits: ActionLimits | None = None) -> int:
     """The node that follows node ``i`` once it has converged at ``s (n,)``: among its children j in the FSA
-    (``W (K+1, K)``, the tracker's transition weights), the one the model most probably enters from here,
-    argmax_j W_ij sigma_j(s) (its initiation; docs/choices.md 35). ``i`` itself when it has no children."""
+    (``W (K+1, K)``, the tracker's transition weights) that have something to do at ``s`` -- j's controller,
+    through ``limits``, commands a movement there (not :func:`converged`) -- or, when none has, among all of
+    them, the one the model most probably enters from here, argmax_j W_ij sigma_j(s) (its initiation;
+    docs/choices.md 35). A child with nothing to do would hand over again at once: a corrected model's
+    wander edge (``sort_red -> grasp`` at the bin, where the released block lies under the gripper) then
+    cycles between two converged nodes until the time limit (docs/choices.md 41). ``i`` itself when it has
+    no children."""
     kids = [j for j in np.flatnonzero(W[i] > 0) if j != i]
     if not kids:
         return i
+    busy = [j for j in kids if not converged(model, j, s, policy_action(model, j, s, None, limits), limits)]
+    kids = busy or kids
     logit = np.array([model.nodes[j].init for j in kids]) @ model.features.phi(s[None])[0]
     return int(kids[int(np.argmax(np.log(W[i, kids]) - np.logaddexp(0.0, -logit)))])
 
@@ -261,7 +268,7 @@ def run_episode(model: Model, env, scenario: str, seed: int, *, stochastic: bool
         if i < 0 or own < lost_threshold:
             i = int(np.argmax(pred))
         elif converged(model, i, s, policy_action(model, i, s, None, limits), limits):
-            i = successor(model, tracker.filter.W, i, s)
+            i = successor(model, tracker.filter.W, i, s, limits)
         # a movement's age: 0 at a hand-over or after a step that stood still (as the ramp counts it)
         if i != was or (actions and move_norm(model, i, actions[-1], limits.binary if limits else None) <= 1.0):
             age = 0
