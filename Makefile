@@ -119,8 +119,10 @@ reproduce-rollouts: $(PLOTS)
 # rounds 76-80 (model seeds 76-80, episodes 76000-76019 .. 80000-80019), the same again, registered after 71-75;
 # rounds 81-83 (model seeds 81-83, episodes 81000-81019 .. 83000-83019), the same again, registered after 76-80;
 # rounds 84-86 (model seeds 84-86, episodes 84000-84019 .. 86000-86019), the same again (skip_constants, choice
-# 40, measured and kept off), registered after 81-83.
-RROUND ?= 84
+# 40, measured and kept off), registered after 81-83; rounds 87-91 (model seeds 87-91, episodes 87000-87019 ..
+# 91000-91019), the executor's hand-over to a child with something to do (docs/choices.md 41), registered
+# after 84-86 and the rule's measurement on the spent rounds 41-86, each run once.
+RROUND ?= 87
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -242,8 +244,10 @@ reproduce-sametask: $(PLOTS)
 # measured on the rest of the spent data and kept off), registered after round 28 was seen; round 30 (seeds
 # 300-309, 91-93, 390-399), the same again (prior_keeps_fsa, docs/choices.md 39, measured and kept off),
 # registered after round 29 was seen; round 31 (seeds 310-319, 94-96, 400-409), the same again
-# (skip_constants, docs/choices.md 40, measured and kept off), registered after round 30 was seen.
-ROUND ?= 31
+# (skip_constants, docs/choices.md 40, measured and kept off), registered after round 30 was seen; round 32
+# (seeds 320-329, 97-99, 410-419), the same selection configuration (the distance channels out of the emission
+# measured and not kept; the executor's choice 41 changes no selection), registered after round 31 was seen.
+ROUND ?= 32
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
