@@ -121,8 +121,9 @@ reproduce-rollouts: $(PLOTS)
 # rounds 84-86 (model seeds 84-86, episodes 84000-84019 .. 86000-86019), the same again (skip_constants, choice
 # 40, measured and kept off), registered after 81-83; rounds 87-91 (model seeds 87-91, episodes 87000-87019 ..
 # 91000-91019), the executor's hand-over to a child with something to do (docs/choices.md 41), registered
-# after 84-86 and the rule's measurement on the spent rounds 41-86, each run once.
-RROUND ?= 87
+# after 84-86 and the rule's measurement on the spent rounds 41-86, each run once; rounds 92-96 (model seeds
+# 92-96, episodes 92000-92019 .. 96000-96019), the same again, registered after 87-91 were seen.
+RROUND ?= 92
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
