@@ -437,8 +437,10 @@ def rollout_cmd(
                                               "demos' range, threshold binary 0/1 channels at 0.5).")] = False,
     force: Force = False,
 ) -> None:
-    """Execute a model in a simulator: each step the online tracker's predicted phase acts with its node's
-    policy; an episode ends on success, on the time limit, or lost (no node explains the observed transition).
+    """Execute a model in a simulator: the tracker's predicted first phase acts with its node's controller
+    until it has converged, then hands over to the FSA child with something to do that the model most probably
+    enters there; an episode ends on success, on the time limit, or lost (no node explains the observed
+    transition).
     Writes OUT/report.json (success rate, per episode seed, steps, end), a timeline picture and the
     trajectory (npz) per episode.
 
