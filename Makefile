@@ -122,8 +122,9 @@ reproduce-rollouts: $(PLOTS)
 # 40, measured and kept off), registered after 81-83; rounds 87-91 (model seeds 87-91, episodes 87000-87019 ..
 # 91000-91019), the executor's hand-over to a child with something to do (docs/choices.md 41), registered
 # after 84-86 and the rule's measurement on the spent rounds 41-86, each run once; rounds 92-96 (model seeds
-# 92-96, episodes 92000-92019 .. 96000-96019), the same again, registered after 87-91 were seen.
-RROUND ?= 92
+# 92-96, episodes 92000-92019 .. 96000-96019), the same again, registered after 87-91 were seen; rounds 97-101
+# (model seeds 97-101, episodes 97000-97019 .. 101000-101019), the same again, registered after 92-96 were seen.
+RROUND ?= 97
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
