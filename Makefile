@@ -38,8 +38,9 @@ $(STAMP): pyproject.toml $(VENV)/.stamp-venv
 lint: $(STAMP)
 	$(VENV)/bin/ruff check itmcd_cli tests benchmarks data
 
+# the tests on 2 worker processes (pytest-xdist): the CI machine's cores; about 40% less wall time than one
 test: lint
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2
 
 # The main job on shipped data: the node-addition experiment (paper Fig. 6a) on recordings in data/.
 demo: $(BASE)
