@@ -249,8 +249,10 @@ reproduce-sametask: $(PLOTS)
 # registered after round 29 was seen; round 31 (seeds 310-319, 94-96, 400-409), the same again
 # (skip_constants, docs/choices.md 40, measured and kept off), registered after round 30 was seen; round 32
 # (seeds 320-329, 97-99, 410-419), the same selection configuration (the distance channels out of the emission
-# measured and not kept; the executor's choice 41 changes no selection), registered after round 31 was seen.
-ROUND ?= 32
+# measured and not kept; the executor's choice 41 changes no selection), registered after round 31 was seen;
+# round 33 (seeds 330-339, 100-102, 420-429), the same again (EM from an RB start measured: no candidate
+# changes), registered after round 32 was seen.
+ROUND ?= 33
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 
