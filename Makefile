@@ -124,8 +124,10 @@ reproduce-rollouts: $(PLOTS)
 # 91000-91019), the executor's hand-over to a child with something to do (docs/choices.md 41), registered
 # after 84-86 and the rule's measurement on the spent rounds 41-86, each run once; rounds 92-96 (model seeds
 # 92-96, episodes 92000-92019 .. 96000-96019), the same again, registered after 87-91 were seen; rounds 97-101
-# (model seeds 97-101, episodes 97000-97019 .. 101000-101019), the same again, registered after 92-96 were seen.
-RROUND ?= 97
+# (model seeds 97-101, episodes 97000-97019 .. 101000-101019), the same again, registered after 92-96 were seen;
+# rounds 102-106 (model seeds 102-106, episodes 102000-102019 .. 106000-106019), the same again, registered after
+# 97-101 were seen.
+RROUND ?= 102
 reproduce-rollouts-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.rollouts --seed $(RROUND) --episode-seed $(RROUND)000 \
 	    --label rollouts-fresh$(if $(filter 1,$(RROUND)),,$(RROUND)) --out results --work $(OUT)/rollouts-fresh$(RROUND) --jobs 2
@@ -251,8 +253,9 @@ reproduce-sametask: $(PLOTS)
 # (seeds 320-329, 97-99, 410-419), the same selection configuration (the distance channels out of the emission
 # measured and not kept; the executor's choice 41 changes no selection), registered after round 31 was seen;
 # round 33 (seeds 330-339, 100-102, 420-429), the same again (EM from an RB start measured: no candidate
-# changes), registered after round 32 was seen.
-ROUND ?= 33
+# changes), registered after round 32 was seen; round 34 (seeds 340-349, 103-105, 430-439), the same again,
+# registered after round 33 was seen.
+ROUND ?= 34
 reproduce-fresh: $(PLOTS)
 	$(PY) -m itmcd_cli.experiments.fresh --round $(ROUND) --out results --work $(OUT)/fresh$(ROUND) --jobs 2
 

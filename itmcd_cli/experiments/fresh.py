@@ -46,7 +46,7 @@ def _round(r: int) -> dict:
             "sametask_seeds": list(range(90 + 10 * r, 100 + 10 * r)), "real_parts": list(real.DEFAULT_PARTS)}
 
 
-ROUNDS = {r: _round(r) for r in range(1, 34)}
+ROUNDS = {r: _round(r) for r in range(1, 35)}
 FRESH = dict(ROUNDS[max(ROUNDS)])
 TARGETS = {"fig6_as_paper": 57, "pouring_correct_per_seed": 23, "sametask_no_growth_share": 0.9,
            "sametask_new_subtask_share": 0.9}
