@@ -252,8 +252,8 @@ reproduce-sametask: $(PLOTS)
 # (skip_constants, docs/choices.md 40, measured and kept off), registered after round 30 was seen; round 32
 # (seeds 320-329, 97-99, 410-419), the same selection configuration (the distance channels out of the emission
 # measured and not kept; the executor's choice 41 changes no selection), registered after round 31 was seen;
-# round 33 (seeds 330-339, 100-102, 420-429), the same again (EM from an RB start measured: no candidate
-# changes), registered after round 32 was seen; round 34 (seeds 340-349, 103-105, 430-439), the same again,
+# round 33 (seeds 330-339, 100-102, 420-429), the same again (EM from an RB start measured, nothing
+# built), registered after round 32 was seen; round 34 (seeds 340-349, 103-105, 430-439), the same again,
 # registered after round 33 was seen.
 ROUND ?= 34
 reproduce-fresh: $(PLOTS)

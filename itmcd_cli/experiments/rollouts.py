@@ -37,6 +37,13 @@ EXPERIMENTS = ("node_addition", "node_modification", "edge_addition")
 EPISODES = 20
 TRACK_DEMOS = 5
 TRACK_SEED = 900_000
+# what a report's ``executor`` field says of :func:`itmcd_cli.model.execute.run_episode`
+EXECUTOR = ("first node: the tracker's predicted phase (MAP); a node acts (policy mean) until its controller has "
+            "converged, then hands over to the FSA child maximising W sigma_init (docs/choices.md 35) among those "
+            "with something to do there (41), or, when its own emission of a step is below the lost threshold, to "
+            "the tracker's MAP (36); actions slowed to the demos' top speed and change, and k steps into a movement "
+            "to the demos' fastest k steps after standing still, clipped to their range, binary channels "
+            f"thresholded at 0.5; lost: 2 steps in a row {api.LOST_MARGIN:g} nats below the worst training step")
 """New demos for :func:`tracking`: TRACK_DEMOS per scenario, simulator seed TRACK_SEED + 100 x (the models'
 seed) + the scenario's index, far from every seed the experiments record with (seed x 1000 + a count)."""
 
@@ -199,14 +206,7 @@ def run(out: Path, work: Path, *, seed: int = 0, episodes: int = EPISODES, jobs:
     doc = {"format": "itmcd.rollouts/1", "seed": seed, "episodes": episodes, "episode_seed": episode_seed,
            "pool": pool, "max_new": max_new,
            "preset": "default (recommended)", "criterion": conf.criterion, "penalty": conf.penalty,
-           "executor": "first node: the tracker's predicted phase (MAP); a node acts (policy mean) until its "
-                       "controller has converged, then hands over to the FSA child maximising W sigma_init "
-                       "(docs/choices.md 35) among those with something to do there (41), or, when its own emission "
-                       "of a step is below the lost threshold, to the tracker's MAP (36); actions slowed to the "
-                       "demos' top speed and change, and k steps into a movement to the demos' fastest k steps after"
-                       " standing still, clipped to their range, binary channels thresholded at 0.5; lost: 2 steps "
-                       "in a row "
-                       f"{api.LOST_MARGIN:g} nats below the worst training step",
+           "executor": EXECUTOR,
            "seconds": {"build": round(t_build, 1), "total": round(time.perf_counter() - t0, 1)}, "cases": cases,
            "tracking": track}
     out.mkdir(parents=True, exist_ok=True)
